@@ -1,4 +1,4 @@
-"""``python -m predictor {train,evaluate,figure}``: train, evaluate and draw the PCG predictor and baselines."""
+"""``python -m predictor {train,calibrate,evaluate,figure}``: train, recalibrate, evaluate and draw the PCG predictor and baselines."""
 
 from __future__ import annotations
 
@@ -25,6 +25,17 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     t.add_argument("--data", help="HBS file or directory (else SHAREDSPACE_DATA / cache / download)")
     t.add_argument("--no-progress", action="store_true")
+
+    c = sub.add_parser(
+        "calibrate",
+        help="refit variance_scale and sample_scale of learned checkpoints on their validation split and rewrite them in place (atomically)",
+        description="For each learned checkpoint: refit the per-horizon covariance factors (variance_scale, calibration at 1/2/3 sigma) "
+        "and then the coherent-sampling noise factor (sample_scale, lowest best-of-20 joint ADE) on the validation split of the "
+        "checkpoint's own holdout setting, and rewrite the file atomically. Weights are not changed.",
+    )
+    c.add_argument("checkpoints", nargs="+", metavar="CKPT", help="learned checkpoint files (e.g. runs/pcg-s0/best.pt)")
+    c.add_argument("--keep-variance-scale", action="store_true", help="fit sample_scale only; keep the stored variance_scale")
+    c.add_argument("--data", help="HBS file or directory (else SHAREDSPACE_DATA / cache / download)")
 
     e = sub.add_parser("evaluate", help="Tables I/II on the test split (markdown, CSV, JSON)")
     e.add_argument("--runs", nargs="+", required=True, metavar="MODEL=CKPT[,CKPT...]", help="checkpoints per model, one per seed, e.g. pcg=runs/pcg-s0/best.pt,runs/pcg-s1/best.pt")
@@ -60,6 +71,12 @@ def main(argv: list[str] | None = None) -> int:
         cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, grad_clip=args.grad_clip, seed=args.seed, holdout=args.holdout, loss=args.loss)
         path = train(args.model, args.out, cfg, resume=args.resume, progress=not args.no_progress, data=args.data)
         print(f"wrote {path}")
+        return 0
+    if args.command == "calibrate":
+        from .train import calibrate_checkpoint
+
+        for path in args.checkpoints:
+            calibrate_checkpoint(path, data=args.data, keep_variance_scale=args.keep_variance_scale)
         return 0
     if args.command == "evaluate":
         from .evaluate import main_evaluate

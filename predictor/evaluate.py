@@ -50,8 +50,9 @@ PAPER = {
 
 
 SAMPLING_LABEL = {
-    "coherent": "coherent: one standard normal per sampled rollout and agent scales the Cholesky factor of the model's accumulated position covariance (smooth paths, the model's marginals), sample fed back",
-    "independent": "independent: each step's displacement drawn from its own predicted Gaussian and fed back (the paper's)",
+    "coherent": "coherent: one standard normal per sampled rollout and agent scales the Cholesky factor of the model's accumulated position covariance (smooth paths), sample fed back; "
+    "the noise is scaled by the checkpoint's sample_scale, fitted on the validation split for best-of-20 joint ADE (as the constant-velocity noise); the covariances (NLL, calibration) are not scaled",
+    "independent": "independent: each step's displacement drawn from its own predicted Gaussian and fed back (the paper's; not scaled by sample_scale)",
 }
 
 
@@ -112,6 +113,14 @@ def evaluate_checkpoint(
     for rule, d in sums.items():
         out[rule] = {k: (math.sqrt(v / weight) if k in ("se", "he") else v / weight) for k, v in d.items()}
     return out
+
+
+def sample_scale_of(ckpt: dict) -> float | None:
+    """The coherent-sampling noise factor of a learned checkpoint (1.0 if it predates the field);
+    None for the non-learned baselines."""
+    if ckpt["kind"] != "learned":
+        return None
+    return float(ckpt["config"].get("sample_scale", 1.0))
 
 
 def aggregate(per_seed: list[dict[str, dict[str, float]]]) -> dict[str, dict[str, dict[str, float]]]:
@@ -187,6 +196,14 @@ def render_markdown(results: dict) -> str:
     table(f"Table I, best-of-{n} per agent", TABLE_I, "per-agent", False)
     table(f"Table II, best-of-{n} joint", TABLE_II, "joint", True)
     table("Table II, deterministic", TABLE_II, "deterministic", False)
+    scale_txt = [
+        f"{models[m]['label']} {', '.join(f'{v:g}' for v in models[m]['sample_scale'])}"
+        for m in models
+        if any(v is not None for v in models[m].get("sample_scale", []))
+    ]
+    if scale_txt:
+        lines.append("sample_scale of the learned checkpoints (one per training seed; noise factor of the coherent sampled rollouts, fitted on validation): " + "; ".join(scale_txt) + ".")
+        lines.append("")
     lines.append("Linear regression is deterministic: its three rows are the same forecast. Constant velocity: deterministic = no noise; best-of-N samples heading/speed noise fitted on validation.")
     lines.append("The paper's numbers come from its reference code's rollout (see the protocol note in predictor/rollout.py), not from this leak-free protocol.")
     return "\n".join(lines) + "\n"
@@ -248,7 +265,7 @@ def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str
         "models": {},
     }
     for name, paths in runs.items():
-        per_seed, seeds, secs = [], [], []
+        per_seed, seeds, secs, scales = [], [], [], []
         for p in paths:
             ck = load_checkpoint(p)
             if ck["meta"].get("model", name) != name:
@@ -257,11 +274,13 @@ def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str
             per_seed.append(evaluate_checkpoint(ck, data, n_samples=samples, seed=seed, protocol=protocol, sampling=sampling))
             secs.append(time.perf_counter() - t0)
             seeds.append(ck["meta"].get("seed"))
+            scales.append(sample_scale_of(ck))
             log(f"{name} {p}: det ADE {per_seed[-1]['deterministic']['ade']:.4f}, best-of-{samples} joint ADE {per_seed[-1]['joint']['ade']:.4f} ({secs[-1]:.1f} s)")
         results["models"][name] = {
             "label": MODEL_LABELS.get(name, name),
             "checkpoints": paths,
             "training_seeds": seeds,
+            "sample_scale": scales,
             "eval_seconds": secs,
             "per_seed": per_seed,
             "metrics": aggregate(per_seed),

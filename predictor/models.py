@@ -47,6 +47,11 @@ class ModelConfig:
             axis-aligned with the world frame as in Alahi et al. 2016.
         variance_scale: (pred_len,) factors on the predicted position covariance per horizon
             step, fitted on the validation split after training (1 = unscaled).
+        sample_scale: factor on the noise of the coherent sampled rollout (best-of-N), fitted on
+            the validation split for best-of-20 joint ADE after training (1 = the model's own
+            calibrated position Gaussians; 0 = every sample is the mean rollout). It changes
+            neither the mean rollout, nor the returned covariance, nor independent sampling.
+            Checkpoints written before it existed load with 1.0.
     """
 
     model: str = "pcg"
@@ -60,10 +65,15 @@ class ModelConfig:
     veh_ttc_threshold: float = VEH_GRID.ttc_threshold
     veh_d_min: float = VEH_GRID.d_min
     variance_scale: list = field(default_factory=lambda: [1.0] * 6)
+    sample_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.model not in LEARNED_MODELS:
             raise ValueError(f"unknown learned model {self.model!r}; expected one of {', '.join(LEARNED_MODELS)}")
+        s = self.sample_scale
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s) or s < 0:
+            raise ValueError(f"model config field 'sample_scale' must be a finite number >= 0, got {s!r}")
+        self.sample_scale = float(s)
 
     @property
     def uses_ped_grid(self) -> bool:

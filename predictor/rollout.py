@@ -126,7 +126,10 @@ def rollout(
             Gaussian; "coherent": one standard normal z per sampled rollout and agent, the step
             noise is (L_k - L_{k-1}) z with L_k the Cholesky factor of the accumulated (scaled)
             position covariance, so a sample's position deviation at step k is L_k z: the
-            marginals are the model's position Gaussians and each sample is a smooth path.
+            marginals are the model's position Gaussians and each sample is a smooth path. The
+            coherent noise is multiplied by the model's ``sample_scale`` (fitted on validation for
+            best-of-20 joint ADE; 0 makes every sample the mean rollout); independent sampling
+            and the returned covariance are not scaled.
 
     Returns:
         (mean (S, B, M, P, 2) metres, cov (S, B, M, P, 2, 2) m^2, rolled (B, M) bool), S =
@@ -188,6 +191,7 @@ def rollout(
     cov_acc = torch.zeros(S * B, M, 2, 2, dtype=positions.dtype)
     zero = torch.zeros_like(pos)
     if n_samples and sampling == "coherent":
+        sample_scale = float(cfg.sample_scale)
         z = torch.randn((S * B, M, 2), generator=generator, dtype=positions.dtype)
         L_prev = torch.zeros(S * B, M, 2, 2, dtype=positions.dtype)
     for k in range(pred_len):
@@ -198,7 +202,7 @@ def rollout(
             disp = sample_gaussian(raw, generator)
         else:
             L = _chol2(cov_acc + cov_d, scale[min(k, len(scale) - 1)])
-            disp = mean_d + ((L - L_prev) @ z.unsqueeze(-1)).squeeze(-1)
+            disp = mean_d + sample_scale * ((L - L_prev) @ z.unsqueeze(-1)).squeeze(-1)
             L_prev = L
         base = pos
         if protocol.anchor_first_future and k == 1:

@@ -19,6 +19,7 @@ import torch
 
 from .baselines import ConstantVelocityConfig, constant_velocity
 from .checkpoint import build_model, load_checkpoint, save_checkpoint
+from .data.atomic import atomic_write_text
 from .interaction import window_grids
 from .metrics import SIGMA_MASS, mahalanobis_sq, select, trajectory_metrics
 from .models import LEARNED_MODELS, ModelConfig, TrajectoryLSTM, bivariate_nll, position_nll
@@ -286,6 +287,118 @@ def fit_variance_scale(model, data: Tensors, grid: np.ndarray | None = None) -> 
     return scales
 
 
+#: the sample_scale values :func:`fit_sample_scale` tries.
+SAMPLE_SCALE_GRID = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.25, 1.5)
+
+
+def best_of_n_joint_ade(model, data: Tensors, *, n_samples: int = 20, seed: int = 0, batch_size: int = 64) -> float:
+    """Best-of-``n_samples`` joint ADE (metres) of the model's coherent sampled rollouts on ``data``,
+    averaged like the evaluation: mean over a window's targets, then over windows with targets.
+    The generator is seeded with ``seed`` once, so the value is deterministic."""
+    from .metrics import agent_errors
+
+    gen = torch.Generator().manual_seed(seed)
+    O = data.obs_len
+    total, count = 0.0, 0
+    with torch.inference_mode():
+        for s in range(0, len(data), batch_size):
+            idx = torch.arange(s, min(s + batch_size, len(data)))
+            mean, _, b = predict_tensors(model, data, idx, n_samples=n_samples, generator=gen)
+            true = b["positions"][:, O:].transpose(1, 2)
+            mask = b["is_target"]
+            ade, _ = agent_errors(select(mean, true, mask, "joint"), true)  # (B, M)
+            has = mask.any(-1)
+            m = mask.float()
+            win = (ade * m).sum(-1) / m.sum(-1).clamp(min=1.0)
+            total += float(win[has].sum())
+            count += int(has.sum())
+    return total / count if count else math.nan
+
+
+def fit_sample_scale(model, val_data: Tensors, n_samples: int = 20, seed: int = 0, grid=SAMPLE_SCALE_GRID) -> tuple[float, dict[float, float]]:
+    """Grid-search the model's ``sample_scale`` (factor on the coherent sampling noise) on the
+    validation split for the lowest best-of-``n_samples`` joint ADE, as the constant-velocity
+    noise is fitted (:func:`fit_constant_velocity`).
+
+    Every grid value uses the same sampling seed (common random numbers), so the result is
+    deterministic for a fixed ``seed``; ties go to the smaller value. The model's config is left
+    as it was. Returns (best scale, {scale: validation best-of-N joint ADE in metres}).
+    """
+    if not len(grid):
+        raise ValueError("fit_sample_scale needs a non-empty grid")
+    old = model.config.sample_scale
+    scores: dict[float, float] = {}
+    try:
+        for g in grid:
+            model.config.sample_scale = float(g)
+            scores[float(g)] = best_of_n_joint_ade(model, val_data, n_samples=n_samples, seed=seed)
+    finally:
+        model.config.sample_scale = old
+    best = min(scores, key=lambda g: (scores[g], g))
+    return best, scores
+
+
+SAMPLE_SCALE_NOTE = "validation split, best-of-20 joint ADE"
+
+
+def calibrate_model(model, val_data: Tensors, *, keep_variance_scale: bool = False, seed: int = 0) -> tuple[list[float], float, dict[float, float]]:
+    """Fit ``variance_scale`` (calibration, :func:`fit_variance_scale`) and then ``sample_scale``
+    (:func:`fit_sample_scale`) on the validation data and set both in ``model.config``.
+
+    Returns (variance_scale, sample_scale, {scale: validation best-of-20 joint ADE})."""
+    if not keep_variance_scale:
+        model.config.variance_scale = fit_variance_scale(model, val_data)
+    scale, scores = fit_sample_scale(model, val_data, seed=seed)
+    model.config.sample_scale = scale
+    return list(model.config.variance_scale), scale, scores
+
+
+def calibrate_checkpoint(path: str | Path, *, data: str | None = None, keep_variance_scale: bool = False, log=print) -> dict:
+    """Refit ``variance_scale`` and ``sample_scale`` of a learned checkpoint on the validation split
+    of its own holdout setting (``meta["holdout"]``, else the one in ``meta["train_config"]``) and
+    rewrite the file atomically; weights, other metadata and any training state are kept.
+
+    Returns the new checkpoint's config.
+
+    Raises:
+        CheckpointError: unreadable file or not a learned model.
+    """
+    from .checkpoint import CheckpointError
+
+    path = Path(path)
+    ck = load_checkpoint(path)
+    if ck["kind"] != "learned":
+        raise CheckpointError(f"{path} holds a {ck['kind']!r} model; only learned checkpoints have variance_scale/sample_scale to calibrate")
+    model = build_model(ck)
+    meta = dict(ck["meta"])
+    holdout = meta.get("holdout")
+    if holdout is None:
+        try:
+            holdout = json.loads(meta.get("train_config", "{}")).get("holdout", "none")
+        except (TypeError, ValueError) as exc:
+            raise CheckpointError(f"{path}: meta field 'train_config' is not valid JSON: {exc}") from exc
+    _, _, val_ws, _, note = load_splits(str(holdout), data)
+    val = Tensors(val_ws, model.config)
+    old_vs, old_ss = list(model.config.variance_scale), model.config.sample_scale
+    vs, ss, scores = calibrate_model(model, val, keep_variance_scale=keep_variance_scale)
+    meta.update(
+        {
+            "variance_scale_fitted_on": meta.get("variance_scale_fitted_on", "validation split") if keep_variance_scale else "validation split",
+            "sample_scale_fitted_on": SAMPLE_SCALE_NOTE,
+            "sample_scale_val_ade": json.dumps({f"{k:g}": round(v, 6) for k, v in scores.items()}),
+            "calibrated_on_split": note,
+        }
+    )
+    save_checkpoint(path, kind="learned", config=model.config.to_dict(), state_dict=model.state_dict(), meta=meta, training=ck.get("training"))
+    log(
+        f"{path}: holdout {holdout}, {len(val_ws)} validation windows; variance_scale "
+        f"{['%.3g' % v for v in old_vs]} -> {['%.3g' % v for v in vs]}"
+        + (" (kept)" if keep_variance_scale else "")
+        + f"; sample_scale {old_ss:g} -> {ss:g} (val best-of-20 joint ADE {scores[ss]:.4f}; at 1.0: {scores.get(1.0, float('nan')):.4f})"
+    )
+    return model.config.to_dict()
+
+
 def train_learned(
     model_name: str,
     out_dir: str | Path,
@@ -371,18 +484,29 @@ def train_learned(
     # calibration on validation
     ck = load_checkpoint(best_path)
     model = build_model(ck)
-    scale = fit_variance_scale(model, val)
-    cfg = dict(ck["config"], variance_scale=scale)
+    scale, sample_scale, scores = calibrate_model(model, val, seed=0)
+    cfg = dict(ck["config"], variance_scale=scale, sample_scale=sample_scale)
     wall = sum(h["epoch_s"] for h in history)
     save_checkpoint(
         best_path,
         kind="learned",
         config=cfg,
         state_dict=model.state_dict(),
-        meta={**ck["meta"], "variance_scale_fitted_on": "validation split", "epochs_trained": len(history), "train_wall_s": round(wall, 1), "feature_s": round(feat_s, 2)},
+        meta={
+            **ck["meta"],
+            "variance_scale_fitted_on": "validation split",
+            "sample_scale_fitted_on": SAMPLE_SCALE_NOTE,
+            "sample_scale_val_ade": json.dumps({f"{k:g}": round(v, 6) for k, v in scores.items()}),
+            "epochs_trained": len(history),
+            "train_wall_s": round(wall, 1),
+            "feature_s": round(feat_s, 2),
+        },
     )
-    (out / "history.json").write_text(json.dumps(history, indent=1))
-    log(f"best epoch {ck['meta']['epoch']} val_ade {ck['meta']['val_ade']:.4f}; variance scale {['%.2f' % s for s in scale]}")
+    atomic_write_text(out / "history.json", json.dumps(history, indent=1))
+    log(
+        f"best epoch {ck['meta']['epoch']} val_ade {ck['meta']['val_ade']:.4f}; variance scale {['%.2f' % s for s in scale]}; "
+        f"sample scale {sample_scale:g} (val best-of-20 joint ADE {scores[sample_scale]:.4f})"
+    )
     return best_path
 
 

@@ -80,3 +80,16 @@ def test_refuses_mismatched_weights(tmp_path):
     ck["config"]["dropout"] = 0.5
     with pytest.raises(CheckpointError, match="invalid model config"):
         build_model(ck)
+
+
+def test_checkpoints_without_sample_scale_load_with_one(tmp_path):
+    m, _ = _save(tmp_path)
+    cfg = m.config.to_dict()
+    assert cfg["sample_scale"] == 1.0
+    del cfg["sample_scale"]  # a checkpoint written before the field existed
+    p = save_checkpoint(tmp_path / "old.pt", kind="learned", config=cfg, state_dict=m.state_dict(), meta={})
+    assert build_model(load_checkpoint(p)).config.sample_scale == 1.0
+    cfg["sample_scale"] = "big"
+    p = save_checkpoint(tmp_path / "bad.pt", kind="learned", config=cfg, state_dict=m.state_dict(), meta={})
+    with pytest.raises(CheckpointError, match="sample_scale"):
+        build_model(load_checkpoint(p))

@@ -89,3 +89,58 @@ def test_help(capsys):
             main(cmd + ["--help"])
         assert e.value.code == 0
     assert "--resume" in capsys.readouterr().out
+
+
+def test_training_fits_and_stores_sample_scale(tiny_runs):
+    from predictor.checkpoint import load_checkpoint
+    from predictor.train import SAMPLE_SCALE_GRID
+
+    _, paths, logs = tiny_runs
+    ck = load_checkpoint(paths["pcg"])
+    assert ck["config"]["sample_scale"] in SAMPLE_SCALE_GRID
+    assert ck["meta"]["sample_scale_fitted_on"] == "validation split, best-of-20 joint ADE"
+    assert set(json.loads(ck["meta"]["sample_scale_val_ade"])) == {f"{g:g}" for g in SAMPLE_SCALE_GRID}
+    assert any("sample scale" in s for s in logs)
+
+
+def test_calibrate_cli_round_trip(tiny_runs, tmp_path, monkeypatch, capsys):
+    import torch
+
+    import predictor.train as T
+    from predictor.checkpoint import CheckpointError, build_model, load_checkpoint, save_checkpoint
+
+    _, paths, _ = tiny_runs
+    ck = load_checkpoint(paths["pcg"])
+    # an "old" checkpoint: no sample_scale, unit variance scale, holdout only in train_config
+    cfg = {k: v for k, v in ck["config"].items() if k != "sample_scale"}
+    cfg["variance_scale"] = [1.0] * 6
+    meta = {k: v for k, v in ck["meta"].items() if k != "holdout"}
+    old = save_checkpoint(tmp_path / "old.pt", kind="learned", config=cfg, state_dict=ck["state_dict"], meta=meta, training={"epoch": 1})
+    train_ws, val_ws, note = _synthetic_splits()
+    asked = []
+
+    def fake_splits(holdout="none", data=None):
+        asked.append(holdout)
+        return None, train_ws, val_ws, val_ws, note
+
+    monkeypatch.setattr(T, "load_splits", fake_splits)
+    assert main(["calibrate", str(old)]) == 0
+    assert asked == ["none"] and "sample_scale 1 ->" in capsys.readouterr().out
+    new = load_checkpoint(old)
+    assert new["config"]["sample_scale"] in T.SAMPLE_SCALE_GRID and new["training"] == {"epoch": 1}
+    assert new["meta"]["sample_scale_fitted_on"] == "validation split, best-of-20 joint ADE"
+    model = build_model(new)
+    for k, v in ck["state_dict"].items():
+        assert torch.equal(model.state_dict()[k], v), k  # weights untouched
+    data = T.Tensors(val_ws, model.config)
+    assert new["config"]["variance_scale"] == T.fit_variance_scale(model, data)
+    assert new["config"]["sample_scale"] == T.fit_sample_scale(model, data)[0]
+    # --keep-variance-scale leaves the calibration alone; non-learned checkpoints are refused
+    assert main(["calibrate", "--keep-variance-scale", str(old)]) == 0
+    assert load_checkpoint(old)["config"]["variance_scale"] == new["config"]["variance_scale"]
+    kept = save_checkpoint(tmp_path / "kept.pt", kind="learned", config=cfg, state_dict=ck["state_dict"], meta=meta)
+    assert main(["calibrate", "--keep-variance-scale", str(kept)]) == 0
+    assert load_checkpoint(kept)["config"]["variance_scale"] == [1.0] * 6
+    with pytest.raises(CheckpointError, match="only learned"):
+        main(["calibrate", str(paths["linear"])])
+    assert not list(tmp_path.glob("*.tmp"))

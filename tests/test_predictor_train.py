@@ -57,3 +57,18 @@ def test_variance_scale_improves_calibration():
     assert len(scale) == ws.pred_len and model.config.variance_scale == [1.0] * 6  # not changed in place
     model.config.variance_scale = scale
     assert calib() < before
+
+
+def test_fit_sample_scale_is_deterministic_and_in_the_grid():
+    from predictor.train import SAMPLE_SCALE_GRID, best_of_n_joint_ade, fit_sample_scale
+
+    ws = build_windows(random_plaza(50, pedestrians=10, seed=4))
+    data = Tensors(ws)
+    torch.manual_seed(0)
+    model = TrajectoryLSTM(ModelConfig(model="vanilla-lstm", embedding=8, hidden=16)).eval()
+    best, scores = fit_sample_scale(model, data, n_samples=5, seed=0)
+    assert best in SAMPLE_SCALE_GRID and set(scores) == set(SAMPLE_SCALE_GRID)
+    assert scores[best] == min(scores.values()) and model.config.sample_scale == 1.0  # not changed in place
+    assert fit_sample_scale(model, data, n_samples=5, seed=0) == (best, scores)
+    model.config.sample_scale = best
+    assert best_of_n_joint_ade(model, data, n_samples=5, seed=0) == scores[best]

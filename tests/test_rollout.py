@@ -123,3 +123,39 @@ def test_backward_velocities_match_the_data_layer():
     inside[:, 0] = False
     assert torch.allclose(v[inside], ref[inside], atol=1e-4)
     assert torch.all(v[~pres] == 0)
+
+
+def test_sample_scale_scales_only_the_coherent_noise(scene):
+    ws, _ = scene
+    torch.manual_seed(1)
+    model = TrajectoryLSTM(ModelConfig(model="pcg", embedding=8, hidden=16)).eval()
+    t = Tensors(ws)
+    idx = torch.arange(len(ws))
+
+    def run(scale, sampling="coherent", n=4):
+        model.config.sample_scale = scale
+        with torch.inference_mode():
+            return predict_tensors(model, t, idx, n_samples=n, generator=torch.Generator().manual_seed(3), sampling=sampling)
+
+    det_mean, det_cov, _ = run(1.0, n=0)
+    zero_mean, zero_cov, _ = run(0.0)
+    # scale 0: every sample is the mean rollout (same feedback, same grids) and its covariance the
+    # calibrated one of the mean rollout (sample_scale never enters the covariance)
+    for s in range(zero_mean.shape[0]):
+        assert torch.allclose(zero_mean[s], det_mean[0], atol=1e-6)
+    assert torch.allclose(zero_cov, det_cov.expand_as(zero_cov), atol=1e-7)
+    one = run(1.0)[0]
+    half = run(0.5)[0]
+    d1 = (one - det_mean).norm(dim=-1).mean()
+    dh = (half - det_mean).norm(dim=-1).mean()
+    assert 0 < dh < d1  # smaller noise, closer to the mean
+    # independent sampling is the paper's and ignores sample_scale
+    assert torch.equal(run(0.5, "independent")[0], run(1.0, "independent")[0])
+    model.config.sample_scale = 1.0
+
+
+def test_sample_scale_is_validated():
+    with pytest.raises(ValueError, match="sample_scale"):
+        ModelConfig(sample_scale=-0.1)
+    with pytest.raises(ValueError, match="sample_scale"):
+        ModelConfig(sample_scale=float("nan"))
