@@ -42,8 +42,10 @@ class TrainConfig:
     env_config: dict[str, Any] = field(default_factory=dict)  # on top of the rules
     train_split: str = "train"
     val_split: str = "validation"
-    n_envs: int = 2
-    vec_env: str = "subproc"  # "subproc" or "dummy"
+    # one process stepping 8 envs with batched policy inference is about 2x the env steps per CPU
+    # second of 2 SubprocVecEnv workers here (the policy forward, not the env, dominates a step)
+    n_envs: int = 8
+    vec_env: str = "dummy"  # "dummy" (envs in this process) or "subproc" (one worker process per env)
     # run
     total_timesteps: int = 1_000_000
     seed: int = 0
@@ -51,8 +53,11 @@ class TrainConfig:
     checkpoint_freq: int = 50_000  # env steps between checkpoints
     eval_freq: int = 50_000  # env steps between validation evaluations (0: never)
     eval_max_scenarios: int = 0  # 0: every scenario of the validation split
+    # start frames of each validation scenario (None: the scenario's own start); several offsets make
+    # the selection less noisy than one episode per scenario (48 validation scenarios saturate early)
+    eval_start_offsets: list = field(default_factory=lambda: [None])
     # PPO
-    n_steps: int = 512  # per env
+    n_steps: int = 256  # per env (8 x 256 = 2,048 steps per update)
     batch_size: int = 256
     n_epochs: int = 10
     learning_rate: float = 3e-4
@@ -88,6 +93,9 @@ class TrainConfig:
             (self.checkpoint_freq > 0, "checkpoint_freq must be > 0"),
             (self.eval_freq >= 0, "eval_freq must be >= 0"),
             (isinstance(self.env_config, dict), "env_config must be a dict"),
+            (isinstance(self.eval_start_offsets, list) and len(self.eval_start_offsets) > 0
+             and all(o is None or (isinstance(o, int) and o >= 0) for o in self.eval_start_offsets),
+             "eval_start_offsets must be a non-empty list of null or non-negative integers"),
             ("split" not in self.env_config, "set the split with train_split / val_split, not env_config['split']"),
         ]
         for ok, message in checks:

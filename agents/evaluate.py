@@ -413,6 +413,64 @@ def summary_markdown(paths: Sequence[Path]) -> str:
     return "\n".join(lines) + "\n" + notes
 
 
+def _load_result(path_: Path) -> dict[str, Any]:
+    try:
+        payload = json.loads(Path(path_).read_text())
+        payload["table"], payload["protocol"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise SystemExit(f"{path_}: not a result file of agents.evaluate ({exc})") from None
+    return payload
+
+
+def seeds_table(groups: dict[str, Sequence[Path]]) -> dict[str, dict[str, Any]]:
+    """Across-seed statistics of result files: {label: {metric: {"mean", "std", "min", "max", "values"}}}.
+
+    For every result file (one training seed each) the rate (success, collision, timeout) or the
+    per-episode mean (nav time s, path m, intrusion %) is taken; the label's entry is the mean,
+    population std, min and max of those per-seed values. All files of a label must hold the same
+    protocol (split, start offsets, episode count) or a ``SystemExit`` names the odd one.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for label, paths in groups.items():
+        payloads = [_load_result(p) for p in paths]
+        ref = payloads[0]
+        for p, pl in zip(paths, payloads):
+            for key in ("split", "start_offsets"):
+                if pl["protocol"].get(key) != ref["protocol"].get(key):
+                    raise SystemExit(f"{p}: {key} {pl['protocol'].get(key)!r} differs from {paths[0]}'s {ref['protocol'].get(key)!r}")
+            if pl["table"]["episodes"] != ref["table"]["episodes"]:
+                raise SystemExit(f"{p}: {pl['table']['episodes']} episodes, {paths[0]} has {ref['table']['episodes']}")
+        entry: dict[str, Any] = {"seeds": len(payloads), "episodes": ref["table"]["episodes"], "files": [str(p) for p in paths],
+                                 "policies": [pl["policy"] for pl in payloads]}
+        for metric, field_ in (("success", "rate"), ("collision", "rate"), ("timeout", "rate"), ("nav_time", "mean"),
+                               ("path_length", "mean"), ("intrusion_ratio", "mean")):
+            vals = [pl["table"][metric][field_] for pl in payloads]
+            vals = [float(v) for v in vals if v is not None]
+            entry[metric] = ({"mean": float(np.mean(vals)), "std": float(np.std(vals)), "min": min(vals), "max": max(vals),
+                              "values": vals} if vals else None)
+        out[label] = entry
+    return out
+
+
+def seeds_markdown(stats: dict[str, dict[str, Any]]) -> str:
+    """The :func:`seeds_table` as markdown: mean ± std over seeds [min, max]."""
+    cols = ["policy", "seeds", "episodes / seed", "success", "collision", "timeout", "nav time s", "path m", "intrusion %"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+
+    def cell(e, digits=2):
+        if e is None:
+            return "-"
+        return f"{e['mean']:.{digits}f} ± {e['std']:.{digits}f} [{e['min']:.{digits}f}, {e['max']:.{digits}f}]"
+
+    for label, e in stats.items():
+        lines.append(f"| {label} | {e['seeds']} | {e['episodes']} | " + " | ".join(
+            cell(e[m]) for m in ("success", "collision", "timeout", "nav_time", "path_length", "intrusion_ratio")) + " |")
+    notes = ("\nOne result file per training seed (deterministic policy); each cell is the mean ± population std over "
+             "seeds of the per-seed rate or per-seed episode mean, [min, max] over seeds. Files: "
+             + "; ".join(f"{k}: {', '.join(v['files'])}" for k, v in stats.items()) + ".\n")
+    return "\n".join(lines) + "\n" + notes
+
+
 def write_video(frames: list[np.ndarray], path: Path, fps: int) -> None:
     import imageio.v2 as imageio
 
@@ -446,7 +504,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summarize", nargs="+", metavar="RESULT_JSON", default=None,
                    help="instead of evaluating: print (and with --out write) one markdown table of these result files "
                    "beside the published T-IV 2024 table")
-    p.add_argument("--out", default=None, help="with --summarize: markdown file to write")
+    p.add_argument("--seeds", nargs="+", metavar="LABEL=JSON,JSON,...", default=None,
+                   help="instead of evaluating: mean ± std over training seeds of result files (one per seed), "
+                   "one row per LABEL; with --out write the markdown (and a .json beside it)")
+    p.add_argument("--out", default=None, help="with --summarize or --seeds: markdown file to write")
     p.add_argument("--policy", default=None, help="a trained policy: its directory (model.zip + normalization.json), "
                    "a run directory (uses best/) or a bundled policy's name; or 'human' (recorded driver) or "
                    "'constant-speed' (keeps its speed, steers at the goal, ignores everyone)")
@@ -480,8 +541,22 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             atomic_write_text(args.out, text)
         print(text)
         return {"summary": text}
+    if args.seeds:
+        groups: dict[str, list[Path]] = {}
+        for spec in args.seeds:
+            label, sep, files = spec.partition("=")
+            if not sep or not label or not files:
+                parser.error(f"--seeds: expected LABEL=JSON,JSON,..., got {spec!r}")
+            groups[label] = [Path(f) for f in files.split(",") if f]
+        stats = seeds_table(groups)
+        text = seeds_markdown(stats)
+        if args.out:
+            atomic_write_text(args.out, text)
+            atomic_write_text(Path(args.out).with_suffix(".json"), json.dumps(stats, indent=1) + "\n")
+        print(text)
+        return {"seeds": stats, "markdown": text}
     if not args.policy:
-        parser.error("--policy is required (or --summarize RESULT_JSON ...)")
+        parser.error("--policy is required (or --summarize RESULT_JSON ... or --seeds LABEL=JSON,...)")
 
     trained_config: TrainConfig | None = None
     if args.policy not in ("human", "constant-speed"):

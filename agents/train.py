@@ -22,6 +22,7 @@ import argparse
 import dataclasses
 import io
 import json
+import math
 import os
 import shutil
 import sys
@@ -122,9 +123,10 @@ def save_policy_dir(directory: Path, model, venv, cfg: TrainConfig, extra: dict[
         shutil.rmtree(old)
 
 
-def _selection_key(entry: dict[str, Any]) -> tuple[float, float]:
-    """Model selection: higher validation success rate, then fewer collisions; equal keys keep the earlier."""
-    return (entry["success_rate"], -entry["collision_rate"])
+def _selection_key(entry: dict[str, Any]) -> tuple[float, float, float]:
+    """Model selection: higher validation success rate, then fewer collisions, then higher mean
+    return; equal keys keep the earlier."""
+    return (entry["success_rate"], -entry["collision_rate"], entry.get("mean_return", -math.inf))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -172,7 +174,7 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any]):
         def validate(self) -> dict[str, Any]:
             normalizer = ObservationNormalizer(self.training_env.stats_dict(), self.env.observation_space)
             policy = ev.SB3Policy.from_model(self.model, normalizer, name="validation")  # frozen statistics snapshot
-            episodes = ev.run_protocol(self.env, policy, self.scenario_ids, progress=False)
+            episodes = ev.run_protocol(self.env, policy, self.scenario_ids, start_offsets=cfg.eval_start_offsets, progress=False)
             table = ev.benchmark_table(episodes)
             collisions = table["collision"]["count"] + table["vehicle_collision"]["count"]
             entry = {"num_timesteps": int(self.model.num_timesteps), "wall_time": time.time(),
@@ -188,7 +190,8 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any]):
                 entry["selected"] = True
             state["history"].append(entry)
             atomic_write_text(run_dir / "selection.json", json.dumps(
-                {"rule": "max validation success rate, ties: fewer collisions (pedestrian + vehicle); first wins",
+                {"rule": "max validation success rate, ties: fewer collisions (pedestrian + vehicle), then higher mean return; first wins",
+                 "start_offsets": cfg.eval_start_offsets,
                  "best": state["best"], "history": state["history"]}, indent=1) + "\n")
             tqdm.write(f"[val @ {entry['num_timesteps']}] success {entry['success_rate']:.3f} collision "
                        f"{entry['collision_rate']:.3f} timeout {entry['timeout_rate']:.3f}"

@@ -191,25 +191,28 @@ class CachedPCGForecaster(PCGForecaster):
     car is not in the scene), and reused by every later episode of that scenario. With
     ``pcg_precompute`` the whole episode's rows are computed at reset; otherwise a row is computed
     the first time an episode reaches it (the same call either way, so the forecasts are identical).
-    Memory: float32 forecasts of the pedestrians present at each row, for the last
+    The memo is shared by every instance in the process that uses the same predictor object (the
+    envs of a ``DummyVecEnv``, successive envs of an evaluation), so each row is computed once per
+    process. Memory: float32 forecasts of the pedestrians present at each row, for the last
     ``MAX_SCENARIOS`` scenarios.
     """
 
     name = "pcg_cached"
-    MAX_SCENARIOS = 256
+    MAX_SCENARIOS = 512
 
-    def __init__(self, config: dict) -> None:
-        super().__init__(config)
-        self._memo: OrderedDict = OrderedDict()  # (recording id, scenario id) -> {row: (cols, mean, cov)}
+    #: (predictor id, recording id, scenario id) -> (predictor, recording, {row: (cols, mean, cov)});
+    #: the objects are held so that their ids cannot be reused while the entry lives
+    _MEMO: "OrderedDict[tuple, tuple]" = OrderedDict()
 
     def reset(self, env):
-        key = (id(env.recording), env.scenario.scenario_id)
-        if key not in self._memo:
-            self._memo[key] = {}
-            while len(self._memo) > self.MAX_SCENARIOS:
-                self._memo.popitem(last=False)
-        self._memo.move_to_end(key)
-        self._rows = self._memo[key]
+        memo = CachedPCGForecaster._MEMO
+        key = (id(self.predictor), id(env.recording), env.scenario.scenario_id)
+        if key not in memo:
+            memo[key] = (self.predictor, env.recording, {})
+            while len(memo) > self.MAX_SCENARIOS:
+                memo.popitem(last=False)
+        memo.move_to_end(key)
+        self._rows = memo[key][2]
         if self.config["pcg_precompute"]:
             w = env.replay
             for r in range(env.start_frame, env.start_frame + env.max_steps + 1):

@@ -100,3 +100,21 @@ def test_summary_puts_measured_rows_beside_the_published_table(episodes, tmp_pat
     assert (tmp_path / "summary.md").read_text() == text
     with pytest.raises(SystemExit, match="not a result file"):
         ev.main(["--summarize", str(tmp_path / "summary.md")])
+
+
+def test_seeds_summary_gives_mean_std_min_max_over_seed_files(episodes, tmp_path):
+    a = ev.write_results(tmp_path / "s0", "s0", {"split": "test", "start_offsets": None}, episodes)
+    b = ev.write_results(tmp_path / "s1", "s1", {"split": "test", "start_offsets": None}, episodes[:2] + episodes[:2])
+    out = ev.main(["--seeds", f"ppo={tmp_path / 's0.json'},{tmp_path / 's1.json'}", "--out", str(tmp_path / "seeds.md")])
+    e = out["seeds"]["ppo"]
+    rates = [a["table"]["success"]["rate"], b["table"]["success"]["rate"]]
+    assert e["seeds"] == 2 and e["success"]["values"] == rates
+    assert e["success"]["mean"] == pytest.approx(sum(rates) / 2)
+    assert e["success"]["std"] == pytest.approx(abs(rates[0] - rates[1]) / 2)
+    assert (tmp_path / "seeds.md").read_text() == out["markdown"] and (tmp_path / "seeds.json").exists()
+    assert "| ppo | 2 | 4 |" in out["markdown"]
+    ev.write_results(tmp_path / "odd", "odd", {"split": "validation", "start_offsets": None}, episodes)
+    with pytest.raises(SystemExit, match="split"):
+        ev.main(["--seeds", f"ppo={tmp_path / 's0.json'},{tmp_path / 'odd.json'}"])
+    with pytest.raises(SystemExit):
+        ev.main(["--seeds", "no-equals-sign"])

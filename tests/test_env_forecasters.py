@@ -135,6 +135,21 @@ def test_pcg_cached_is_ego_independent_and_memoised():
         assert all(np.array_equal(a[k], b[k]) for k in a)
 
 
+def test_pcg_cached_memo_is_shared_by_envs_with_the_same_predictor():
+    fake, rec = FakePredictor(), scene()
+    env_a = make_env(forecaster="pcg_cached", pcg_predictor=fake, recording=rec, scenario_id=0)
+    for _ in range(3):
+        env_a.step(np.zeros(2, dtype=np.float32))
+    n = len(fake.calls)
+    env_b = make_env(forecaster="pcg_cached", pcg_predictor=fake, recording=rec, scenario_id=0)  # e.g. a second DummyVecEnv env
+    for _ in range(3):
+        env_b.step(np.zeros(2, dtype=np.float32))
+    assert len(fake.calls) == n  # rows computed by env_a are reused
+    other = FakePredictor()  # a different model never sees another model's forecasts
+    make_env(forecaster="pcg_cached", pcg_predictor=other, recording=rec, scenario_id=0)
+    assert len(other.calls) == 1
+
+
 def test_pcg_predictor_with_the_wrong_horizon_is_rejected():
     fake = FakePredictor()
     fake.pred_len = 12
