@@ -20,10 +20,6 @@ def _mm(a: np.ndarray, w: torch.Tensor) -> np.ndarray:
     return torch.mm(torch.from_numpy(np.ascontiguousarray(a)), w).numpy()
 
 
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (np.tanh(0.5 * x) + 1.0)
-
-
 class NumpyRollout:
     """Weights of a non-social :class:`~predictor.models.TrajectoryLSTM` as numpy arrays."""
 
@@ -47,8 +43,11 @@ class NumpyRollout:
             W[r : r + w.shape[0], c : c + w.shape[1]] = w
             r, c = r + w.shape[0], c + w.shape[1]
         self.W_embed, self.b_embed = T(W), np.concatenate([b for _, b in blocks])
-        self.W_cell = T(np.concatenate([sd["cell.weight_ih"].T, sd["cell.weight_hh"].T], 0))
-        self.b = sd["cell.bias_ih"] + sd["cell.bias_hh"]
+        # gate columns reordered from torch's (i, f, g, o) to (i, f, o, g): one sigmoid over 3H columns
+        H = cfg.hidden
+        order = np.concatenate([np.arange(0, 2 * H), np.arange(3 * H, 4 * H), np.arange(2 * H, 3 * H)])
+        self.W_cell = T(np.concatenate([sd["cell.weight_ih"].T, sd["cell.weight_hh"].T], 0)[:, order])
+        self.b = (sd["cell.bias_ih"] + sd["cell.bias_hh"])[order]
         self.W_head, self.b_head = T(sd["head.weight"].T), sd["head.bias"]
         self.H = cfg.hidden
         self.scale = np.asarray(cfg.variance_scale, dtype=np.float32)
@@ -68,35 +67,41 @@ class NumpyRollout:
         """
         cfg = self.cfg
         n = cfg.n_sectors
-        D = p_i[..., None, :] - p_j  # X_i - X_j
-        V = v_i[..., None, :] - v_j
-        a = (V * V).sum(-1)
-        b = 2.0 * (D * V).sum(-1)
-        dd = (D * D).sum(-1)
-        los = np.arctan2(-D[..., 1], -D[..., 0])
-        ang_i = np.arctan2(v_i[..., 1], v_i[..., 0])[..., None]
-        ang_j = np.arctan2(v_j[..., 1], v_j[..., 0])
-        moving_i = (np.hypot(v_i[..., 0], v_i[..., 1]) >= 0.05)[..., None]
-        moving_j = np.hypot(v_j[..., 0], v_j[..., 1]) >= 0.05
-        ai = np.where(moving_i, ang_i, los)
-        aj = np.where(moving_j, ang_j, los)
-        sector = np.clip(np.floor(np.mod(aj - ai, 2 * math.pi) * (n / (2 * math.pi))), 0, n - 1).astype(np.int64)
-        rows = int(np.prod(sector.shape[:-1]))
-        # flat (row, sector) cell of every pair, for one scatter-max per grid
-        cell = (np.arange(rows)[:, None] * n + sector.reshape(rows, -1)).ravel()
+        Dx = p_i[..., None, 0] - p_j[..., 0]  # X_i - X_j, per coordinate (no reductions over size-2 axes)
+        Dy = p_i[..., None, 1] - p_j[..., 1]
+        Vx = v_i[..., None, 0] - v_j[..., 0]
+        Vy = v_i[..., None, 1] - v_j[..., 1]
+        a = Vx * Vx + Vy * Vy
+        b = 2.0 * (Dx * Vx + Dy * Vy)
+        dd = Dx * Dx + Dy * Dy
         moving_rel = a > 1e-9
         a_safe = np.where(moving_rel, a, 1.0)
-        out = []
+        lead = Dx.shape[:-1]
+        rows = int(np.prod(lead))
+        vals, valids = [], []
         for thr, dmin, nb in ((cfg.ped_ttc_threshold, cfg.ped_d_min, is_ped_j), (cfg.veh_ttc_threshold, cfg.veh_d_min, is_veh_j)):
             c = dd - dmin * dmin
             disc = b * b - 4.0 * a * c
             t1 = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a_safe)
             ttc = np.where(c <= 0, 0.0, np.where(moving_rel & (disc >= 0) & (t1 >= 0), t1, np.inf))
             valid = (ttc < thr) & pair & nb
-            val = np.where(valid, thr - np.where(valid, ttc, 0.0), 0.0).astype(np.float32)
+            valids.append(valid)
+            vals.append(np.where(valid, thr - np.where(valid, ttc, 0.0), 0.0).astype(np.float32))
+        # sectors only where a grid gets an entry (few pairs interact); empty pairs add 0 to a
+        # max over values >= 0, so skipping them leaves the grids unchanged
+        r, j = np.nonzero((valids[0] | valids[1]).reshape(rows, -1))
+        vi = v_i.reshape(rows, 2)[r]
+        vj = np.broadcast_to(v_j, lead + v_j.shape[-2:]).reshape(rows, -1, 2)[r, j]
+        los = np.arctan2(-Dy.reshape(rows, -1)[r, j], -Dx.reshape(rows, -1)[r, j])
+        ai = np.where(np.hypot(vi[:, 0], vi[:, 1]) >= 0.05, np.arctan2(vi[:, 1], vi[:, 0]), los)
+        aj = np.where(np.hypot(vj[:, 0], vj[:, 1]) >= 0.05, np.arctan2(vj[:, 1], vj[:, 0]), los)
+        sector = np.clip(np.floor(np.mod(aj - ai, 2 * math.pi) * (n / (2 * math.pi))), 0, n - 1).astype(np.int64)
+        cell = r * n + sector  # flat (row, sector) cell of every entry, for one scatter-max per grid
+        out = []
+        for val in vals:
             grid = np.zeros(rows * n, np.float32)
-            np.maximum.at(grid, cell, val.ravel())
-            out.append(grid.reshape(*sector.shape[:-1], n))
+            np.maximum.at(grid, cell, val.reshape(rows, -1)[r, j])
+            out.append(grid.reshape(*lead, n))
         return out[0], out[1]
 
     def _embed(self, disp, gp, gv):
@@ -106,11 +111,21 @@ class NumpyRollout:
         return np.maximum(_mm(x.reshape(-1, x.shape[-1]), self.W_embed) + self.b_embed, 0.0).reshape(*lead, -1)
 
     def _cell(self, x, h, c):
-        z = _mm(np.concatenate([x, h], 1), self.W_cell) + self.b
+        z = _mm(np.concatenate([x, h], 1), self.W_cell)
+        z += self.b
         H = self.H
-        i, f, g, o = _sigmoid(z[:, :H]), _sigmoid(z[:, H : 2 * H]), np.tanh(z[:, 2 * H : 3 * H]), _sigmoid(z[:, 3 * H :])
-        c = f * c + i * g
-        return o * np.tanh(c), c
+        s = z[:, : 3 * H]  # sigmoid(x) = (tanh(x / 2) + 1) / 2, in place
+        s *= 0.5
+        np.tanh(s, out=s)
+        s += 1.0
+        s *= 0.5
+        g = np.tanh(z[:, 3 * H :])
+        c = z[:, H : 2 * H] * c
+        g *= z[:, :H]
+        c += g
+        h = np.tanh(c)
+        h *= z[:, 2 * H : 3 * H]
+        return h, c
 
     # ------------------------------------------------------------------ rollout
     def __call__(self, positions, velocities, present, agent_class, pred_len: int, dt: float):

@@ -123,6 +123,63 @@ def interaction_mask(ttc: torch.Tensor, spec: GridSpec) -> torch.Tensor:
     return m
 
 
+class _PairGeometry:
+    """Pairwise quantities shared by both grids of one scene: D = X_i - X_j, V = V_i - V_j per
+    coordinate, |V|^2, 2 D.V, |D|^2 (each (..., M, M)); written per coordinate so that no tensor
+    is reduced over a size-2 axis (same values as :func:`time_to_collision`'s sums)."""
+
+    def __init__(self, positions: torch.Tensor, velocities: torch.Tensor):
+        px, py = positions[..., 0], positions[..., 1]
+        vx, vy = velocities[..., 0], velocities[..., 1]
+        self.dx = px.unsqueeze(-1) - px.unsqueeze(-2)  # [i, j] = X_i - X_j
+        self.dy = py.unsqueeze(-1) - py.unsqueeze(-2)
+        wx = vx.unsqueeze(-1) - vx.unsqueeze(-2)
+        wy = vy.unsqueeze(-1) - vy.unsqueeze(-2)
+        self.a = wx * wx + wy * wy
+        self.b = 2.0 * (self.dx * wx + self.dy * wy)
+        self.dd = self.dx * self.dx + self.dy * self.dy
+        self.moving = self.a > 1e-9
+        self.two_a = 2.0 * torch.where(self.moving, self.a, torch.ones_like(self.a))
+        self.positions, self.velocities = positions, velocities
+        self._sectors: dict = {}
+
+    def ttc(self, d_min: float) -> torch.Tensor:
+        """Same as :func:`time_to_collision` (eps 1e-9)."""
+        c = self.dd - d_min * d_min
+        disc = self.b * self.b - 4.0 * self.a * c
+        t1 = (-self.b - torch.sqrt(torch.clamp(disc, min=0.0))) / self.two_a
+        ttc = torch.where(self.moving & (disc >= 0) & (t1 >= 0), t1, math.inf)
+        return torch.where(c <= 0, 0.0, ttc)
+
+    def sector(self, n_sectors: int, stationary_speed: float) -> torch.Tensor:
+        """Same as :func:`relative_sector` (the line of sight X_j - X_i is -D exactly)."""
+        key = (n_sectors, stationary_speed)
+        if key not in self._sectors:
+            v = self.velocities
+            los_ang = torch.atan2(-self.dy, -self.dx)
+            ang = torch.atan2(v[..., 1], v[..., 0])
+            moving = v.norm(dim=-1) >= stationary_speed
+            ang_i = torch.where(moving.unsqueeze(-1), ang.unsqueeze(-1), los_ang)
+            ang_j = torch.where(moving.unsqueeze(-2), ang.unsqueeze(-2), los_ang)
+            rel = torch.remainder(ang_j - ang_i, 2 * math.pi)
+            sector = torch.floor(rel * (n_sectors / (2 * math.pi))).long()
+            self._sectors[key] = torch.clamp(sector, 0, n_sectors - 1)
+        return self._sectors[key]
+
+
+def _grid(geo: _PairGeometry, present: torch.Tensor, neighbour_mask: torch.Tensor, spec: GridSpec) -> torch.Tensor:
+    ttc = geo.ttc(spec.d_min)
+    sector = geo.sector(spec.n_sectors, spec.stationary_speed)
+    M = present.shape[-1]
+    eye = torch.eye(M, dtype=torch.bool, device=present.device)
+    valid = interaction_mask(ttc, spec) & ~eye
+    valid = valid & (present & neighbour_mask).unsqueeze(-2) & present.unsqueeze(-1)
+    value = torch.where(valid, spec.ttc_threshold - torch.where(valid, ttc, 0.0), 0.0)
+    grid = torch.zeros(value.shape[:-1] + (spec.n_sectors,), dtype=value.dtype, device=value.device)
+    # values are >= 0 and empty cells are 0, so a scatter max over sectors is the grid
+    return grid.scatter_reduce(-1, sector, value, reduce="amax", include_self=True)
+
+
 def polar_collision_grid(
     positions: torch.Tensor,
     velocities: torch.Tensor,
@@ -146,16 +203,7 @@ def polar_collision_grid(
     Returns:
         (..., M, n_sectors) float, seconds; rows of absent agents are 0.
     """
-    ttc = pairwise_ttc(positions, velocities, spec.d_min)
-    sector = relative_sector(positions, velocities, spec.n_sectors, spec.stationary_speed)
-    M = positions.shape[-2]
-    eye = torch.eye(M, dtype=torch.bool, device=positions.device)
-    valid = interaction_mask(ttc, spec) & ~eye
-    valid = valid & (present & neighbour_mask).unsqueeze(-2) & present.unsqueeze(-1)
-    value = torch.where(valid, spec.ttc_threshold - torch.where(valid, ttc, torch.zeros_like(ttc)), torch.zeros_like(ttc))
-    grid = torch.zeros(value.shape[:-1] + (spec.n_sectors,), dtype=value.dtype, device=value.device)
-    # values are >= 0 and empty cells are 0, so a scatter max over sectors is the grid
-    return grid.scatter_reduce(-1, sector, value, reduce="amax", include_self=True)
+    return _grid(_PairGeometry(positions, velocities), present, neighbour_mask, spec)
 
 
 def collision_grids(
@@ -165,27 +213,29 @@ def collision_grids(
     agent_class: torch.Tensor,
     ped_spec: GridSpec = PED_GRID,
     veh_spec: GridSpec = VEH_GRID,
-) -> tuple[torch.Tensor, torch.Tensor]:
+    *,
+    which: tuple[bool, bool] = (True, True),
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
     """Both grids (PPCG from pedestrians, VPCG from vehicles and cyclists) of every agent.
 
-    Cyclists count as vehicles: they move at vehicle speeds and are extrapolated like them.
+    Cyclists count as vehicles: they move at vehicle speeds and are extrapolated like them. The
+    pairwise geometry and the sectors are computed once for both grids.
 
     Args:
         positions: (..., M, 2) metres.
         velocities: (..., M, 2) m/s.
         present: (..., M) bool.
         agent_class: (..., M) int (0 ped, 1 vehicle, 2 cyclist, -1 pad), broadcastable.
+        which: (pedestrian grid, vehicle grid) to compute; a grid not asked for is None.
 
     Returns:
         (ped_grid, veh_grid), each (..., M, n_sectors).
     """
     agent_class = agent_class.expand(present.shape)
-    is_ped = agent_class == 0
-    is_veh = (agent_class == 1) | (agent_class == 2)
-    return (
-        polar_collision_grid(positions, velocities, present, is_ped, ped_spec),
-        polar_collision_grid(positions, velocities, present, is_veh, veh_spec),
-    )
+    geo = _PairGeometry(positions, velocities)
+    gp = _grid(geo, present, agent_class == 0, ped_spec) if which[0] else None
+    gv = _grid(geo, present, (agent_class == 1) | (agent_class == 2), veh_spec) if which[1] else None
+    return gp, gv
 
 
 def window_grids(windows, ped_spec: GridSpec = PED_GRID, veh_spec: GridSpec = VEH_GRID, chunk: int = 256) -> tuple[torch.Tensor, torch.Tensor]:

@@ -147,7 +147,7 @@ def rollout(
     veh_spec = cfg.veh_spec(protocol.ignore_overlapping)
     need_grids = cfg.uses_ped_grid or cfg.uses_veh_grid
     if need_grids and obs_grids is None:
-        obs_grids = collision_grids(positions, velocities, present, cls.unsqueeze(1), ped_spec, veh_spec)
+        obs_grids = collision_grids(positions, velocities, present, cls.unsqueeze(1), ped_spec, veh_spec, which=(cfg.uses_ped_grid, cfg.uses_veh_grid))
     gp = obs_grids[0] if (obs_grids is not None and cfg.uses_ped_grid) else None
     gv = obs_grids[1] if (obs_grids is not None and cfg.uses_veh_grid) else None
 
@@ -225,7 +225,7 @@ def rollout(
         g_p = g_v = None
         if need_grids:
             # features, not a path for gradients (TTC roots are not differentiable everywhere)
-            g_p, g_v = collision_grids(pos.detach(), vel.detach(), pres_k, cls_r, ped_spec, veh_spec)
+            g_p, g_v = collision_grids(pos.detach(), vel.detach(), pres_k, cls_r, ped_spec, veh_spec, which=(cfg.uses_ped_grid, cfg.uses_veh_grid))
         raw, (h, c) = model.step((h, c), disp, g_p, g_v, pos, vel, roll, roll)
     mean = torch.stack(out_pos, 2).reshape(S, B, M, pred_len, 2)
     cov = torch.stack(out_cov, 2).reshape(S, B, M, pred_len, 2, 2)
