@@ -27,13 +27,17 @@ import torch
 from .data.atomic import atomic_write_text
 from .baselines import ConstantVelocityConfig, constant_velocity, linear_regression
 from .checkpoint import build_model, load_checkpoint
-from .metrics import collision_rates, gaussian_metrics, select, trajectory_metrics
+from .metrics import agent_errors, collision_rates, gaussian_metrics, select, trajectory_metrics
 from .models import MODEL_LABELS, ModelConfig
 from .rollout import Protocol
 from .train import Tensors, predict_tensors
 
 _SOCIAL = ModelConfig("social-lstm")
-METRICS = ("ade", "fde", "mhd", "mhd_std", "se", "he", "nll", "cal1", "cal2", "cal3", "col_pp", "col_pv")
+#: target groups by the interaction grids at the forecast frame (last observed frame).
+GRID_GROUPS = {"pgrid": "non-empty pedestrian grid", "vgrid": "non-empty vehicle grid", "nogrid": "both grids empty"}
+METRICS = ("ade", "fde", "mhd", "mhd_std", "se", "he", "nll", "cal1", "cal2", "cal3", "col_pp", "col_pv") + tuple(
+    f"{k}_{g}" for g in GRID_GROUPS for k in ("ade", "fde", "n")
+)
 RULES = ("deterministic", "joint", "per-agent")
 TABLE_I = ("linear", "constant-velocity", "vanilla-lstm", "social-lstm", "p-cg", "v-cg", "pcg")
 TABLE_II = ("social-lstm", "social-lstm-ttc", "pcg")
@@ -80,6 +84,8 @@ def evaluate_checkpoint(
     sampled = ckpt["kind"] != "linear"
     gen = torch.Generator().manual_seed(seed)
     sums: dict[str, dict[str, float]] = {r: {} for r in RULES}
+    # per-target sums by grid occupancy: {rule: {group: [ade sum, fde sum, targets]}}
+    sub: dict[str, dict[str, list[float]]] = {r: {g: [0.0, 0.0, 0] for g in GRID_GROUPS} for r in RULES}
     weight = 0
     O = data.obs_len
     with torch.inference_mode():
@@ -103,6 +109,15 @@ def evaluate_checkpoint(
                     m.update(collision_rates(pick, mask, vpos, vpres))
                     if rule == "deterministic" and cov is not None:
                         m.update(gaussian_metrics(mean[0], cov[0], true, mask))
+                    ade_t, fde_t = agent_errors(pick, true)
+                    occ_p = b["ped_grid"][:, O - 1].sum(-1) > 0
+                    occ_v = b["veh_grid"][:, O - 1].sum(-1) > 0
+                    for g, sel in (("pgrid", occ_p), ("vgrid", occ_v), ("nogrid", ~occ_p & ~occ_v)):
+                        sel = sel & mask
+                        acc = sub[rule][g]
+                        acc[0] += float(ade_t[sel].sum())
+                        acc[1] += float(fde_t[sel].sum())
+                        acc[2] += int(sel.sum())
                     n = int(mask.any(-1).sum())
                     for k, v in m.items():
                         # squared errors are averaged before the root: accumulate squares
@@ -112,6 +127,9 @@ def evaluate_checkpoint(
     out = {}
     for rule, d in sums.items():
         out[rule] = {k: (math.sqrt(v / weight) if k in ("se", "he") else v / weight) for k, v in d.items()}
+        for g, (a, f, n) in sub[rule].items():
+            if n:
+                out[rule].update({f"ade_{g}": a / n, f"fde_{g}": f / n, f"n_{g}": float(n)})
     return out
 
 
@@ -196,6 +214,29 @@ def render_markdown(results: dict) -> str:
     table(f"Table I, best-of-{n} per agent", TABLE_I, "per-agent", False)
     table(f"Table II, best-of-{n} joint", TABLE_II, "joint", True)
     table("Table II, deterministic", TABLE_II, "deterministic", False)
+    grouped = [m for m in TABLE_I + ("social-lstm-ttc",) if m in models and "n_pgrid" in models[m]["metrics"]["joint"]]
+    if grouped:
+        j0 = models[grouped[0]]["metrics"]["joint"]
+
+        def cnt(g: str) -> int:
+            return int(j0[f"n_{g}"]["mean"]) if f"n_{g}" in j0 else 0
+
+        lines.append(f"## ADE / FDE by interaction-grid occupancy at the forecast frame (best-of-{n} joint | deterministic)")
+        lines.append("")
+        lines.append(
+            "Per-target means (not per window) over the targets whose pedestrian grid is non-empty ("
+            + f"{cnt('pgrid')} targets), whose vehicle grid is non-empty ({cnt('vgrid')}), and whose two grids are empty ({cnt('nogrid')})."
+        )
+        lines.append("")
+        lines.append("| model | seeds | " + " | ".join(f"{GRID_GROUPS[g]}: joint ADE / FDE ‖ det. ADE / FDE" for g in GRID_GROUPS) + " |")
+        lines.append("|" + "---|" * (2 + len(GRID_GROUPS)))
+        for m in grouped:
+            mm = models[m]["metrics"]
+            cells = [models[m]["label"], str(len(models[m]["checkpoints"]))]
+            for g in GRID_GROUPS:
+                cells.append(" | ".join(f"{_fmt(mm[r].get('ade_' + g))} / {_fmt(mm[r].get('fde_' + g))}" for r in ("joint", "deterministic")).replace(" | ", " ‖ "))
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
     scale_txt = [
         f"{models[m]['label']} {', '.join(f'{v:g}' for v in models[m]['sample_scale'])}"
         for m in models

@@ -65,6 +65,9 @@ def render(results_dir: Path, code_commit: str = "") -> str:
             f"(validation ADE {meta.get('val_ade', float('nan')):.3f} m, FDE {meta.get('val_fde', float('nan')):.3f} m)",
             f"- calibration: per-horizon-step factors on the predicted position covariance fitted on the validation split "
             f"only: {', '.join(f'{s:.2f}' for s in ck['config']['variance_scale'])}",
+            f"- best-of-N sampling: coherent sampled rollouts with the noise scaled by sample_scale = {float(ck['config'].get('sample_scale', 1.0)):g}, "
+            f"fitted on {meta.get('sample_scale_fitted_on', 'nothing (not fitted: 1.0)')} (as the constant-velocity noise); "
+            "it leaves the deterministic forecast and the covariance unchanged",
             f"- training wall time: {meta.get('train_wall_s')} s for {meta.get('epochs_trained')} epochs on a shared 2-core machine (1 thread)",
             "",
         ]

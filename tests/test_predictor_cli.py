@@ -60,6 +60,15 @@ def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
     lin = res["models"]["linear"]["metrics"]
     assert lin["joint"]["ade"]["mean"] == lin["deterministic"]["ade"]["mean"]
     assert (tmp_path / "tables.csv").read_text().startswith("model,rule,metric")
+    # the sampling rule and every learned model's sample_scale are stated; ADE by grid occupancy
+    from predictor.checkpoint import load_checkpoint
+
+    assert "noise is scaled by the checkpoint's sample_scale, fitted on the validation split" in md
+    assert res["models"]["pcg"]["sample_scale"] == [load_checkpoint(paths["pcg"])["config"]["sample_scale"]]
+    assert res["models"]["linear"]["sample_scale"] == [None] and "sample_scale of the learned checkpoints" in md
+    assert "by interaction-grid occupancy" in md
+    n_groups = sum(m["joint"].get(f"n_{g}", {"mean": 0})["mean"] for g in ("pgrid", "nogrid")) if (m := res["models"]["pcg"]["metrics"]) else 0
+    assert n_groups >= 1
     # the model card reads the bundled checkpoints' metadata and this results file
     from predictor.modelcard import render
 
