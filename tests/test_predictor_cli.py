@@ -67,8 +67,7 @@ def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
     assert res["models"]["pcg"]["sample_scale"] == [load_checkpoint(paths["pcg"])["config"]["sample_scale"]]
     assert res["models"]["linear"]["sample_scale"] == [None] and "sample_scale of the learned checkpoints" in md
     assert "by interaction-grid occupancy" in md
-    n_groups = sum(m["joint"].get(f"n_{g}", {"mean": 0})["mean"] for g in ("pgrid", "nogrid")) if (m := res["models"]["pcg"]["metrics"]) else 0
-    assert n_groups >= 1
+    assert sum(m["joint"][f"n_{g}"]["mean"] for g in ("pgrid", "vgrid", "nogrid") if f"n_{g}" in m["joint"]) >= 1
     # the model card reads the bundled checkpoints' metadata and this results file
     from predictor.modelcard import render
 
