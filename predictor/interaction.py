@@ -124,24 +124,29 @@ def interaction_mask(ttc: torch.Tensor, spec: GridSpec) -> torch.Tensor:
 
 
 class _PairGeometry:
-    """Pairwise quantities shared by both grids of one scene: D = X_i - X_j, V = V_i - V_j per
-    coordinate, |V|^2, 2 D.V, |D|^2 (each (..., M, M)); written per coordinate so that no tensor
-    is reduced over a size-2 axis (same values as :func:`time_to_collision`'s sums)."""
+    """Pairwise quantities shared by both grids: targets i (positions/velocities (..., 2)) against
+    neighbours j ((..., M, 2), broadcastable): D = X_i - X_j and V = V_i - V_j per coordinate,
+    |V|^2, 2 D.V, |D|^2, each (..., M). Written per coordinate so that no tensor is reduced over a
+    size-2 axis (same values as :func:`time_to_collision`'s sums). For a whole scene, i is
+    ``positions`` (..., M, 2) and j is ``positions.unsqueeze(-3)``."""
 
-    def __init__(self, positions: torch.Tensor, velocities: torch.Tensor):
-        px, py = positions[..., 0], positions[..., 1]
-        vx, vy = velocities[..., 0], velocities[..., 1]
-        self.dx = px.unsqueeze(-1) - px.unsqueeze(-2)  # [i, j] = X_i - X_j
-        self.dy = py.unsqueeze(-1) - py.unsqueeze(-2)
-        wx = vx.unsqueeze(-1) - vx.unsqueeze(-2)
-        wy = vy.unsqueeze(-1) - vy.unsqueeze(-2)
+    def __init__(self, p_i: torch.Tensor, v_i: torch.Tensor, p_j: torch.Tensor, v_j: torch.Tensor):
+        self.dx = p_i[..., 0].unsqueeze(-1) - p_j[..., 0]  # [i, j] = X_i - X_j
+        self.dy = p_i[..., 1].unsqueeze(-1) - p_j[..., 1]
+        wx = v_i[..., 0].unsqueeze(-1) - v_j[..., 0]
+        wy = v_i[..., 1].unsqueeze(-1) - v_j[..., 1]
         self.a = wx * wx + wy * wy
         self.b = 2.0 * (self.dx * wx + self.dy * wy)
         self.dd = self.dx * self.dx + self.dy * self.dy
         self.moving = self.a > 1e-9
         self.two_a = 2.0 * torch.where(self.moving, self.a, torch.ones_like(self.a))
-        self.positions, self.velocities = positions, velocities
+        self.v_i, self.v_j = v_i, v_j
         self._sectors: dict = {}
+
+    @classmethod
+    def scene(cls, positions: torch.Tensor, velocities: torch.Tensor) -> "_PairGeometry":
+        """Every agent of (..., M, 2) against every agent: (..., M, M) pairs."""
+        return cls(positions, velocities, positions.unsqueeze(-3), velocities.unsqueeze(-3))
 
     def ttc(self, d_min: float) -> torch.Tensor:
         """Same as :func:`time_to_collision` (eps 1e-9)."""
@@ -155,29 +160,65 @@ class _PairGeometry:
         """Same as :func:`relative_sector` (the line of sight X_j - X_i is -D exactly)."""
         key = (n_sectors, stationary_speed)
         if key not in self._sectors:
-            v = self.velocities
+            vi, vj = self.v_i, self.v_j
             los_ang = torch.atan2(-self.dy, -self.dx)
-            ang = torch.atan2(v[..., 1], v[..., 0])
-            moving = v.norm(dim=-1) >= stationary_speed
-            ang_i = torch.where(moving.unsqueeze(-1), ang.unsqueeze(-1), los_ang)
-            ang_j = torch.where(moving.unsqueeze(-2), ang.unsqueeze(-2), los_ang)
+            moving_i = (vi.norm(dim=-1) >= stationary_speed).unsqueeze(-1)
+            moving_j = vj.norm(dim=-1) >= stationary_speed
+            ang_i = torch.where(moving_i, torch.atan2(vi[..., 1], vi[..., 0]).unsqueeze(-1), los_ang)
+            ang_j = torch.where(moving_j, torch.atan2(vj[..., 1], vj[..., 0]), los_ang)
             rel = torch.remainder(ang_j - ang_i, 2 * math.pi)
             sector = torch.floor(rel * (n_sectors / (2 * math.pi))).long()
             self._sectors[key] = torch.clamp(sector, 0, n_sectors - 1)
         return self._sectors[key]
 
 
-def _grid(geo: _PairGeometry, present: torch.Tensor, neighbour_mask: torch.Tensor, spec: GridSpec) -> torch.Tensor:
+def _scene_pairs(present: torch.Tensor) -> torch.Tensor:
+    """(..., M, M) bool: i and j both present and i != j."""
+    M = present.shape[-1]
+    not_eye = ~torch.eye(M, dtype=torch.bool, device=present.device)
+    return present.unsqueeze(-1) & present.unsqueeze(-2) & not_eye
+
+
+def _grid(geo: _PairGeometry, pairs: torch.Tensor, neighbour_mask: torch.Tensor, spec: GridSpec) -> torch.Tensor:
+    """(..., n_sectors) grid of rows i from the pairs (..., M) allowed by ``pairs`` whose neighbour j
+    is in ``neighbour_mask`` (broadcastable to the pairs)."""
     ttc = geo.ttc(spec.d_min)
     sector = geo.sector(spec.n_sectors, spec.stationary_speed)
-    M = present.shape[-1]
-    eye = torch.eye(M, dtype=torch.bool, device=present.device)
-    valid = interaction_mask(ttc, spec) & ~eye
-    valid = valid & (present & neighbour_mask).unsqueeze(-2) & present.unsqueeze(-1)
+    valid = interaction_mask(ttc, spec) & pairs & neighbour_mask
     value = torch.where(valid, spec.ttc_threshold - torch.where(valid, ttc, 0.0), 0.0)
     grid = torch.zeros(value.shape[:-1] + (spec.n_sectors,), dtype=value.dtype, device=value.device)
     # values are >= 0 and empty cells are 0, so a scatter max over sectors is the grid
     return grid.scatter_reduce(-1, sector, value, reduce="amax", include_self=True)
+
+
+def row_grids(
+    p_i: torch.Tensor,
+    v_i: torch.Tensor,
+    p_j: torch.Tensor,
+    v_j: torch.Tensor,
+    pairs: torch.Tensor,
+    agent_class_j: torch.Tensor,
+    ped_spec: GridSpec = PED_GRID,
+    veh_spec: GridSpec = VEH_GRID,
+    *,
+    which: tuple[bool, bool] = (True, True),
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """Both grids of selected target agents only (the rollout needs them for the agents it rolls out).
+
+    Args:
+        p_i, v_i: (R, 2) position (m) and velocity (m/s) of each target row.
+        p_j, v_j: (R, M, 2) the states of every agent of the row's scene.
+        pairs: (R, M) bool, j is a present neighbour of the (present) target (the target itself excluded).
+        agent_class_j: (R, M) int class of j (0 ped, 1 vehicle, 2 cyclist, -1 pad).
+
+    Returns:
+        (ped_grid, veh_grid), each (R, n_sectors): the rows :func:`collision_grids` gives these
+        targets (same values); a grid not asked for in ``which`` is None.
+    """
+    geo = _PairGeometry(p_i, v_i, p_j, v_j)
+    gp = _grid(geo, pairs, agent_class_j == 0, ped_spec) if which[0] else None
+    gv = _grid(geo, pairs, (agent_class_j == 1) | (agent_class_j == 2), veh_spec) if which[1] else None
+    return gp, gv
 
 
 def polar_collision_grid(
@@ -203,7 +244,7 @@ def polar_collision_grid(
     Returns:
         (..., M, n_sectors) float, seconds; rows of absent agents are 0.
     """
-    return _grid(_PairGeometry(positions, velocities), present, neighbour_mask, spec)
+    return _grid(_PairGeometry.scene(positions, velocities), _scene_pairs(present), neighbour_mask.unsqueeze(-2), spec)
 
 
 def collision_grids(
@@ -232,9 +273,10 @@ def collision_grids(
         (ped_grid, veh_grid), each (..., M, n_sectors).
     """
     agent_class = agent_class.expand(present.shape)
-    geo = _PairGeometry(positions, velocities)
-    gp = _grid(geo, present, agent_class == 0, ped_spec) if which[0] else None
-    gv = _grid(geo, present, (agent_class == 1) | (agent_class == 2), veh_spec) if which[1] else None
+    geo = _PairGeometry.scene(positions, velocities)
+    pairs = _scene_pairs(present)
+    gp = _grid(geo, pairs, (agent_class == 0).unsqueeze(-2), ped_spec) if which[0] else None
+    gv = _grid(geo, pairs, ((agent_class == 1) | (agent_class == 2)).unsqueeze(-2), veh_spec) if which[1] else None
     return gp, gv
 
 

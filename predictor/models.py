@@ -173,6 +173,8 @@ class TrajectoryLSTM(nn.Module):
         velocities: torch.Tensor,
         active: torch.Tensor,
         neighbours: torch.Tensor,
+        active_index: torch.Tensor | None = None,
+        grids_per_active: bool = False,
     ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         """One frame for all agents.
 
@@ -183,6 +185,10 @@ class TrajectoryLSTM(nn.Module):
             positions, velocities: (B, M, 2) current states (Social LSTM pooling).
             active: (B, M) bool, agents whose state advances.
             neighbours: (B, M) bool, agents whose hidden states may be pooled (Social LSTM).
+            active_index: optional ``active.reshape(-1).nonzero().squeeze(1)``, precomputed
+                (the rollout passes it: its active set does not change over the horizon).
+            grids_per_active: the grids are given only for the active agents, (n_active,
+                n_sectors) in the order of ``active_index``, instead of (B, M, n_sectors).
 
         Returns:
             (params (B, M, 5) raw Gaussian parameters of the next displacement, new state).
@@ -192,12 +198,14 @@ class TrajectoryLSTM(nn.Module):
         B, M = disp.shape[:2]
         H = cfg.hidden
         # only active agents go through the network (padding and vehicles cost nothing)
-        idx = active.reshape(-1).nonzero().squeeze(1)
+        idx = active.reshape(-1).nonzero().squeeze(1) if active_index is None else active_index
         parts = [torch.relu(self.disp_embed(disp.reshape(B * M, 2)[idx]))]
         if cfg.uses_ped_grid:
-            parts.append(torch.relu(self.ped_embed(ped_grid.reshape(B * M, -1)[idx] / cfg.ped_ttc_threshold)))
+            g = ped_grid if grids_per_active else ped_grid.reshape(B * M, -1)[idx]
+            parts.append(torch.relu(self.ped_embed(g / cfg.ped_ttc_threshold)))
         if cfg.uses_veh_grid:
-            parts.append(torch.relu(self.veh_embed(veh_grid.reshape(B * M, -1)[idx] / cfg.veh_ttc_threshold)))
+            g = veh_grid if grids_per_active else veh_grid.reshape(B * M, -1)[idx]
+            parts.append(torch.relu(self.veh_embed(g / cfg.veh_ttc_threshold)))
         if cfg.social:
             soc = self.social_tensor(h, positions, velocities, neighbours & active)
             parts.append(torch.relu(self.social_embed(soc.reshape(B * M, -1)[idx])))
@@ -258,8 +266,8 @@ def gaussian_cov(raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean (..., 2) and covariance (..., 2, 2) of raw head outputs (..., 5)."""
     mx, my, sx, sy, rho = gaussian_params(raw)
     cxy = rho * sx * sy
-    cov = torch.stack([torch.stack([sx * sx, cxy], -1), torch.stack([cxy, sy * sy], -1)], -2)
-    return torch.stack([mx, my], -1), cov
+    cov = torch.stack([sx * sx, cxy, cxy, sy * sy], -1).unflatten(-1, (2, 2))
+    return raw[..., :2], cov
 
 
 def bivariate_nll(raw: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

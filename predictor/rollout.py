@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .interaction import collision_grids
+from .interaction import collision_grids, row_grids
 from .models import TrajectoryLSTM, gaussian_cov, sample_gaussian
 
 
@@ -190,6 +190,16 @@ def rollout(
         raise ValueError(f"unknown sampling {sampling!r}; expected 'independent' or 'coherent'")
     cov_acc = torch.zeros(S * B, M, 2, 2, dtype=positions.dtype)
     zero = torch.zeros_like(pos)
+    zero_cov = torch.zeros_like(cov_acc)
+    scale_k = [scale[min(k, len(scale) - 1)] for k in range(pred_len)]
+    # loop invariants: the rolled-out set (and, leak-free, the vehicles known) never change
+    r3 = roll.unsqueeze(-1)
+    r4 = r3.unsqueeze(-1)
+    roll_idx = roll.reshape(-1).nonzero().squeeze(1)
+    roll_b = torch.div(roll_idx, M, rounding_mode="floor")  # window (row of S * B) of each rolled agent
+    not_self = torch.arange(M).unsqueeze(0) != (roll_idx - roll_b * M).unsqueeze(1)  # (R, M)
+    veh_now3 = veh_now.unsqueeze(-1)
+    which = (cfg.uses_ped_grid, cfg.uses_veh_grid)
     if n_samples and sampling == "coherent":
         sample_scale = float(cfg.sample_scale)
         z = torch.randn((S * B, M, 2), generator=generator, dtype=positions.dtype)
@@ -201,7 +211,7 @@ def rollout(
         elif sampling == "independent":
             disp = sample_gaussian(raw, generator)
         else:
-            L = _chol2(cov_acc + cov_d, scale[min(k, len(scale) - 1)])
+            L = _chol2(cov_acc + cov_d, scale_k[k])
             disp = mean_d + sample_scale * ((L - L_prev) @ z.unsqueeze(-1)).squeeze(-1)
             L_prev = L
         base = pos
@@ -212,21 +222,25 @@ def rollout(
         cov_acc = cov_acc + cov_d
         if protocol.true_vehicle_future:
             vp, vv, vpres = f_pos[:, k], f_vel[:, k], f_pres[:, k] & ((cls_r == 1) | (cls_r == 2))
+            vpres3 = vpres.unsqueeze(-1)
         else:
-            vp, vv, vpres = veh_p0 + veh_v0 * (dt * (k + 1)), veh_v0, veh_now
-        r3 = roll.unsqueeze(-1)
-        pos = torch.where(r3, ped_pos, torch.where(vpres.unsqueeze(-1), vp, zero))
-        vel = torch.where(r3, disp / dt, torch.where(vpres.unsqueeze(-1), vv, zero))
+            vp, vv, vpres, vpres3 = veh_p0 + veh_v0 * (dt * (k + 1)), veh_v0, veh_now, veh_now3
+        pos = torch.where(r3, ped_pos, torch.where(vpres3, vp, zero))
+        vel = torch.where(r3, disp / dt, torch.where(vpres3, vv, zero))
         out_pos.append(torch.where(r3, ped_pos, zero))
-        out_cov.append(torch.where(r3.unsqueeze(-1), cov_acc * scale[min(k, len(scale) - 1)], torch.zeros_like(cov_acc)))
+        out_cov.append(torch.where(r4, cov_acc * scale_k[k], zero_cov))
         if k == pred_len - 1:
             break
-        pres_k = roll | vpres
         g_p = g_v = None
         if need_grids:
             # features, not a path for gradients (TTC roots are not differentiable everywhere)
-            g_p, g_v = collision_grids(pos.detach(), vel.detach(), pres_k, cls_r, ped_spec, veh_spec, which=(cfg.uses_ped_grid, cfg.uses_veh_grid))
-        raw, (h, c) = model.step((h, c), disp, g_p, g_v, pos, vel, roll, roll)
+            # only the rolled-out agents' rows (the only ones the model reads), against every agent
+            pd, vd = pos.detach(), vel.detach()
+            g_p, g_v = row_grids(
+                pd.reshape(-1, 2)[roll_idx], vd.reshape(-1, 2)[roll_idx], pd[roll_b], vd[roll_b],
+                (roll | vpres)[roll_b] & not_self, cls_r[roll_b], ped_spec, veh_spec, which=which,
+            )
+        raw, (h, c) = model.step((h, c), disp, g_p, g_v, pos, vel, roll, roll, active_index=roll_idx, grids_per_active=need_grids)
     mean = torch.stack(out_pos, 2).reshape(S, B, M, pred_len, 2)
     cov = torch.stack(out_cov, 2).reshape(S, B, M, pred_len, 2, 2)
     return mean, cov, rolled

@@ -221,3 +221,24 @@ def test_grid_matches_reference(seed, spec):
     got = polar_collision_grid(p, v, pres, nb, spec).numpy()
     want = slow_grid(p.numpy(), v.numpy(), pres.numpy(), nb.numpy(), spec)
     np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_row_grids_equal_the_scene_grids_of_those_rows():
+    from predictor.interaction import collision_grids, row_grids
+
+    g = torch.Generator().manual_seed(3)
+    B, M = 3, 9
+    pos = torch.rand(B, M, 2, generator=g) * 8
+    vel = torch.randn(B, M, 2, generator=g)
+    vel[0, 2] = 0.0  # a stationary agent
+    pos[1, 4] = pos[1, 3] + 0.2  # an overlapping pair
+    pres = torch.rand(B, M, generator=g) > 0.2
+    cls = torch.randint(-1, 3, (B, M), generator=g)
+    full = collision_grids(pos, vel, pres, cls)
+    b, i = pres.nonzero(as_tuple=True)
+    pairs = pres[b] & (torch.arange(M)[None] != i[:, None])
+    rows = row_grids(pos[b, i], vel[b, i], pos[b], vel[b], pairs, cls[b])
+    for f, r in zip(full, rows):
+        assert torch.equal(f[b, i], r)
+    only_v = row_grids(pos[b, i], vel[b, i], pos[b], vel[b], pairs, cls[b], which=(False, True))
+    assert only_v[0] is None and torch.equal(only_v[1], rows[1])
