@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The driving study of issue 5: PPO on SharedSpace-v0 (paper rules) trained with each forecaster,
+# evaluated on the 58 test scenarios (and the 174-episode start-offset protocol), and the across-seed
+# summary. Every number of the README's driving table comes from the files this writes.
+#
+#   SHAREDSPACE_DATA=/dir/with/hbs.csv bash scripts/driving_study.sh            # all runs, then evaluate
+#   STEPS=1500000 JOBS="pcg_cached:0 none:0" bash scripts/driving_study.sh     # a subset
+#   EVAL_ONLY=1 bash scripts/driving_study.sh                                  # re-evaluate finished runs
+#
+# One run = one process with 8 in-process envs and 1 torch thread (about 1,000 env steps/s on one
+# core of the 2-core CI machine, ~25 min for 1.5 M steps). Run two studies side by side with
+# disjoint JOBS to use both cores. Runs are resumable: an interrupted run continues with
+# `python -m agents.train --resume runs/<name>`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export OMP_NUM_THREADS=1
+PY=${PYTHON:-python}
+STEPS=${STEPS:-1500000}
+JOBS=${JOBS:-"pcg_cached:0 pcg_cached:1 pcg_cached:2 none:0 constant_velocity:0 ground_truth:0"}
+
+for job in $JOBS; do
+  fc=${job%%:*}; seed=${job##*:}; name=ppo2_${fc}_s${seed}
+  if [ -z "${EVAL_ONLY:-}" ] && [ ! -d "runs/$name/final" ]; then
+    if [ -f "runs/$name/checkpoints/latest.json" ]; then
+      $PY -m agents.train --resume "runs/$name" --total-timesteps "$STEPS"
+    else
+      $PY -m agents.train --run-dir "runs/$name" --rules paper --env-config "{\"forecaster\":\"$fc\"}" \
+        --total-timesteps "$STEPS" --seed "$seed" --eval-freq 100000 --eval-start-offsets '[5,10,15]' \
+        --checkpoint-freq 100000 --learning-rate 2e-4 --n-steps 256 --n-envs 8 --vec-env dummy \
+        --batch-size 256 --n-epochs 5 --target-kl 0.02 --ent-coef 0.001
+    fi
+  fi
+  # pcg_cached (ego-independent, memoised) is for training speed; test episodes use the online
+  # PCG forecaster, which sees the ego as a vehicle
+  eval_fc=$fc; [ "$fc" = pcg_cached ] && eval_fc=pcg
+  $PY -m agents.evaluate --policy "runs/$name" --name "${name}_eval-${eval_fc}" --split test \
+    --env-config "{\"forecaster\":\"$eval_fc\"}" --start-offsets 5,10,15 --no-progress
+done
