@@ -132,7 +132,7 @@ class TrajectoryLSTM(nn.Module):
         return z, z.clone()
 
     def social_tensor(
-        self, h: torch.Tensor, positions: torch.Tensor, velocities: torch.Tensor, neighbours: torch.Tensor
+        self, h: torch.Tensor, positions: torch.Tensor, velocities: torch.Tensor, neighbours: torch.Tensor, rows: torch.Tensor | None = None
     ) -> torch.Tensor:
         """Social pooling of neighbours' hidden states on a square grid around each agent.
 
@@ -140,9 +140,13 @@ class TrajectoryLSTM(nn.Module):
             h: (B, M, H) hidden states.
             positions: (B, M, 2) metres; velocities: (B, M, 2) m/s (for the TTC filter).
             neighbours: (B, M) bool, agents whose hidden state may be pooled.
+            rows: optional (B, M) bool, the agents whose pooled tensor is wanted (the rest is not
+                computed).
 
         Returns:
-            (B, M, cells * H): per cell, the sum of the hidden states of the neighbours inside it.
+            (B, M, cells * H): per cell, the sum of the hidden states of the neighbours inside it;
+            with ``rows``, (n_rows, cells * H) for the selected agents in row-major order (the
+            same values).
         """
         cfg = self.config
         G = cfg.social_cells
@@ -157,11 +161,18 @@ class TrajectoryLSTM(nn.Module):
             ok = ok & interaction_mask(ttc, cfg.ped_spec())
         C = G * G
         idx = (cell[..., 0] * G + cell[..., 1]).clamp(0, C - 1)
-        b, i, j = ok.nonzero(as_tuple=True)  # only real neighbour pairs: sparse in practice
         B, H = h.shape[0], h.shape[-1]
-        pooled = torch.zeros(B * M * C, H, dtype=h.dtype, device=h.device)
-        pooled = pooled.index_add(0, (b * M + i) * C + idx[b, i, j], h[b, j])
-        return pooled.view(B, M, C * H)
+        if rows is not None:
+            ok = ok & rows.unsqueeze(-1)
+        b, i, j = ok.nonzero(as_tuple=True)  # only real neighbour pairs: sparse in practice
+        if rows is None:
+            out_row, n_out = b * M + i, B * M
+        else:
+            rank = rows.reshape(-1).cumsum(0) - 1  # position of each selected agent among the rows
+            out_row, n_out = rank[b * M + i], int(rows.sum())
+        pooled = torch.zeros(n_out * C, H, dtype=h.dtype, device=h.device)
+        pooled = pooled.index_add(0, out_row * C + idx[b, i, j], h[b, j])
+        return pooled.view(B, M, C * H) if rows is None else pooled.view(n_out, C * H)
 
     def step(
         self,
@@ -207,8 +218,8 @@ class TrajectoryLSTM(nn.Module):
             g = veh_grid if grids_per_active else veh_grid.reshape(B * M, -1)[idx]
             parts.append(torch.relu(self.veh_embed(g / cfg.veh_ttc_threshold)))
         if cfg.social:
-            soc = self.social_tensor(h, positions, velocities, neighbours & active)
-            parts.append(torch.relu(self.social_embed(soc.reshape(B * M, -1)[idx])))
+            soc = self.social_tensor(h, positions, velocities, neighbours & active, rows=active)  # (n_active, cells * H)
+            parts.append(torch.relu(self.social_embed(soc)))
         x = torch.cat(parts, -1)
         hf, cf = h.reshape(B * M, H), c.reshape(B * M, H)
         h_new, c_new = self.cell(x, (hf[idx], cf[idx]))
