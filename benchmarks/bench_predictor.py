@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 
@@ -35,6 +36,9 @@ def main(argv=None) -> int:
     from predictor.train import Tensors, TrainConfig, load_splits, training_loss
 
     out = {}
+    load0 = os.getloadavg()[0]
+    print(f"machine: {os.cpu_count()} cores, 1 torch thread; 1-min load average {load0:.2f} at start (other jobs share the machine, e.g. RL training on the other core)")
+    out["load_average_start"] = load0
     rec = load_hbs()
     ws = build_windows(rec)
     t = time.perf_counter()
@@ -94,9 +98,12 @@ def main(argv=None) -> int:
     dt = (time.perf_counter() - t) / 5
     out["batched_forecasts_per_s"] = 256 * 30 / dt
     print(f"batched Predictor.predict B=256, M=40: {out['batched_forecasts_per_s']:,.0f} pedestrian forecasts/s   [target >= 10,000]")
+    out["load_average_end"] = os.getloadavg()[0]
+    print(f"1-min load average {out['load_average_end']:.2f} at the end")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+        from predictor.data.atomic import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(out, indent=1))
     return 0
 
 
