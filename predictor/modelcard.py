@@ -66,8 +66,9 @@ def render(results_dir: Path, code_commit: str = "") -> str:
             f"- calibration: per-horizon-step factors on the predicted position covariance fitted on the validation split "
             f"only: {', '.join(f'{s:.2f}' for s in ck['config']['variance_scale'])}",
             f"- best-of-N sampling: coherent sampled rollouts with the noise scaled by sample_scale = {float(ck['config'].get('sample_scale', 1.0)):g}, "
-            f"fitted on {meta.get('sample_scale_fitted_on', 'nothing (not fitted: 1.0)')} (as the constant-velocity noise); "
-            "it leaves the deterministic forecast and the covariance unchanged",
+            + (f"fitted on the {meta['sample_scale_fitted_on']} (as the constant-velocity noise)" if "sample_scale_fitted_on" in meta else "not fitted")
+            + "; it leaves the deterministic forecast and the covariance unchanged"
+            + ("; sample_scale was fitted after training with `python -m predictor calibrate` (weights unchanged; see results/predictor/README.md for which checkpoints also had variance_scale refitted)" if "calibrated_on_split" in meta else ""),
             f"- training wall time: {meta.get('train_wall_s')} s for {meta.get('epochs_trained')} epochs on a shared 2-core machine (1 thread)",
             "",
         ]
