@@ -4,8 +4,10 @@
   selecting the checkpoint with the best validation success rate.
 - ``python -m agents.evaluate --help``: run a policy (a trained one, ``human`` or
   ``constant-speed``) over every scenario of a split and print the benchmark table.
-- Bundled trained policy: ``python -m agents.evaluate --policy ppo_paper_cv`` (see
-  ``agents/policies/ppo_paper_cv/MODEL_CARD.md``).
+- Bundled trained policies: ``ppo_paper_pcg`` (trained with PCG forecasts, the demo's) and
+  ``ppo_paper_cv`` (constant-velocity forecasts), e.g. ``python -m agents.evaluate --policy
+  ppo_paper_pcg --env-config '{"forecaster": "pcg"}'``; see ``agents/policies/*/MODEL_CARD.md``.
+- ``python -m agents.bundle RUN_DIR --name NAME``: package a trained run as a bundled policy.
 
 Sub-modules are imported lazily (torch and stable-baselines3 are heavy).
 """

@@ -18,7 +18,7 @@ import sys
 from typing import Any, Sequence
 
 DEFAULT_SCENARIO = 271
-DEFAULT_POLICY = "ppo_paper_cv"
+DEFAULT_POLICY = "ppo_paper_pcg"  # trained with PCG forecasts (agents/policies/ppo_paper_pcg/MODEL_CARD.md)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -16,7 +16,7 @@ cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1
 PY=${PYTHON:-python}
 STEPS=${STEPS:-1500000}
-JOBS=${JOBS:-"pcg_cached:0 pcg_cached:1 pcg_cached:2 none:0 constant_velocity:0 ground_truth:0"}
+JOBS=${JOBS:-"pcg_cached:0 pcg_cached:1 pcg_cached:2 none:0 none:1 constant_velocity:0 ground_truth:0"}
 
 for job in $JOBS; do
   fc=${job%%:*}; seed=${job##*:}; name=ppo2_${fc}_s${seed}
@@ -36,3 +36,15 @@ for job in $JOBS; do
   $PY -m agents.evaluate --policy "runs/$name" --name "${name}_eval-${eval_fc}" --split test \
     --env-config "{\"forecaster\":\"$eval_fc\"}" --start-offsets 5,10,15 --no-progress
 done
+
+# across-seed summary of every forecaster that has results (both protocols)
+groups=(); groups_l=()
+for fc in pcg_cached none constant_velocity ground_truth; do
+  eval_fc=$fc; [ "$fc" = pcg_cached ] && eval_fc=pcg
+  files=$(ls results/agents/ppo2_${fc}_s*_eval-${eval_fc}_test.json 2>/dev/null | paste -sd, -)
+  files_l=$(ls results/agents/ppo2_${fc}_s*_eval-${eval_fc}_test_offsets.json 2>/dev/null | paste -sd, -)
+  [ -n "$files" ] && groups+=("PPO trained with ${fc}, tested with ${eval_fc}=$files")
+  [ -n "$files_l" ] && groups_l+=("PPO trained with ${fc}, tested with ${eval_fc}=$files_l")
+done
+$PY -m agents.evaluate --seeds "${groups[@]}" --out results/agents/driving_study_test.md
+$PY -m agents.evaluate --seeds "${groups_l[@]}" --out results/agents/driving_study_test_offsets.md

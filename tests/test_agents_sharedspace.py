@@ -52,3 +52,15 @@ def test_bundled_policy_reproduces_its_recorded_test_outcomes(hbs, tmp_path):
     got = [(e["scenario_id"], e["outcome"], e["steps"]) for e in results["paper"]["episodes"]]
     assert got == [(e["scenario_id"], e["outcome"], e["steps"]) for e in recorded["episodes"]]
     assert results["paper"]["protocol"]["forecaster"] == "constant_velocity"
+
+
+def test_bundled_pcg_policy_reproduces_its_recorded_test_outcomes(hbs, tmp_path):
+    from pathlib import Path
+
+    assert "ppo_paper_pcg" in ev.bundled_policies()
+    results = ev.main(["--policy", "ppo_paper_pcg", "--split", "test", "--env-config", '{"forecaster": "pcg"}',
+                       "--out-dir", str(tmp_path), "--no-progress"])
+    recorded = json.loads((Path(__file__).resolve().parents[1] / "results/agents/ppo_paper_pcg_test.json").read_text())
+    got = [(e["scenario_id"], e["outcome"], e["steps"]) for e in results["paper"]["episodes"]]
+    assert got == [(e["scenario_id"], e["outcome"], e["steps"]) for e in recorded["episodes"]]
+    assert results["paper"]["protocol"]["forecaster"] == "pcg"

@@ -98,18 +98,19 @@ def test_a_crash_while_saving_leaves_the_previous_policy_intact(tmp_path):
 
 def test_policy_only_bundle_acts_like_the_full_model(tmp_path):
     import numpy as np
-    import shutil
 
     from test_agents_standin_env import StandInEnv
 
     run = tmp_path / "run"
     train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "256", "--vec-env", "dummy", "--eval-freq", "0"])
+    from agents.bundle import main as bundle_main
+
     full = ev.SB3Policy(run / "final")
-    bundle = tmp_path / "bundle"
-    bundle.mkdir()
-    full.model.policy.save(str(bundle / "policy.zip"))
-    for name in ("normalization.json", "config.json"):
-        shutil.copy(run / "final" / name, bundle / name)
+    bundle = tmp_path / "policies" / "tiny"
+    assert bundle_main([str(run / "final"), "--name", "tiny", "--out-root", str(tmp_path / "policies")]) == 0
+    assert sorted(p.name for p in bundle.iterdir()) == ["config.json", "normalization.json", "policy.zip"]  # no validation ran
+    with pytest.raises(SystemExit, match="exists"):
+        bundle_main([str(run / "final"), "--name", "tiny", "--out-root", str(tmp_path / "policies")])
     small = ev.SB3Policy(bundle)
     assert (bundle / "policy.zip").stat().st_size < (run / "final" / "model.zip").stat().st_size
     env = StandInEnv({"split": "test"})
@@ -128,3 +129,4 @@ def test_selection_prefers_success_then_fewer_collisions_and_keeps_the_earlier_o
     c = {"success_rate": 0.6, "collision_rate": 0.30}
     assert _selection_key(b) > _selection_key(a) and _selection_key(c) > _selection_key(b)
     assert not _selection_key(dict(b)) > _selection_key(b)  # a tie does not replace the earlier best
+    assert _selection_key({**b, "mean_return": 2.0}) > _selection_key({**b, "mean_return": 1.0})  # then the return

@@ -90,7 +90,7 @@ def test_demo(hbs, tmp_path, capsys):
     out = tmp_path / "demo.gif"
     assert main(["--scenario", "271", "--out", str(out), "--size", "320x240"]) == 0
     text = capsys.readouterr().out
-    assert "recorded human driver" in text and "ppo_paper_cv (pcg forecasts)" in text
+    assert "recorded human driver" in text and "ppo_paper_pcg (pcg forecasts)" in text
     import imageio.v2 as imageio
 
     frames = imageio.mimread(out)
