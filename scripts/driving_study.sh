@@ -16,7 +16,7 @@ cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1
 PY=${PYTHON:-python}
 STEPS=${STEPS:-1500000}
-JOBS=${JOBS:-"pcg_cached:0 pcg_cached:1 pcg_cached:2 none:0 none:1 constant_velocity:0 ground_truth:0"}
+JOBS=${JOBS:-"pcg_cached:0 pcg_cached:1 pcg_cached:2 none:0 none:1 constant_velocity:0 constant_velocity:1 ground_truth:0 ground_truth:1"}
 
 for job in $JOBS; do
   fc=${job%%:*}; seed=${job##*:}; name=ppo2_${fc}_s${seed}
