@@ -191,6 +191,16 @@ def _grid(geo: _PairGeometry, pairs: torch.Tensor, neighbour_mask: torch.Tensor,
     return grid.scatter_reduce(-1, sector, value, reduce="amax", include_self=True)
 
 
+def _class_grids(
+    geo: _PairGeometry, pairs: torch.Tensor, agent_class_j: torch.Tensor, ped_spec: GridSpec, veh_spec: GridSpec, which: tuple[bool, bool]
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """(ped_grid, veh_grid) by the neighbours' classes ``agent_class_j`` (broadcastable to ``pairs``):
+    pedestrians for PPCG, vehicles and cyclists for VPCG; a grid not asked for in ``which`` is None."""
+    gp = _grid(geo, pairs, agent_class_j == 0, ped_spec) if which[0] else None
+    gv = _grid(geo, pairs, (agent_class_j == 1) | (agent_class_j == 2), veh_spec) if which[1] else None
+    return gp, gv
+
+
 def row_grids(
     p_i: torch.Tensor,
     v_i: torch.Tensor,
@@ -215,10 +225,7 @@ def row_grids(
         (ped_grid, veh_grid), each (R, n_sectors): the rows :func:`collision_grids` gives these
         targets (same values); a grid not asked for in ``which`` is None.
     """
-    geo = _PairGeometry(p_i, v_i, p_j, v_j)
-    gp = _grid(geo, pairs, agent_class_j == 0, ped_spec) if which[0] else None
-    gv = _grid(geo, pairs, (agent_class_j == 1) | (agent_class_j == 2), veh_spec) if which[1] else None
-    return gp, gv
+    return _class_grids(_PairGeometry(p_i, v_i, p_j, v_j), pairs, agent_class_j, ped_spec, veh_spec, which)
 
 
 def polar_collision_grid(
@@ -274,10 +281,7 @@ def collision_grids(
     """
     agent_class = agent_class.expand(present.shape)
     geo = _PairGeometry.scene(positions, velocities)
-    pairs = _scene_pairs(present)
-    gp = _grid(geo, pairs, (agent_class == 0).unsqueeze(-2), ped_spec) if which[0] else None
-    gv = _grid(geo, pairs, ((agent_class == 1) | (agent_class == 2)).unsqueeze(-2), veh_spec) if which[1] else None
-    return gp, gv
+    return _class_grids(geo, _scene_pairs(present), agent_class.unsqueeze(-2), ped_spec, veh_spec, which)
 
 
 def window_grids(windows, ped_spec: GridSpec = PED_GRID, veh_spec: GridSpec = VEH_GRID, chunk: int = 256) -> tuple[torch.Tensor, torch.Tensor]:
