@@ -295,7 +295,7 @@ def best_of_n_joint_ade(model, data: Tensors, *, n_samples: int = 20, seed: int 
     """Best-of-``n_samples`` joint ADE (metres) of the model's coherent sampled rollouts on ``data``,
     averaged like the evaluation: mean over a window's targets, then over windows with targets.
     The generator is seeded with ``seed`` once, so the value is deterministic."""
-    from .metrics import agent_errors
+    from .metrics import _window_mean, agent_errors
 
     gen = torch.Generator().manual_seed(seed)
     O = data.obs_len
@@ -308,8 +308,7 @@ def best_of_n_joint_ade(model, data: Tensors, *, n_samples: int = 20, seed: int 
             mask = b["is_target"]
             ade, _ = agent_errors(select(mean, true, mask, "joint"), true)  # (B, M)
             has = mask.any(-1)
-            m = mask.float()
-            win = (ade * m).sum(-1) / m.sum(-1).clamp(min=1.0)
+            win = _window_mean(ade, mask)
             total += float(win[has].sum())
             count += int(has.sum())
     return total / count if count else math.nan
