@@ -3,8 +3,8 @@
 Writes ``agents/policies/NAME/`` (or ``--out-root``): ``policy.zip`` (the policy network only, no
 optimizer or rollout state), ``normalization.json`` (frozen observation statistics),
 ``config.json`` (the run's TrainConfig) and ``selection.json`` (the run's validation history, when
-there is one). The directory is built beside the target and renamed into place, so a crash never
-leaves half a bundle. Write the model card (``MODEL_CARD.md``) afterwards.
+there is one). The directory is built beside the target and renamed into place
+(``predictor.data.atomic.atomic_directory``), so a crash never leaves half a bundle. Write the model card (``MODEL_CARD.md``) afterwards.
 
     python -m agents.bundle runs/ppo2_pcg_cached_s2 --name ppo_paper_pcg
 """
@@ -16,6 +16,8 @@ import os
 import shutil
 from pathlib import Path
 from typing import Sequence
+
+from predictor.data.atomic import atomic_directory
 
 POLICIES_DIR = Path(__file__).resolve().parent / "policies"
 
@@ -33,23 +35,15 @@ def bundle_policy(source: str | os.PathLike, out_dir: str | os.PathLike, *, over
     out = Path(out_dir)
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
-    tmp = out.with_name(f".{out.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    SB3Policy(src).model.policy.save(str(tmp / "policy.zip"))
-    for name in ("normalization.json", "config.json"):
-        shutil.copy2(src / name, tmp / name)
-    run_dir = src.parent
-    if (run_dir / "selection.json").is_file():
-        shutil.copy2(run_dir / "selection.json", tmp / "selection.json")
-    if out.exists() and (out / "MODEL_CARD.md").is_file():
-        shutil.copy2(out / "MODEL_CARD.md", tmp / "MODEL_CARD.md")  # keep the card when refreshing weights
-    old = out.with_name(f".{out.name}.old")
-    if out.exists():
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(out, old)
-    os.replace(tmp, out)
-    shutil.rmtree(old, ignore_errors=True)
+    with atomic_directory(out) as tmp:
+        SB3Policy(src).model.policy.save(str(tmp / "policy.zip"))
+        for name in ("normalization.json", "config.json"):
+            shutil.copy2(src / name, tmp / name)
+        run_dir = src.parent
+        if (run_dir / "selection.json").is_file():
+            shutil.copy2(run_dir / "selection.json", tmp / "selection.json")
+        if (out / "MODEL_CARD.md").is_file():
+            shutil.copy2(out / "MODEL_CARD.md", tmp / "MODEL_CARD.md")  # keep the card when refreshing weights
     return out
 
 

@@ -395,11 +395,8 @@ def summary_markdown(paths: Sequence[Path]) -> str:
         lines.append(f"| published (T-IV 2024) | {name} | 58 | {succ:.2f} | {coll:.2f} | {tout:.2f} | - | "
                      f"{nav[0]:.2f} ± {nav[1]:.2f} | {path[0]:.2f} ± {path[1]:.2f} | {intr[0]:.2f} ± {intr[1]:.2f} |")
     for path_ in paths:
-        try:
-            payload = json.loads(Path(path_).read_text())
-            t, proto = payload["table"], payload["protocol"]
-        except (OSError, json.JSONDecodeError, KeyError) as exc:
-            raise SystemExit(f"{path_}: not a result file of agents.evaluate ({exc})") from None
+        payload = _load_result(path_)
+        t, proto = payload["table"], payload["protocol"]
         forecaster = proto.get("forecaster") or proto.get("env_config", {}).get("forecaster", "?")
         label = f"{payload['policy']} ({proto.get('rules')}, forecaster {forecaster}, split {proto.get('split')}" + (
             f", start offsets {proto['start_offsets']})" if proto.get("start_offsets") else ")")

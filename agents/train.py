@@ -23,7 +23,6 @@ import dataclasses
 import io
 import json
 import math
-import os
 import shutil
 import sys
 import time
@@ -32,7 +31,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from agents.config import TrainConfig
-from predictor.data.atomic import atomic_write_bytes, atomic_write_text
+from predictor.data.atomic import atomic_directory, atomic_write_bytes, atomic_write_text
 
 
 # ---------------------------------------------------------------------------------------------
@@ -101,26 +100,14 @@ def save_policy_dir(directory: Path, model, venv, cfg: TrainConfig, extra: dict[
     The files are written into a fresh sibling directory which then replaces ``directory``, so
     a crash leaves either the old policy or the new one, never a mix.
     """
-    directory = Path(directory)
-    tmp = directory.with_name(f".{directory.name}.tmp")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    buffer = io.BytesIO()
-    model.save(buffer)
-    atomic_write_bytes(tmp / "model.zip", buffer.getvalue())
-    atomic_write_text(tmp / "normalization.json", json.dumps(venv.stats_dict()) + "\n")
-    cfg.save(tmp / "config.json")
-    if extra is not None:
-        atomic_write_text(tmp / "state.json", json.dumps(extra, indent=1) + "\n")
-    old = directory.with_name(f".{directory.name}.old")
-    if old.exists():
-        shutil.rmtree(old)
-    if directory.exists():
-        os.replace(directory, old)
-    os.replace(tmp, directory)
-    if old.exists():
-        shutil.rmtree(old)
+    with atomic_directory(directory) as tmp:
+        buffer = io.BytesIO()
+        model.save(buffer)
+        atomic_write_bytes(tmp / "model.zip", buffer.getvalue())
+        atomic_write_text(tmp / "normalization.json", json.dumps(venv.stats_dict()) + "\n")
+        cfg.save(tmp / "config.json")
+        if extra is not None:
+            atomic_write_text(tmp / "state.json", json.dumps(extra, indent=1) + "\n")
 
 
 def _selection_key(entry: dict[str, Any]) -> tuple[float, float, float]:

@@ -38,3 +38,20 @@ def test_temporary_keeps_the_extension(tmp_path):
     with atomic_path(tmp_path / "cache.npz", suffix=".part") as tmp:
         assert tmp.suffix == ".part"
         tmp.write_bytes(b"x")
+
+
+def test_atomic_directory_replaces_whole_or_not_at_all(tmp_path):
+    from predictor.data.atomic import atomic_directory
+
+    target = tmp_path / "policy"
+    with atomic_directory(target) as d:
+        (d / "a.txt").write_text("one")
+    with pytest.raises(RuntimeError):
+        with atomic_directory(target) as d:
+            (d / "a.txt").write_text("half")
+            raise RuntimeError("crash while writing")
+    assert (target / "a.txt").read_text() == "one"
+    with atomic_directory(target) as d:
+        (d / "b.txt").write_text("two")
+    assert sorted(p.name for p in target.iterdir()) == ["b.txt"]  # replaced, not merged
+    assert [p.name for p in tmp_path.iterdir()] == ["policy"]
