@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from .data.atomic import atomic_write_text
+from .data.recording import is_vehicle
 from .baselines import ConstantVelocityConfig, constant_velocity, linear_regression
 from .checkpoint import build_model, load_checkpoint
 from .metrics import agent_errors, collision_rates, gaussian_metrics, select, trajectory_metrics
@@ -98,7 +99,7 @@ def evaluate_checkpoint(
                 true = b["positions"][:, O:].transpose(1, 2)
                 mask = b["is_target"]
                 last = b["positions"][:, O - 1]
-                veh = ((b["agent_class"] == 1) | (b["agent_class"] == 2)).unsqueeze(1) & b["present"][:, O:]
+                veh = is_vehicle(b["agent_class"]).unsqueeze(1) & b["present"][:, O:]
                 vpos, vpres = true, veh.transpose(1, 2)
                 rules = ["deterministic"] if what == "deterministic" else ["joint", "per-agent"]
                 if what == "deterministic" and len(runs) == 1:
@@ -286,7 +287,7 @@ def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str
     occ_v = float((data.veh_grid[:, O - 1].sum(-1) > 0)[tg].float().mean()) if bool(tg.any()) else float("nan")
     b = data.batch(torch.arange(len(data)))
     true = b["positions"][:, O:].transpose(1, 2)
-    veh = (((b["agent_class"] == 1) | (b["agent_class"] == 2)).unsqueeze(1) & b["present"][:, O:]).transpose(1, 2)
+    veh = (is_vehicle(b["agent_class"]).unsqueeze(1) & b["present"][:, O:]).transpose(1, 2)
     true_col = collision_rates(true, b["is_target"], true, veh) if len(data) else {}
     del b, true, veh
     results = {

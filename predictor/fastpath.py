@@ -14,6 +14,8 @@ import math
 import numpy as np
 import torch
 
+from .data.recording import is_vehicle
+
 
 def _mm(a: np.ndarray, w: torch.Tensor) -> np.ndarray:
     # torch's single-threaded matmul: low overhead and independent of numpy's BLAS threading
@@ -137,7 +139,7 @@ class NumpyRollout:
         """
         B, O, M = present.shape
         is_ped = agent_class == 0
-        is_veh = (agent_class == 1) | (agent_class == 2)
+        is_veh = is_vehicle(agent_class)
         rolled = present[:, -1] & is_ped
         mean = np.zeros((B, M, pred_len, 2), np.float32)
         cov = np.zeros((B, M, pred_len, 2, 2), np.float32)

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import torch
 
+from .data.recording import is_vehicle
+
 #: cells of every polar collision grid (the paper's n_sector).
 N_SECTORS = 8
 
@@ -197,7 +199,7 @@ def _class_grids(
     """(ped_grid, veh_grid) by the neighbours' classes ``agent_class_j`` (broadcastable to ``pairs``):
     pedestrians for PPCG, vehicles and cyclists for VPCG; a grid not asked for in ``which`` is None."""
     gp = _grid(geo, pairs, agent_class_j == 0, ped_spec) if which[0] else None
-    gv = _grid(geo, pairs, (agent_class_j == 1) | (agent_class_j == 2), veh_spec) if which[1] else None
+    gv = _grid(geo, pairs, is_vehicle(agent_class_j), veh_spec) if which[1] else None
     return gp, gv
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import torch
 
+from .data.recording import is_vehicle
 from .interaction import collision_grids, row_grids
 from .models import TrajectoryLSTM, gaussian_cov, sample_gaussian
 
@@ -142,7 +143,7 @@ def rollout(
     B, O, M = present.shape
     cls = agent_class.long()
     is_ped = cls == 0
-    is_veh = (cls == 1) | (cls == 2)
+    is_veh = is_vehicle(cls)
     ped_spec = cfg.ped_spec(protocol.ignore_overlapping)
     veh_spec = cfg.veh_spec(protocol.ignore_overlapping)
     need_grids = cfg.uses_ped_grid or cfg.uses_veh_grid
@@ -221,7 +222,7 @@ def rollout(
         ped_pos = base + disp
         cov_acc = cov_acc + cov_d
         if protocol.true_vehicle_future:
-            vp, vv, vpres = f_pos[:, k], f_vel[:, k], f_pres[:, k] & ((cls_r == 1) | (cls_r == 2))
+            vp, vv, vpres = f_pos[:, k], f_vel[:, k], f_pres[:, k] & is_vehicle(cls_r)
             vpres3 = vpres.unsqueeze(-1)
         else:
             vp, vv, vpres, vpres3 = veh_p0 + veh_v0 * (dt * (k + 1)), veh_v0, veh_now, veh_now3

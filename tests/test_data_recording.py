@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from predictor.data import AgentClass, Recording, backward_velocities
+from predictor.data import AgentClass, Recording, backward_velocities, is_vehicle
 from predictor.data.synthetic import SceneBuilder, car_passing_group, entering_and_leaving, random_plaza, straight_walkers
 
 
@@ -95,3 +95,13 @@ def test_scene_builder_rejects_bad_presence():
 
 def test_repr_mentions_counts():
     assert "pedestrian=3" in repr(car_passing_group()) and "vehicle=1" in repr(car_passing_group())
+
+
+def test_is_vehicle_means_cars_and_cyclists_for_arrays_and_tensors():
+    import torch
+
+    codes = [AgentClass.PEDESTRIAN, AgentClass.VEHICLE, AgentClass.CYCLIST, AgentClass.PEDESTRIAN]
+    expected = [False, True, True, False]
+    assert is_vehicle(np.array(codes, np.int8)).tolist() == expected
+    assert is_vehicle(torch.tensor(codes, dtype=torch.int8)).tolist() == expected
+    assert is_vehicle(torch.tensor([codes, codes]).long()).shape == (2, 4)

@@ -8,11 +8,12 @@
 
 from .hbs import HBS_CITATION, HBS_SHA256, HBS_URL, ChecksumMismatch, DatasetNotFound, download_file, hbs_path, load_hbs
 from .io import DEFAULT_LABEL_MAP, DataError, load_csv, read_scenes
-from .recording import AgentClass, Recording, backward_velocities
+from .recording import AgentClass, Recording, backward_velocities, is_vehicle
 from .windows import Splits, WindowConfig, WindowSet, build_windows, cached_windows, split_windows
 
 __all__ = [
     "AgentClass",
+    "is_vehicle",
     "ChecksumMismatch",
     "DEFAULT_LABEL_MAP",
     "DataError",

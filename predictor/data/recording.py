@@ -30,6 +30,14 @@ class AgentClass(enum.IntEnum):
         return cls(int(value))
 
 
+def is_vehicle(agent_class):
+    """Vehicle test of the interaction model: cars and cyclists (both feed the vehicle grid, VPCG).
+
+    ``agent_class`` is an integer array or tensor of :class:`AgentClass` codes, any shape; returns a
+    bool array or tensor of the same shape."""
+    return (agent_class == AgentClass.VEHICLE) | (agent_class == AgentClass.CYCLIST)
+
+
 @dataclass(frozen=True, eq=False)
 class Recording:
     """One scene of agents sampled on a uniform clock.
