@@ -14,6 +14,7 @@ selection) -> learn. Everything the run writes lives in ``--run-dir``:
                                      broken by fewer collisions (pedestrian + vehicle); never the test split
     final/                           the policy at the end of training
     selection.json                   every validation evaluation
+    training_time.json               env steps and wall time of every training session (resumes add one)
 """
 
 from __future__ import annotations
@@ -217,6 +218,21 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any]):
 # ---------------------------------------------------------------------------------------------
 # 5. Train (fresh or resumed)
 # ---------------------------------------------------------------------------------------------
+def record_training_time(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
+    """Append one training session (env steps, wall seconds) to ``path`` and update the run's totals.
+
+    A resumed run adds a session, so ``total_wall_time_s`` is the whole run's training time (without
+    the time between sessions). Written atomically; returns the file's content."""
+    record = json.loads(path.read_text()) if path.exists() else {"sessions": []}
+    record["sessions"].append({"steps": summary["steps_this_session"], "wall_time_s": round(summary["wall_time_s"], 1),
+                               "until_timesteps": summary["num_timesteps"], "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    record["num_timesteps"] = summary["num_timesteps"]
+    record["total_wall_time_s"] = round(sum(s["wall_time_s"] for s in record["sessions"]), 1)
+    record["env_steps_per_s"] = round(sum(s["steps"] for s in record["sessions"]) / max(record["total_wall_time_s"], 1e-9), 1)
+    atomic_write_text(path, json.dumps(record, indent=1) + "\n")
+    return record
+
+
 def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     """Train according to ``cfg``; with ``resume`` continue from ``cfg.run_dir``'s latest checkpoint."""
     import torch
@@ -261,6 +277,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         summary = {"num_timesteps": int(model.num_timesteps), "steps_this_session": int(model.num_timesteps - start_steps),
                    "wall_time_s": wall, "env_steps_per_s": (model.num_timesteps - start_steps) / max(wall, 1e-9),
                    "best": state.get("best")}
+        record_training_time(run_dir / "training_time.json", summary)
         print(json.dumps(summary, indent=1))
         return summary
     finally:

@@ -6,6 +6,7 @@
 #   SHAREDSPACE_DATA=/dir/with/hbs.csv bash scripts/driving_study.sh            # all runs, then evaluate
 #   STEPS=1500000 JOBS="pcg_cached:0 none:0" bash scripts/driving_study.sh     # a subset
 #   EVAL_ONLY=1 bash scripts/driving_study.sh                                  # re-evaluate finished runs
+#   RULES=highway JOBS="pcg_cached:0" bash scripts/driving_study.sh            # highway-env bicycle ego
 #
 # One run = one process with 8 in-process envs and 1 torch thread (about 1,000 env steps/s on one
 # core of the 2-core CI machine, ~25 min for 1.5 M steps). Run two studies side by side with
@@ -16,15 +17,18 @@ cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1
 PY=${PYTHON:-python}
 STEPS=${STEPS:-1500000}
-JOBS=${JOBS:-"pcg_cached:0 pcg_cached:1 pcg_cached:2 none:0 none:1 constant_velocity:0 constant_velocity:1 ground_truth:0 ground_truth:1"}
+JOBS=${JOBS:-"pcg_cached:0 pcg_cached:1 pcg_cached:2 none:0 none:1 none:2 constant_velocity:0 constant_velocity:1 constant_velocity:2 ground_truth:0 ground_truth:1 ground_truth:2"}
+# paper: the unicycle ego and the paper's rules; highway: highway-env's bicycle ego, other cars collide
+RULES=${RULES:-paper}
+prefix=ppo2_; [ "$RULES" = paper ] || prefix=ppo2_${RULES}_
 
 for job in $JOBS; do
-  fc=${job%%:*}; seed=${job##*:}; name=ppo2_${fc}_s${seed}
+  fc=${job%%:*}; seed=${job##*:}; name=${prefix}${fc}_s${seed}
   if [ -z "${EVAL_ONLY:-}" ] && [ ! -d "runs/$name/final" ]; then
     if [ -f "runs/$name/checkpoints/latest.json" ]; then
       $PY -m agents.train --resume "runs/$name" --total-timesteps "$STEPS"
     else
-      $PY -m agents.train --run-dir "runs/$name" --rules paper --env-config "{\"forecaster\":\"$fc\"}" \
+      $PY -m agents.train --run-dir "runs/$name" --rules "$RULES" --env-config "{\"forecaster\":\"$fc\"}" \
         --total-timesteps "$STEPS" --seed "$seed" --eval-freq 100000 --eval-start-offsets '[5,10,15]' \
         --checkpoint-freq 100000 --learning-rate 2e-4 --n-steps 256 --n-envs 8 --vec-env dummy \
         --batch-size 256 --n-epochs 5 --target-kl 0.02 --ent-coef 0.001
@@ -33,7 +37,7 @@ for job in $JOBS; do
   # pcg_cached (ego-independent, memoised) is for training speed; test episodes use the online
   # PCG forecaster, which sees the ego as a vehicle
   eval_fc=$fc; [ "$fc" = pcg_cached ] && eval_fc=pcg
-  $PY -m agents.evaluate --policy "runs/$name" --name "${name}_eval-${eval_fc}" --split test \
+  $PY -m agents.evaluate --policy "runs/$name" --name "${name}_eval-${eval_fc}" --split test --rules "$RULES" \
     --env-config "{\"forecaster\":\"$eval_fc\"}" --start-offsets 5,10,15 --no-progress
 done
 
@@ -41,10 +45,11 @@ done
 groups=(); groups_l=()
 for fc in pcg_cached none constant_velocity ground_truth; do
   eval_fc=$fc; [ "$fc" = pcg_cached ] && eval_fc=pcg
-  files=$(ls results/agents/ppo2_${fc}_s*_eval-${eval_fc}_test.json 2>/dev/null | paste -sd, -)
-  files_l=$(ls results/agents/ppo2_${fc}_s*_eval-${eval_fc}_test_offsets.json 2>/dev/null | paste -sd, -)
+  files=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test.json 2>/dev/null | paste -sd, -)
+  files_l=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test_offsets.json 2>/dev/null | paste -sd, -)
   [ -n "$files" ] && groups+=("PPO trained with ${fc}, tested with ${eval_fc}=$files")
   [ -n "$files_l" ] && groups_l+=("PPO trained with ${fc}, tested with ${eval_fc}=$files_l")
 done
-$PY -m agents.evaluate --seeds "${groups[@]}" --out results/agents/driving_study_test.md
-$PY -m agents.evaluate --seeds "${groups_l[@]}" --out results/agents/driving_study_test_offsets.md
+study=driving_study; [ "$RULES" = paper ] || study=driving_study_${RULES}
+$PY -m agents.evaluate --seeds "${groups[@]}" --out results/agents/${study}_test.md
+$PY -m agents.evaluate --seeds "${groups_l[@]}" --out results/agents/${study}_test_offsets.md

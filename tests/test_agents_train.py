@@ -51,6 +51,9 @@ def test_resume_continues_the_step_count(tmp_path):
     latest = json.loads((run / "checkpoints" / "latest.json").read_text())
     assert latest["num_timesteps"] == 1024
     assert sorted(p.name for p in (run / "checkpoints").glob("step_*")) == ["step_1024", "step_768"]
+    timing = json.loads((run / "training_time.json").read_text())
+    assert [s["steps"] for s in timing["sessions"]] == [512, 512] and timing["num_timesteps"] == 1024
+    assert timing["total_wall_time_s"] == pytest.approx(sum(s["wall_time_s"] for s in timing["sessions"]))
     with pytest.raises(SystemExit, match="already holds a run"):
         train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "512", "--vec-env", "dummy"])
     with pytest.raises(SystemExit, match="cannot change"):
