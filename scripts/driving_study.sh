@@ -45,8 +45,8 @@ done
 groups=(); groups_l=()
 for fc in pcg_cached none constant_velocity ground_truth; do
   eval_fc=$fc; [ "$fc" = pcg_cached ] && eval_fc=pcg
-  files=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test.json 2>/dev/null | paste -sd, -)
-  files_l=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test_offsets.json 2>/dev/null | paste -sd, -)
+  files=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test.json 2>/dev/null | paste -sd, - || true)
+  files_l=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test_offsets.json 2>/dev/null | paste -sd, - || true)
   [ -n "$files" ] && groups+=("PPO trained with ${fc}, tested with ${eval_fc}=$files")
   [ -n "$files_l" ] && groups_l+=("PPO trained with ${fc}, tested with ${eval_fc}=$files_l")
 done
