@@ -56,7 +56,8 @@ def render(results_dir: Path, code_commit: str = "") -> str:
             + "`"
             + (f" (code: commit {code_commit[:10]})" if code_commit else ""),
             f"- settings: RMSprop lr {tc.get('lr')}, batch {tc.get('batch_size')} windows, gradient-norm clip {tc.get('grad_clip')}, "
-            f"{tc.get('epochs')} epochs (the paper's 200 did not fit the session's compute budget), seed {meta.get('seed')}",
+            f"{tc.get('epochs')} epochs" + (" (the paper's 200 did not fit the session's compute budget)" if int(tc.get("epochs") or 0) < 200 else " (the paper's)")
+            + f", seed {meta.get('seed')}",
             f"- loss: `{tc.get('loss')}`: NLL of the true future positions under the model's own leak-free mean rollout "
             "(accumulated step covariances) plus the teacher-forced next-displacement NLL of the observed frames. "
             "Pure teacher forcing (the paper's) gave a model with 0.03 m one-step error whose rollout diverged "

@@ -43,6 +43,19 @@ def test_train_writes_checkpoints_history_and_resumes(tiny_runs):
     assert [h["epoch"] for h in json.loads((run / "history.json").read_text())] == [0, 1, 2]
 
 
+def test_a_resumed_run_is_the_same_as_an_uninterrupted_one(tmp_path):
+    # why the 200-epoch runs could continue the 60-epoch ones: 2 + 1 epochs == 3 epochs, bit for bit
+    from predictor.checkpoint import load_checkpoint
+
+    windows = _synthetic_splits()
+    train("vanilla-lstm", tmp_path / "straight", TrainConfig(epochs=3, batch_size=8), progress=False, windows=windows, log=lambda _: None)
+    train("vanilla-lstm", tmp_path / "resumed", TrainConfig(epochs=2, batch_size=8), progress=False, windows=windows, log=lambda _: None)
+    train("vanilla-lstm", tmp_path / "resumed", TrainConfig(epochs=3, batch_size=8), resume=True, progress=False, windows=windows, log=lambda _: None)
+    a = load_checkpoint(tmp_path / "straight" / "last.pt")["state_dict"]
+    b = load_checkpoint(tmp_path / "resumed" / "last.pt")["state_dict"]
+    assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)
+
+
 def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
     _, paths, _ = tiny_runs
     rc = main(["evaluate", "--runs", f"pcg={paths['pcg']}", f"linear={paths['linear']}", f"constant-velocity={paths['constant-velocity']}",
