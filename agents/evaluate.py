@@ -445,8 +445,24 @@ def seeds_table(groups: dict[str, Sequence[Path]]) -> dict[str, dict[str, Any]]:
             vals = [float(v) for v in vals if v is not None]
             entry[metric] = ({"mean": float(np.mean(vals)), "std": float(np.std(vals)), "min": min(vals), "max": max(vals),
                               "values": vals} if vals else None)
+        entry["pooled"] = _pooled_rates(payloads)
         out[label] = entry
     return out
+
+
+def _pooled_rates(payloads: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Outcome counts summed over the seeds' result files, with 95 % Clopper-Pearson intervals.
+
+    The interval treats every episode as independent, so it covers the episode noise of the pooled
+    estimate, not the spread between training seeds (that is the per-seed std)."""
+    from sharedspace_env.metrics import clopper_pearson
+
+    n = sum(int(pl["table"]["episodes"]) for pl in payloads)
+    pooled: dict[str, Any] = {"episodes": n}
+    for metric in ("success", "collision", "timeout"):
+        k = sum(int(pl["table"][metric]["count"]) for pl in payloads)
+        pooled[metric] = {"count": k, "rate": k / n if n else None, "ci95": [float(v) for v in clopper_pearson(k, n)] if n else None}
+    return pooled
 
 
 def seeds_markdown(stats: dict[str, dict[str, Any]]) -> str:
@@ -465,7 +481,15 @@ def seeds_markdown(stats: dict[str, dict[str, Any]]) -> str:
     notes = ("\nOne result file per training seed (deterministic policy); each cell is the mean ± population std over "
              "seeds of the per-seed rate or per-seed episode mean, [min, max] over seeds. Files: "
              + "; ".join(f"{k}: {', '.join(v['files'])}" for k, v in stats.items()) + ".\n")
-    return "\n".join(lines) + "\n" + notes
+    pooled = ["", "Pooled over seeds (all episodes of all seeds; count / episodes, rate, 95 % Clopper-Pearson interval "
+              "treating episodes as independent, so it shows the episode noise, not the seed spread):", "",
+              "| policy | episodes | success | collision | timeout |", "|---|---|---|---|---|"]
+    for label, e in stats.items():
+        pl = e["pooled"]
+        pooled.append(f"| {label} | {pl['episodes']} | " + " | ".join(
+            f"{pl[m]['count']} ({pl[m]['rate']:.3f} [{pl[m]['ci95'][0]:.3f}, {pl[m]['ci95'][1]:.3f}])" if pl[m]["rate"] is not None else "-"
+            for m in ("success", "collision", "timeout")) + " |")
+    return "\n".join(lines) + "\n" + notes + "\n".join(pooled) + "\n"
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: int) -> None:

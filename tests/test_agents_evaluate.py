@@ -113,6 +113,13 @@ def test_seeds_summary_gives_mean_std_min_max_over_seed_files(episodes, tmp_path
     assert e["success"]["std"] == pytest.approx(abs(rates[0] - rates[1]) / 2)
     assert (tmp_path / "seeds.md").read_text() == out["markdown"] and (tmp_path / "seeds.json").exists()
     assert "| ppo | 2 | 4 |" in out["markdown"]
+    # pooled: counts summed over the two files (8 episodes), interval from the pooled count
+    from sharedspace_env.metrics import clopper_pearson
+
+    k = a["table"]["success"]["count"] + b["table"]["success"]["count"]
+    assert e["pooled"]["episodes"] == 8 and e["pooled"]["success"]["count"] == k
+    assert e["pooled"]["success"]["ci95"] == pytest.approx(list(clopper_pearson(k, 8)))
+    assert f"| ppo | 8 | {k} ({k / 8:.3f} [" in out["markdown"]
     ev.write_results(tmp_path / "odd", "odd", {"split": "validation", "start_offsets": None}, episodes)
     with pytest.raises(SystemExit, match="split"):
         ev.main(["--seeds", f"ppo={tmp_path / 's0.json'},{tmp_path / 'odd.json'}"])
