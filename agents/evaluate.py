@@ -126,6 +126,23 @@ class ConstantSpeedPolicy(Policy):
         return np.array([self.speed_action, np.clip(bearing / self.turn_scale, -1.0, 1.0)], dtype=np.float32)
 
 
+class StoppedPolicy(ConstantSpeedPolicy):
+    """Stop at the first decision and stay put: how often the replayed pedestrians, who do not react
+    to the ego, walk into a car that does nothing (a diagnostic, not a driver: it never arrives).
+
+    Unicycle: speed 0 at once; bicycle: full braking (its speed range stops at 0)."""
+
+    name = "stopped"
+
+    def reset(self, env, obs, info):
+        super().reset(env, dict(obs, ego=np.concatenate([[0.0], np.asarray(obs["ego"])[1:]])), info)
+        if self.kind != "Unicycle" and not hasattr(env.unwrapped, "speed_to_action"):
+            self.speed_action = -1.0
+
+    def act(self, obs):
+        return np.array([self.speed_action, 0.0], dtype=np.float32)
+
+
 class SB3Policy(Policy):
     """A trained PPO policy directory: ``model.zip`` (full PPO save, as agents.train writes it) or
     ``policy.zip`` (the policy network only, as bundled), plus ``normalization.json`` and ``config.json``."""
@@ -220,12 +237,18 @@ def resolve_policy_path(spec: str) -> Path:
                             f"(agents.train's best/ or final/), a run directory, or a bundled policy {bundled_policies()}")
 
 
+#: policies that need no trained model, by their --policy name
+BASELINES = ("human", "constant-speed", "stopped")
+
+
 def load_policy(spec: str, observation_space=None) -> Policy:
-    """``human``, ``constant-speed``, a bundled policy's name or a path to a trained policy."""
+    """``human``, ``constant-speed``, ``stopped``, a bundled policy's name or a path to a trained policy."""
     if spec == "human":
         return HumanPolicy()
     if spec == "constant-speed":
         return ConstantSpeedPolicy()
+    if spec == "stopped":
+        return StoppedPolicy()
     return SB3Policy(resolve_policy_path(spec), observation_space)
 
 
@@ -531,7 +554,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="with --summarize or --seeds: markdown file to write")
     p.add_argument("--policy", default=None, help="a trained policy: its directory (model.zip + normalization.json), "
                    "a run directory (uses best/) or a bundled policy's name; or 'human' (recorded driver) or "
-                   "'constant-speed' (keeps its speed, steers at the goal, ignores everyone)")
+                   "'constant-speed' (keeps its speed, steers at the goal, ignores everyone) or 'stopped' (stands still from the "
+                   "first decision: how often the non-reacting replayed pedestrians walk into a car)")
     p.add_argument("--split", default="test", help="scenario split: train, validation or test (default test)")
     p.add_argument("--env-id", default=None, help=f"Gymnasium id (default: the policy's, else {DEFAULT_ENV_ID})")
     p.add_argument("--rules", default=None, choices=list(RULES), help="'paper' (published benchmark rules: unicycle "
@@ -580,7 +604,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         parser.error("--policy is required (or --summarize RESULT_JSON ... or --seeds LABEL=JSON,...)")
 
     trained_config: TrainConfig | None = None
-    if args.policy not in ("human", "constant-speed"):
+    if args.policy not in BASELINES:
         try:
             policy_dir = resolve_policy_path(args.policy)
         except FileNotFoundError as exc:

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from agents import evaluate as ev
-from test_agents_standin_env import StandInEnv
+from test_agents_standin_env import ENV_ID, StandInEnv
 
 D = math.sqrt(5) - 1.3
 
@@ -89,6 +89,14 @@ def test_larger_protocol_runs_every_scenario_from_every_start_offset(tmp_path):
     got = [(e["scenario_id"], e["start_offset"], e["steps"]) for e in larger["episodes"]][:2]
     assert got == [(14, 5, 8), (14, 7, 6)]  # starting 2 m further along, the goal is 2 steps nearer
     assert (tmp_path / "constant-speed_test_offsets.md").exists()
+
+
+def test_stopped_policy_stands_still_from_the_first_decision(tmp_path):
+    results = ev.main(["--policy", "stopped", "--env-id", ENV_ID, "--rules", "highway", "--split", "test",
+                       "--out-dir", str(tmp_path), "--no-progress"])
+    eps = results["paper"]["episodes"]
+    assert results["paper"]["policy"] == "stopped" and len(eps) == 4
+    assert all(e["path_length_m"] == 0.0 and e["outcome"] in ("collision", "timeout") for e in eps)
 
 
 def test_summary_puts_measured_rows_beside_the_published_table(episodes, tmp_path):
