@@ -27,7 +27,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from predictor.checkpoint import build_model, load_checkpoint
+    from predictor.checkpoint import load_checkpoint
     from predictor.data import build_windows, load_hbs
     from predictor.evaluate import evaluate_checkpoint
     from predictor.inference import Predictor, bundled_checkpoint

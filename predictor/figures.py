@@ -46,7 +46,7 @@ def make_figure(runs: dict[str, str], windows, out: str | Path, *, window: int =
 
     from .checkpoint import load_checkpoint
     from .evaluate import forecast
-    from .models import MODEL_LABELS, TrajectoryLSTM  # noqa: F401
+    from .models import MODEL_LABELS
     from .rollout import Protocol
     from .train import Tensors
 

@@ -214,7 +214,6 @@ class CachedPCGForecaster(PCGForecaster):
         memo.move_to_end(key)
         self._rows = memo[key][2]
         if self.config["pcg_precompute"]:
-            w = env.replay
             for r in range(env.start_frame, env.start_frame + env.max_steps + 1):
                 self._row(env, r)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from predictor.data import build_windows, split_windows
+from predictor.data import build_windows
 from predictor.data.synthetic import random_plaza
 from predictor.metrics import gaussian_metrics
 from predictor.models import ModelConfig, TrajectoryLSTM
