@@ -669,9 +669,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
 def cli() -> int:
     """Console-script entry point (``main`` returns results for programmatic use; this returns 0)."""
-    main()
+    from predictor.data.errors import user_errors
+
+    with user_errors():
+        main()
     return 0
 
 
 if __name__ == "__main__":
-    main()
+    cli()

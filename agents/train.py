@@ -53,6 +53,22 @@ def make_env(env_id: str, env_config: dict[str, Any]):
     return thunk
 
 
+def check_recording(cfg: TrainConfig) -> None:
+    """Find (and for a CSV, validate) SharedSpace-v0's recording here, so that a missing dataset or a
+    malformed file is reported with the data layer's message before any worker process starts."""
+    if "SharedSpace" not in cfg.env_id:
+        return
+    recording = cfg.env_config.get("recording")
+    if recording is None:
+        from predictor.data import hbs_path
+
+        hbs_path()
+    elif isinstance(recording, (str, Path)):
+        from predictor.data import load_csv
+
+        load_csv(recording)
+
+
 def make_vec_env(cfg: TrainConfig):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -241,6 +257,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     run_dir = Path(cfg.run_dir)
+    check_recording(cfg)
     venv = make_vec_env(cfg)
     try:
         if resume:
@@ -336,9 +353,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
 def cli() -> int:
     """Console-script entry point (``main`` returns results for programmatic use; this returns 0)."""
-    main()
+    from predictor.data.errors import user_errors
+
+    with user_errors():
+        main()
     return 0
 
 
 if __name__ == "__main__":
-    main()
+    cli()

@@ -64,7 +64,14 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import torch
 
+    from .data.errors import user_errors
+
     torch.set_num_threads(1)
+    with user_errors():
+        return _run(args)
+
+
+def _run(args) -> int:
     if args.command == "train":
         from .train import TrainConfig, train
 

@@ -34,17 +34,19 @@ for job in $JOBS; do
         --batch-size 256 --n-epochs 5 --target-kl 0.02 --ent-coef 0.001
     fi
   fi
-  # pcg_cached (ego-independent, memoised) is for training speed; test episodes use the online
-  # PCG forecaster, which sees the ego as a vehicle
-  eval_fc=$fc; [ "$fc" = pcg_cached ] && eval_fc=pcg
-  $PY -m agents.evaluate --policy "runs/$name" --name "${name}_eval-${eval_fc}" --split test --rules "$RULES" \
-    --env-config "{\"forecaster\":\"$eval_fc\"}" --start-offsets 5,10,15 --no-progress
+  # pcg_cached (ego-independent, memoised) is for training speed; the headline test uses the online
+  # PCG forecaster, which sees the ego as a vehicle; the same policies with pcg_cached show the shift
+  eval_fcs=$fc; [ "$fc" = pcg_cached ] && eval_fcs="pcg pcg_cached"
+  for eval_fc in $eval_fcs; do
+    $PY -m agents.evaluate --policy "runs/$name" --name "${name}_eval-${eval_fc}" --split test --rules "$RULES" \
+      --env-config "{\"forecaster\":\"$eval_fc\"}" --start-offsets 5,10,15 --no-progress
+  done
 done
 
 # across-seed summary of every forecaster that has results (both protocols)
 groups=(); groups_l=()
-for fc in pcg_cached none constant_velocity ground_truth; do
-  eval_fc=$fc; [ "$fc" = pcg_cached ] && eval_fc=pcg
+for pair in pcg_cached:pcg pcg_cached:pcg_cached none:none constant_velocity:constant_velocity ground_truth:ground_truth; do
+  fc=${pair%%:*}; eval_fc=${pair##*:}
   files=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test.json 2>/dev/null | paste -sd, - || true)
   files_l=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test_offsets.json 2>/dev/null | paste -sd, - || true)
   [ -n "$files" ] && groups+=("PPO trained with ${fc}, tested with ${eval_fc}=$files")

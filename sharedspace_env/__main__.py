@@ -38,7 +38,13 @@ def main(argv: list[str] | None = None) -> int:
     s = sub.add_parser("scenarios", help="list the scenario ids of each split")
     s.add_argument("--data", default=None)
     args = parser.parse_args(argv)
+    from predictor.data.errors import user_errors
 
+    with user_errors():
+        return _run(args)
+
+
+def _run(args) -> int:
     if args.command == "human":
         from .human import evaluate_human_driver
         from .metrics import format_table

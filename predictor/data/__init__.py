@@ -7,6 +7,7 @@
 """
 
 from .hbs import HBS_CITATION, HBS_SHA256, HBS_URL, ChecksumMismatch, DatasetNotFound, download_file, hbs_path, load_hbs
+from .errors import user_errors
 from .io import DEFAULT_LABEL_MAP, DataError, load_csv, read_scenes
 from .recording import AgentClass, Recording, backward_velocities, is_vehicle
 from .windows import Splits, WindowConfig, WindowSet, build_windows, cached_windows, split_windows
@@ -17,6 +18,7 @@ __all__ = [
     "ChecksumMismatch",
     "DEFAULT_LABEL_MAP",
     "DataError",
+    "user_errors",
     "DatasetNotFound",
     "HBS_CITATION",
     "HBS_SHA256",
