@@ -19,7 +19,7 @@ def no_data(tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     "argv",
     [
-        ["evaluate", "--policy", "constant-speed", "--split", "test", "--no-progress"],
+        ["evaluate", "--policy", "constant-speed", "--split", "test", "--no-progress", "--out-dir", "OUT"],
         ["train", "--run-dir", "RUN", "--total-timesteps", "256", "--vec-env", "subproc"],
         ["predictor", "evaluate", "--runs", "linear=L.pt", "--out", "OUT"],
         ["env", "human", "--no-progress"],
