@@ -37,15 +37,17 @@ fi
 
 # one --runs entry per model: MODEL=ckpt_seed0,ckpt_seed1,... (the finished seeds)
 runs=(linear=runs/linear/best.pt constant-velocity=runs/cv/best.pt)
+seeds_of() { ls -d $R/$1-s*/done 2>/dev/null | sed 's|/done$|/best.pt|' | paste -sd, - || true; }
 for m in vanilla-lstm social-lstm social-lstm-ttc p-cg v-cg pcg; do
-  ckpts=$(ls -d $R/$m-s*/done 2>/dev/null | sed 's|/done$|/best.pt|' | paste -sd, - || true)
+  ckpts=$(seeds_of $m)
   [ -n "$ckpts" ] && runs+=("$m=$ckpts")
 done
 runs+=(${EXTRA_RUNS:-})
 $PY -m predictor evaluate --runs "${runs[@]}" --out "$OUT" --name tables
-# the reference-code protocol switches and the paper's independent sampling, on PV-CG seed 0
+# the reference-code protocol switches on PV-CG and Vanilla LSTM (all seeds: does the ordering depend
+# on the protocol?), and the paper's independent sampling on PV-CG seed 0
 for p in a c d acd; do
-  $PY -m predictor evaluate --runs pcg=$R/pcg-s0/best.pt --protocol $p --out "$OUT" --name protocol-$p
+  $PY -m predictor evaluate --runs vanilla-lstm=$(seeds_of vanilla-lstm) pcg=$(seeds_of pcg) --protocol $p --out "$OUT" --name protocol-$p
 done
 $PY -m predictor evaluate --runs pcg=$R/pcg-s0/best.pt --sampling independent --out "$OUT" --name pcg-independent-sampling
 $PY -m predictor evaluate --runs pcg=predictor/checkpoints/pv-cg-env-holdout.pt --out "$OUT" --name env-holdout
