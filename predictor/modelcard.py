@@ -26,7 +26,8 @@ def _row(res: dict, model: str, rule: str) -> str:
     return " | ".join([f(m, "ade"), f(m, "fde"), f(m, "mhd"), f(m, "se"), f(m, "he", 1), f(g, "nll"), f(g, "cal1"), f(g, "cal2"), f(g, "cal3")])
 
 
-def render(results_dir: Path, code_commit: str = "") -> str:
+def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
+    """The card's markdown. ``code_commit``: one commit for every checkpoint, or {bundled name: commit}."""
     from .checkpoint import load_checkpoint
     from .inference import BUNDLED, bundled_checkpoint
 
@@ -54,7 +55,7 @@ def render(results_dir: Path, code_commit: str = "") -> str:
             f"- command: `python -m predictor train --model pcg --seed {meta.get('seed')} --epochs {tc.get('epochs')}"
             + (" --holdout env-test" if meta.get("holdout") == "env-test" else "")
             + "`"
-            + (f" (code: commit {code_commit[:10]})" if code_commit else ""),
+            + (f" (code: commit {commit[:10]})" if (commit := (code_commit.get(name, "") if isinstance(code_commit, dict) else code_commit)) else ""),
             f"- settings: RMSprop lr {tc.get('lr')}, batch {tc.get('batch_size')} windows, gradient-norm clip {tc.get('grad_clip')}, "
             f"{tc.get('epochs')} epochs" + (" (the paper's 200 did not fit the session's compute budget)" if int(tc.get("epochs") or 0) < 200 else " (the paper's)")
             + f", seed {meta.get('seed')}",
@@ -95,11 +96,20 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="write the model card of the bundled checkpoints")
     ap.add_argument("--results", default="results/predictor")
     ap.add_argument("--out", default=str(Path(__file__).parent / "checkpoints" / "README.md"))
-    ap.add_argument("--code-commit", default="", help="commit of the code the checkpoints were trained with")
+    ap.add_argument("--code-commit", action="append", default=[], metavar="[NAME=]COMMIT",
+                    help="commit of the code a bundled checkpoint was trained with (NAME=COMMIT for one, COMMIT for all; repeatable)")
     args = ap.parse_args(argv)
     from .evaluate import _atomic_write
+    from .inference import BUNDLED
 
-    _atomic_write(Path(args.out), render(Path(args.results), args.code_commit))
+    commits = {}
+    for item in args.code_commit:
+        name, sep, commit = item.rpartition("=")
+        if sep:
+            commits[name] = commit
+        else:
+            commits = {n: item for n in BUNDLED} | commits
+    _atomic_write(Path(args.out), render(Path(args.results), commits))
     print(f"wrote {args.out}")
     return 0
 

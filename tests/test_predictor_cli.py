@@ -87,6 +87,7 @@ def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
     card = render(tmp_path, "abc123")
     assert "## `pv-cg` (pv-cg.pt)" in card and "## `pv-cg-env-holdout`" in card
     assert "| best-of-3 joint |" in card and "--holdout env-test" in card and "commit abc123" in card
+    assert render(tmp_path, {"pv-cg": "def456"}).count("commit def456") == 1  # per checkpoint
 
 
 def test_evaluate_rejects_bad_runs(tiny_runs, hbs, tmp_path):
