@@ -24,14 +24,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from . import DataError, DatasetNotFound, WindowConfig, load_csv, load_hbs
-    from .hbs import ChecksumMismatch
+    from . import WindowConfig, load_csv, load_hbs
+    from .errors import USER_ERRORS
     from .summary import plot_recording, summarize
 
     try:
         rec = load_csv(args.csv, scene_id=args.scene) if args.csv else load_hbs(args.data, download=not args.no_download)
         cfg = WindowConfig(obs_len=args.obs_len, pred_len=args.pred_len)
-    except (DataError, DatasetNotFound, ChecksumMismatch, ValueError) as exc:
+    except (*USER_ERRORS, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(summarize(rec, cfg).format())
