@@ -54,19 +54,14 @@ def make_env(env_id: str, env_config: dict[str, Any]):
 
 
 def check_recording(cfg: TrainConfig) -> None:
-    """Find (and for a CSV, validate) SharedSpace-v0's recording here, so that a missing dataset or a
-    malformed file is reported with the data layer's message before any worker process starts."""
+    """Load SharedSpace-v0's recording here, through the env's own per-process loader, so that a
+    missing dataset or a malformed file is reported with the data layer's message before any worker
+    process starts (in-process envs then reuse the loaded recording)."""
     if "SharedSpace" not in cfg.env_id:
         return
-    recording = cfg.env_config.get("recording")
-    if recording is None:
-        from predictor.data import hbs_path
+    from sharedspace_env.env import resolve_recording
 
-        hbs_path()
-    elif isinstance(recording, (str, Path)):
-        from predictor.data import load_csv
-
-        load_csv(recording)
+    resolve_recording(cfg.env_config.get("recording"))
 
 
 def make_vec_env(cfg: TrainConfig):

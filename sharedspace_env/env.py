@@ -110,7 +110,9 @@ class Perception:
 _RECORDINGS: dict = {}
 
 
-def _resolve_recording(spec) -> Recording:
+def resolve_recording(spec) -> Recording:
+    """The ``recording`` config entry as a :class:`Recording`: None = HBS, a path = a CSV in the data
+    layer's schema, or a Recording; loaded once per process (raises the data layer's errors)."""
     if isinstance(spec, Recording):
         return spec
     key = None if spec is None else str(Path(spec).expanduser())
@@ -281,7 +283,7 @@ class SharedSpaceEnv(AbstractEnv):
         key = (id(cfg["recording"]) if isinstance(cfg["recording"], Recording) else cfg["recording"], cfg["scenario_protocol"], cfg["timeout_margin"])
         if key == self._scenario_key:
             return
-        rec = _resolve_recording(cfg["recording"])
+        rec = resolve_recording(cfg["recording"])
         if abs(rec.dt * cfg["policy_frequency"] - 1.0) > 1e-9:
             raise ValueError(f"policy_frequency must equal the data rate 1/dt = {1 / rec.dt:g} Hz, got {cfg['policy_frequency']}")
         self.recording = rec
