@@ -107,7 +107,7 @@ class ConstantSpeedPolicy(Policy):
     def reset(self, env, obs, info):
         action_cfg = dict((getattr(env.unwrapped, "config", {}) or {}).get("action", {}) or {})
         self.kind = action_cfg.get("type", "ContinuousAction")
-        speed = float(obs["ego"][0])
+        speed = self.start_speed(obs)
         if self.kind == "Unicycle":
             v_max = float(action_cfg.get("max_speed", 15 / 3.6))
             lo = -v_max if action_cfg.get("allow_reverse", True) else 0.0
@@ -120,6 +120,10 @@ class ConstantSpeedPolicy(Policy):
             self.speed_action = 0.0  # zero acceleration holds the speed
             steering = action_cfg.get("steering_range", (-np.pi / 4, np.pi / 4))
             self.turn_scale = float(max(abs(steering[0]), abs(steering[1])))
+
+    def start_speed(self, obs) -> float:
+        """The speed (m/s) this policy holds: the ego's speed at the start."""
+        return float(obs["ego"][0])
 
     def act(self, obs):
         bearing = math.atan2(float(obs["ego"][4]), float(obs["ego"][3]))  # goal direction in the ego frame
@@ -134,8 +138,11 @@ class StoppedPolicy(ConstantSpeedPolicy):
 
     name = "stopped"
 
+    def start_speed(self, obs) -> float:
+        return 0.0
+
     def reset(self, env, obs, info):
-        super().reset(env, dict(obs, ego=np.concatenate([[0.0], np.asarray(obs["ego"])[1:]])), info)
+        super().reset(env, obs, info)
         if self.kind != "Unicycle" and not hasattr(env.unwrapped, "speed_to_action"):
             self.speed_action = -1.0
 
