@@ -19,7 +19,7 @@ RULES = ("paper", "highway")
 
 
 def resolve_env_config(rules: str, env_config: dict[str, Any], split: str) -> dict[str, Any]:
-    """Env config for ``rules`` with ``env_config`` on top and ``split`` last."""
+    """Env config for ``rules`` with ``env_config`` on top (option dicts merged) and ``split`` last."""
     if rules not in RULES:
         raise ValueError(f"unknown rules {rules!r}; expected one of {RULES}")
     base: dict[str, Any] = {}
@@ -27,7 +27,16 @@ def resolve_env_config(rules: str, env_config: dict[str, Any], split: str) -> di
         from sharedspace_env.env import PAPER_CONFIG
 
         base = {k: (dict(v) if isinstance(v, dict) else v) for k, v in PAPER_CONFIG.items()}
-    return {**base, **env_config, "split": split}
+    merged = dict(base)
+    for key, value in env_config.items():
+        rule = merged.get(key)
+        # option dicts merge onto the rules' (e.g. {"action": {"allow_reverse": false}} keeps the
+        # paper's unicycle), unless they name another type, as in ``SharedSpaceEnv.configure``
+        if isinstance(rule, dict) and isinstance(value, dict) and value.get("type", rule.get("type")) == rule.get("type"):
+            merged[key] = {**rule, **value}
+        else:
+            merged[key] = value
+    return {**merged, "split": split}
 
 
 @dataclass

@@ -47,15 +47,11 @@ for job in $JOBS; do
 done
 
 # across-seed summary of every forecaster that has results (both protocols)
-groups=(); groups_l=()
-for pair in pcg_cached:pcg pcg_cached:pcg_cached none:none constant_velocity:constant_velocity ground_truth:ground_truth; do
-  fc=${pair%%:*}; eval_fc=${pair##*:}
-  files=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test.json 2>/dev/null | paste -sd, - || true)
-  files_l=$(ls results/agents/${prefix}${fc}_s*_eval-${eval_fc}_test_offsets.json 2>/dev/null | paste -sd, - || true)
-  [ -n "$files" ] && groups+=("PPO trained with ${fc}, tested with ${eval_fc}=$files")
-  [ -n "$files_l" ] && groups_l+=("PPO trained with ${fc}, tested with ${eval_fc}=$files_l")
-done
+source scripts/seed_groups.sh
 study=driving_study; [ "${PREFIX:-ppo2_}" = ppo2_ ] || study=${study}_${PREFIX%_}
 [ "$RULES" = paper ] || study=${study}_${RULES}
-$PY -m agents.evaluate --seeds "${groups[@]}" --out results/agents/${study}_test.md
-$PY -m agents.evaluate --seeds "${groups_l[@]}" --out results/agents/${study}_test_offsets.md
+for suffix in _test _test_offsets; do
+  groups=()
+  seed_groups "$prefix" "$suffix" "PPO "
+  $PY -m agents.evaluate --seeds "${groups[@]}" --out results/agents/${study}${suffix}.md
+done

@@ -14,15 +14,11 @@ recipes=(
   "ppo2_|no closest-approach columns"
   "ppo3m_|no closest-approach columns, 3 M steps"
 )
+source scripts/seed_groups.sh
 for suffix in _test _test_offsets; do
   groups=()
   for entry in "${recipes[@]}"; do
-    prefix=${entry%%|*}; label=${entry#*|}
-    for pair in pcg_cached:pcg pcg_cached:pcg_cached none:none constant_velocity:constant_velocity ground_truth:ground_truth; do
-      fc=${pair%%:*}; eval_fc=${pair##*:}
-      files=$(ls $r/${prefix}${fc}_s[0-9]*_eval-${eval_fc}${suffix}.json 2>/dev/null | paste -sd, - || true)
-      [ -n "$files" ] && groups+=("${label}: trained with ${fc}, tested with ${eval_fc}=$files")
-    done
+    seed_groups "${entry%%|*}" "$suffix" "${entry#*|}: "
   done
   $PY -m agents.evaluate --seeds "${groups[@]}" --out $r/driving_tables${suffix}.md > /dev/null
   echo "wrote $r/driving_tables${suffix}.md"

@@ -537,7 +537,7 @@ class SharedSpaceEnv(AbstractEnv):
 
     def _reward(self, action) -> float:
         cfg = self.config
-        use_forecast = cfg["forecaster"] != "none"
+        use_forecast = self.forecaster.provides_forecasts
         hit = forecast_hit_step(self.perception.pedestrians.forecast_world, self.vehicle.position, cfg["reward"]["forecast_collision_distance"]) if use_forecast else 0
         self._last_terms = reward_terms(
             cfg["reward"],

@@ -50,6 +50,7 @@ class Forecaster:
     """Base class. Subclasses implement :meth:`forecast`; :meth:`reset` may precompute per scenario."""
 
     name = "base"
+    provides_forecasts = True  # False: the forecast columns are zeros and forecast-based terms are off
     provides_covariance = False
     horizon = FORECAST_HORIZON
 
@@ -68,6 +69,7 @@ class NoForecaster(Forecaster):
     """No forecasts: ``forecast`` returns ``(None, None)`` and the observation's forecast columns are 0."""
 
     name = "none"
+    provides_forecasts = False
 
     def forecast(self, env, cols):
         return None, None

@@ -145,7 +145,7 @@ class SharedSpaceObservation(ObservationType):
                 rows[:k, 4 + H2 : 4 + H2 + 3 * FORECAST_HORIZON] = np.stack([c[..., 0, 0], c[..., 1, 1], c[..., 0, 1]], -1).reshape(k, -1)
             if self.closest_approach:
                 future = group.forecast_rel
-                if self.env.config["forecaster"] == "none":  # no forecast: the agent stays where it is
+                if not self.env.forecaster.provides_forecasts:  # the agent is taken to stay where it is
                     future = np.repeat(group.rel_pos[:, None, :], FORECAST_HORIZON, axis=1)
                 rows[:k, -2], rows[:k, -1] = closest_approach(future, ego_speed, self.env.data_dt)
             np.clip(rows, self._row_lo, self._row_hi, out=rows)

@@ -93,7 +93,7 @@ class SharedSpaceViewer(EnvViewer):
         observed = set(env.perception.pedestrians.cols.tolist()) if env.perception is not None else set()
         present_cols = env._crowd_idx
 
-        if cfg["render_forecasts"] and env.perception is not None and cfg["forecaster"] != "none":
+        if cfg["render_forecasts"] and env.perception is not None and env.forecaster.provides_forecasts:
             fc = env.perception.pedestrians.forecast_world  # (K, H, 2)
             H = fc.shape[1] if fc.ndim == 3 else 0
             for k in range(H):

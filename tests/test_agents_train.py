@@ -133,3 +133,16 @@ def test_selection_prefers_success_then_fewer_collisions_and_keeps_the_earlier_o
     assert _selection_key(b) > _selection_key(a) and _selection_key(c) > _selection_key(b)
     assert not _selection_key(dict(b)) > _selection_key(b)  # a tie does not replace the earlier best
     assert _selection_key({**b, "mean_return": 2.0}) > _selection_key({**b, "mean_return": 1.0})  # then the return
+
+
+def test_resolve_env_config_merges_option_dicts_onto_the_rules():
+    from agents.config import resolve_env_config
+
+    cfg = resolve_env_config("paper", {"action": {"allow_reverse": False}, "forecaster": "none"}, "train")
+    assert cfg["action"] == {"type": "Unicycle", "max_speed": 15 / 3.6, "max_heading_change": 0.1, "allow_reverse": False}
+    assert cfg["forecaster"] == "none" and cfg["split"] == "train" and cfg["ego_shape"] == "circle"
+    # another action type replaces the rules' options instead of inheriting the unicycle's
+    other = resolve_env_config("paper", {"action": {"type": "ContinuousAction"}}, "test")
+    assert other["action"] == {"type": "ContinuousAction"}
+    # the rules' own dict is not mutated
+    assert resolve_env_config("paper", {}, "train")["action"]["allow_reverse"] is True
