@@ -39,6 +39,16 @@ def resolve_env_config(rules: str, env_config: dict[str, Any], split: str) -> di
     return {**merged, "split": split}
 
 
+#: env options that only shape training episodes; evaluation switches them off
+TRAINING_ONLY_ENV_OPTIONS = {"random_start_frames": 0}
+
+
+def evaluation_env_config(env_config: dict[str, Any]) -> dict[str, Any]:
+    """``env_config`` with the training-only augmentations off, so every evaluation episode starts at the
+    published frame 5 or at the protocol's explicit start offset (validation, test, demo)."""
+    return {**env_config, **{k: v for k, v in TRAINING_ONLY_ENV_OPTIONS.items() if k in env_config}}
+
+
 @dataclass
 class TrainConfig:
     """Every setting of a training run. ``env_config`` is passed to ``gymnasium.make(config=...)``;

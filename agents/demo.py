@@ -64,7 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import torch
 
     import sharedspace_env
-    from agents.config import TrainConfig, resolve_env_config
+    from agents.config import TrainConfig, evaluation_env_config, resolve_env_config
     from agents.evaluate import HumanPolicy, human_env_config, load_policy, run_episode
     from predictor.data import DatasetNotFound, load_hbs
     from sharedspace_env.rendering import FrameRecorder
@@ -89,7 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         train_cfg = getattr(policy, "config", None) or TrainConfig()
         config = resolve_env_config(train_cfg.rules, {**train_cfg.env_config, "forecaster": args.forecaster}, "test")
-    config = {**config, **view, "recording": recording, "split": "test"}
+    config = evaluation_env_config({**config, **view, "recording": recording, "split": "test"})
 
     # 1. the chosen driver, recorded
     env = gym.make("sharedspace_env:SharedSpace-v0", config=config, render_mode="rgb_array")

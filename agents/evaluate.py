@@ -23,7 +23,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from agents.config import DEFAULT_ENV_ID, RULES, TrainConfig, resolve_env_config
+from agents.config import DEFAULT_ENV_ID, RULES, TrainConfig, evaluation_env_config, resolve_env_config
 from predictor.data.atomic import atomic_write_text
 
 RESULTS_DIR = Path("results/agents")
@@ -309,10 +309,11 @@ def split_scenario_ids(env, split: str) -> list[int]:
 
 
 def make_eval_env(env_id: str, env_config: dict[str, Any], render: bool = False):
-    """``env_config`` complete, split included (see ``agents.config.resolve_env_config``)."""
+    """``env_config`` complete, split included (see ``agents.config.resolve_env_config``); training-only
+    augmentations are switched off (``agents.config.evaluation_env_config``)."""
     import gymnasium as gym
 
-    return gym.make(env_id, config=env_config, render_mode="rgb_array" if render else None)
+    return gym.make(env_id, config=evaluation_env_config(env_config), render_mode="rgb_array" if render else None)
 
 
 def run_protocol(env, policy: Policy, scenario_ids: Sequence[int], start_offsets: Sequence[int | None] = (None,),
@@ -655,6 +656,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         rules, env_config = "human-replay", {**human_env_config(), **extra, "split": args.split}
     else:
         env_config = resolve_env_config(rules, extra, args.split)
+    env_config = evaluation_env_config(env_config)  # so the protocol written below says so
 
     env = make_eval_env(env_id, env_config)
     policy = load_policy(args.policy, env.observation_space)

@@ -145,6 +145,9 @@ class SharedSpaceEnv(AbstractEnv):
                 "scenario_protocol": "hbs",  # "hbs" (published splits) or "all"
                 "split": None,  # "train" | "validation" | "test" | "all"; None: "train" if the protocol has it, else "all"
                 "scenario_id": None,  # fixed scenario for every reset (reset options override)
+                # training augmentation: > 0 draws the take-over frame uniformly from 5..5+n (capped by
+                # the car's track) when reset gets no start_frame; 0 = the published start, frame 5
+                "random_start_frames": 0,
                 "timeout_margin": 15.0,  # s after the recorded drive's end
                 "goal_radius": 2.0,  # m, centre distance
                 "plaza_margin": 5.0,  # m around the recorded area before "out of bounds"
@@ -332,6 +335,14 @@ class SharedSpaceEnv(AbstractEnv):
             raise KeyError(f"unknown reset options {sorted(unknown)}; valid: ['config', 'scenario_id', 'start_frame']")
         return super().reset(seed=seed, options=options or None)
 
+    def _draw_start(self, sc) -> int:
+        n = self.config["random_start_frames"]
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 0:
+            raise ValueError(f"config['random_start_frames'] must be an integer >= 0 (frames), got {n!r}")
+        lo = HISTORY_FRAMES - 1
+        hi = min(lo + int(n), len(sc.track) - 2)
+        return lo if hi <= lo else int(self.np_random.integers(lo, hi + 1))
+
     def _reset(self) -> None:
         self._ensure_scenarios()
         self._ensure_forecaster()
@@ -344,7 +355,7 @@ class SharedSpaceEnv(AbstractEnv):
                 raise ValueError(f"split {split!r} has no scenarios in {self.recording.source}")
             sid = int(ids[self.np_random.integers(len(ids))])
         sc = self.scenarios[sid]
-        start = sc.check_start(HISTORY_FRAMES - 1 if self._requested_start is None else self._requested_start)
+        start = sc.check_start(self._requested_start if self._requested_start is not None else self._draw_start(sc))
         self.scenario = sc
         self.start_frame = start  # index into the car's track where the ego takes over
         self.max_steps = sc.steps_from(start)

@@ -146,3 +146,19 @@ def test_resolve_env_config_merges_option_dicts_onto_the_rules():
     assert other["action"] == {"type": "ContinuousAction"}
     # the rules' own dict is not mutated
     assert resolve_env_config("paper", {}, "train")["action"]["allow_reverse"] is True
+
+
+def test_evaluation_envs_start_at_the_published_frame_even_if_training_draws_start_frames():
+    from agents.config import evaluation_env_config
+    from predictor.data.synthetic import SceneBuilder
+    from predictor.data import AgentClass
+
+    assert evaluation_env_config({"forecaster": "none"}) == {"forecaster": "none"}  # nothing added
+    assert evaluation_env_config({"random_start_frames": 15, "split": "test"}) == {"random_start_frames": 0, "split": "test"}
+    b = SceneBuilder(21)
+    b.add((0.0, 0.0), (2.0, 0.0), cls=AgentClass.VEHICLE)
+    b.add((-5.0, -3.0), (0.0, 0.0))
+    b.add((30.0, 3.0), (0.0, 0.0))
+    env = ev.make_eval_env("sharedspace_env:SharedSpace-v0", {"recording": b.build(), "scenario_protocol": "all", "split": "all",
+                                                            "forecaster": "none", "random_start_frames": 10})
+    assert {env.reset(seed=s)[1]["start_frame"] for s in range(20)} == {5}

@@ -181,6 +181,25 @@ def test_later_start_frame():
             env.reset(options={"scenario_id": 0, "start_frame": bad})
 
 
+def test_random_start_frames_draws_the_take_over_frame_from_5_to_5_plus_n():
+    rec = car_scene().build()  # track of 21 frames: valid take-over frames 5..19
+    env = make_env(rec, **HUMAN_REPLAY_CONFIG, random_start_frames=6)
+    starts = []
+    for seed in range(40):
+        _, info = env.reset(seed=seed, options={"scenario_id": 0})
+        starts.append(info["start_frame"])
+        assert env.vehicle.position[0] == pytest.approx(info["start_frame"])  # the car's track at 1 m/frame
+    assert set(starts) == set(range(5, 12))
+    _, info = env.reset(seed=0, options={"scenario_id": 0, "start_frame": 15})  # the option wins
+    assert info["start_frame"] == 15
+    env.configure({"random_start_frames": 100})  # capped by the track
+    assert {env.reset(seed=s, options={"scenario_id": 0})[1]["start_frame"] for s in range(60)} <= set(range(5, 20))
+    assert make_env(rec).reset(seed=3, options={"scenario_id": 0})[1]["start_frame"] == 5  # default: published start
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="random_start_frames"):
+            make_env(rec, random_start_frames=bad).reset(seed=0)
+
+
 def run_from_current(env):
     infos = []
     while True:
