@@ -9,6 +9,7 @@ PY=${PYTHON:-python}
 r=results/agents
 # recipe prefix | label
 recipes=(
+  "ppo2rs_|closest-approach columns, no forecast-collision reward, random start frames"
   "ppo2cpa_|closest-approach columns"
   "ppo2cpa_nofcpen_|closest-approach columns, no forecast-collision reward"
   "ppo2_|no closest-approach columns"
@@ -19,6 +20,12 @@ for suffix in _test _test_offsets; do
   groups=()
   for entry in "${recipes[@]}"; do
     seed_groups "${entry%%|*}" "$suffix" "${entry#*|}: "
+    # without forecasts the forecast-collision term is zero, so the no-forecast runs of the
+    # closest-approach recipe are also those of the recipe without that term (same config otherwise)
+    if [ "${entry%%|*}" = ppo2cpa_nofcpen_ ]; then
+      files=$(ls $r/ppo2cpa_none_s[0-9]*_eval-none${suffix}.json 2>/dev/null | paste -sd, - || true)
+      [ -n "$files" ] && groups+=("${entry#*|}: trained with none (the closest-approach recipe's runs), tested with none=$files")
+    fi
   done
   $PY -m agents.evaluate --seeds "${groups[@]}" --out $r/driving_tables${suffix}.md > /dev/null
   echo "wrote $r/driving_tables${suffix}.md"
