@@ -22,21 +22,16 @@ def resolve_env_config(rules: str, env_config: dict[str, Any], split: str) -> di
     """Env config for ``rules`` with ``env_config`` on top (option dicts merged) and ``split`` last."""
     if rules not in RULES:
         raise ValueError(f"unknown rules {rules!r}; expected one of {RULES}")
-    base: dict[str, Any] = {}
-    if rules == "paper":
-        from sharedspace_env.env import PAPER_CONFIG
+    if rules == "highway":  # the env's own defaults: nothing to merge onto
+        return {**env_config, "split": split}
+    from sharedspace_env.env import PAPER_CONFIG, merge_options
 
-        base = {k: (dict(v) if isinstance(v, dict) else v) for k, v in PAPER_CONFIG.items()}
-    merged = dict(base)
-    for key, value in env_config.items():
-        rule = merged.get(key)
-        # option dicts merge onto the rules' (e.g. {"action": {"allow_reverse": false}} keeps the
-        # paper's unicycle), unless they name another type, as in ``SharedSpaceEnv.configure``
-        if isinstance(rule, dict) and isinstance(value, dict) and value.get("type", rule.get("type")) == rule.get("type"):
-            merged[key] = {**rule, **value}
-        else:
-            merged[key] = value
-    return {**merged, "split": split}
+    # option dicts merge onto the rules' as in SharedSpaceEnv.configure ({"action": {"allow_reverse":
+    # false}} keeps the paper's unicycle; another "type" replaces it)
+    base = {k: (dict(v) if isinstance(v, dict) else v) for k, v in PAPER_CONFIG.items()}  # callers may mutate
+    merged = {key: merge_options(base[key], value) if isinstance(base.get(key), dict) and isinstance(value, dict) else value
+              for key, value in env_config.items()}
+    return {**base, **merged, "split": split}
 
 
 #: env options that only shape training episodes; evaluation switches them off

@@ -59,6 +59,16 @@ HUMAN_REPLAY_CONFIG = {
 EGO_COLOR = VehicleGraphics.EGO_COLOR
 
 
+def merge_options(current: dict, update: dict) -> dict:
+    """Options dict ``update`` on top of ``current`` (e.g. ``config["action"]``): merged when it keeps
+    ``current``'s ``"type"`` (or names none), replacing ``current`` when it names another type."""
+    kind = update.get("type", current.get("type"))
+    merged = {**(current if kind == current.get("type") else {}), **update}
+    if kind is not None:
+        merged["type"] = kind
+    return merged
+
+
 def circle_distance(rel: np.ndarray, heading, cfg: dict) -> np.ndarray:
     """Distance from a circle of ``ego_radius`` at the origin to points ``rel (..., 2)`` m."""
     return np.hypot(rel[..., 0], rel[..., 1]) - cfg["ego_radius"]
@@ -233,12 +243,9 @@ class SharedSpaceEnv(AbstractEnv):
                     unknown = set(value) - valid
                     if unknown:
                         raise KeyError(f"unknown options {sorted(unknown)} for action {kind!r}; valid: {sorted(valid)}")
-                    base = new["action"] if kind == new["action"]["type"] else {}
-                    new["action"] = {**base, **value, "type": kind}
+                    new["action"] = merge_options(new["action"], value)
                 elif key == "observation":  # options of the same type merge, like the action's
-                    kind = value.get("type", new["observation"].get("type"))
-                    base = new["observation"] if kind == new["observation"].get("type") else {}
-                    new["observation"] = {**base, **value, "type": kind}
+                    new["observation"] = merge_options(new["observation"], value)
                 else:
                     new[key] = value
             self._validate(new)
@@ -255,6 +262,9 @@ class SharedSpaceEnv(AbstractEnv):
         for key, allowed in choices.items():
             if cfg[key] not in allowed:
                 raise ValueError(f"config[{key!r}] = {cfg[key]!r}; expected one of {allowed}")
+        n = cfg["random_start_frames"]
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 0:
+            raise ValueError(f"config['random_start_frames'] must be an integer >= 0 (frames), got {n!r}")
         sim, pol = cfg["simulation_frequency"], cfg["policy_frequency"]
         if not (isinstance(sim, int) and isinstance(pol, int) and sim > 0 and pol > 0 and sim % pol == 0):
             raise ValueError(f"simulation_frequency ({sim}) must be a positive integer multiple of policy_frequency ({pol})")
@@ -336,11 +346,8 @@ class SharedSpaceEnv(AbstractEnv):
         return super().reset(seed=seed, options=options or None)
 
     def _draw_start(self, sc) -> int:
-        n = self.config["random_start_frames"]
-        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 0:
-            raise ValueError(f"config['random_start_frames'] must be an integer >= 0 (frames), got {n!r}")
         lo = HISTORY_FRAMES - 1
-        hi = min(lo + int(n), len(sc.track) - 2)
+        hi = min(lo + int(self.config["random_start_frames"]), len(sc.track) - 2)
         return lo if hi <= lo else int(self.np_random.integers(lo, hi + 1))
 
     def _reset(self) -> None:

@@ -314,3 +314,14 @@ def test_default_env_on_hbs_uses_the_bundled_pcg_and_is_deterministic(hbs):
     obs = [x for x in ra if isinstance(x, dict)]
     assert any(o["pedestrians_mask"].sum() > 0 and o["pedestrians"][:, 16:].any() for o in obs)  # covariances
     assert all(o in a.observation_space for o in obs)
+
+
+def test_merge_options_merges_the_same_type_and_replaces_another():
+    from sharedspace_env.env import merge_options
+
+    uni = {"type": "Unicycle", "max_speed": 4.0, "allow_reverse": True}
+    assert merge_options(uni, {"allow_reverse": False}) == {"type": "Unicycle", "max_speed": 4.0, "allow_reverse": False}
+    assert merge_options(uni, {"type": "Unicycle", "max_speed": 2.0}) == {"type": "Unicycle", "max_speed": 2.0, "allow_reverse": True}
+    assert merge_options(uni, {"type": "ContinuousAction"}) == {"type": "ContinuousAction"}
+    assert merge_options({"a": 1}, {"b": 2}) == {"a": 1, "b": 2}  # untyped dicts merge, no "type" added
+    assert uni == {"type": "Unicycle", "max_speed": 4.0, "allow_reverse": True}  # inputs untouched
