@@ -35,7 +35,7 @@ def resolve_env_config(rules: str, env_config: dict[str, Any], split: str) -> di
 
 
 #: env options that only shape training episodes; evaluation switches them off
-TRAINING_ONLY_ENV_OPTIONS = {"random_start_frames": 0}
+TRAINING_ONLY_ENV_OPTIONS = {"random_start_frames": 0, "goal_margin": 0.0}
 
 
 def evaluation_env_config(env_config: dict[str, Any]) -> dict[str, Any]:

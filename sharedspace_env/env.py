@@ -160,6 +160,9 @@ class SharedSpaceEnv(AbstractEnv):
                 "random_start_frames": 0,
                 "timeout_margin": 15.0,  # s after the recorded drive's end
                 "goal_radius": 2.0,  # m, centre distance
+                # training aid: the goal counts only within goal_radius - goal_margin, so a policy learns
+                # to aim inside the region rather than at its edge; 0 = the published rule
+                "goal_margin": 0.0,  # m
                 "plaza_margin": 5.0,  # m around the recorded area before "out of bounds"
                 # clock
                 "simulation_frequency": 10,  # Hz, kinematics and collision checks
@@ -271,6 +274,11 @@ class SharedSpaceEnv(AbstractEnv):
         for key in ("sensor_range", "goal_radius", "pedestrian_radius", "ego_radius", "ego_length", "ego_width"):
             if not (np.isfinite(cfg[key]) and cfg[key] > 0):
                 raise ValueError(f"config[{key!r}] must be a positive number, got {cfg[key]!r}")
+        margin = cfg["goal_margin"]
+        if isinstance(margin, bool) or not isinstance(margin, (int, float, np.integer, np.floating)) \
+                or not (0.0 <= margin < cfg["goal_radius"]):
+            raise ValueError(f"config['goal_margin'] must be a number in [0, goal_radius = {cfg['goal_radius']!r}) "
+                             f"(metres), got {margin!r}")
         for key in ("max_pedestrians", "max_vehicles"):
             if not (isinstance(cfg[key], (int, np.integer)) and cfg[key] >= 1):
                 raise ValueError(f"config[{key!r}] must be an integer >= 1, got {cfg[key]!r}")
@@ -493,7 +501,7 @@ class SharedSpaceEnv(AbstractEnv):
         prev = self._goal_distance
         self._goal_distance = float(np.hypot(*(self.scenario.goal - ego.position)))
         self._progress = prev - self._goal_distance
-        self._success = self._goal_distance <= self.config["goal_radius"] and not (self._collision or self._vehicle_collision)
+        self._success = self._goal_distance <= self.config["goal_radius"] - self.config["goal_margin"] and not (self._collision or self._vehicle_collision)
         self._out_of_bounds = not ego.on_road  # the plaza lane's own boundary test
         self._perceive()
 

@@ -155,6 +155,7 @@ def test_evaluation_envs_start_at_the_published_frame_even_if_training_draws_sta
 
     assert evaluation_env_config({"forecaster": "none"}) == {"forecaster": "none"}  # nothing added
     assert evaluation_env_config({"random_start_frames": 15, "split": "test"}) == {"random_start_frames": 0, "split": "test"}
+    assert evaluation_env_config({"goal_margin": 0.5}) == {"goal_margin": 0.0}  # the published 2 m goal
     b = SceneBuilder(21)
     b.add((0.0, 0.0), (2.0, 0.0), cls=AgentClass.VEHICLE)
     b.add((-5.0, -3.0), (0.0, 0.0))

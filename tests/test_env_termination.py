@@ -53,6 +53,18 @@ def test_goal_reached_by_replay():
     assert infos[0]["scenario_id"] == 0 and last["scenario_id"] == 0
 
 
+def test_goal_margin_shrinks_the_goal_region_and_rejects_bad_values():
+    # replay at 1 m per step: the 2 m goal is reached at x = 18 (13 steps); a 0.5 m margin needs 1.5 m,
+    # first met at x = 19 (14 steps)
+    env = make_env(car_scene().build(), **HUMAN_REPLAY_CONFIG, goal_margin=0.5)
+    terminated, _, infos, _ = run(env, [0, 0])
+    assert terminated and infos[-1]["is_success"] and infos[-1]["step"] == 14
+    assert infos[-1]["distance_to_goal"] == pytest.approx(1.0)
+    for bad in (-0.1, 2.0, True, "1"):
+        with pytest.raises(ValueError, match="goal_margin"):
+            make_env(car_scene().build(), goal_margin=bad)
+
+
 def test_pedestrian_collision_terminates():
     # a pedestrian standing on the car's line at x = 10
     rec = car_scene(extra=[(((10.0, 0.0), (0.0, 0.0)), {})]).build()
