@@ -9,11 +9,14 @@ PY=${PYTHON:-python}
 r=results/agents
 # recipe prefix | label
 recipes=(
+  "ppo2gm_|closest-approach columns, no forecast-collision reward, random start frames, 0.5 m goal margin"
   "ppo2rs_|closest-approach columns, no forecast-collision reward, random start frames"
   "ppo2cpa_|closest-approach columns"
   "ppo2cpa_nofcpen_|closest-approach columns, no forecast-collision reward"
   "ppo2_|no closest-approach columns"
   "ppo3m_|no closest-approach columns, 3 M steps"
+  "ppo2rs_highway_|highway-env bicycle ego (highway rules), closest-approach columns, no forecast-collision reward, random start frames"
+  "ppo2_highway_|highway-env bicycle ego (highway rules), no closest-approach columns"
 )
 source scripts/seed_groups.sh
 for suffix in _test _test_offsets; do
