@@ -10,6 +10,7 @@ r=results/agents
 # recipe prefix | label
 recipes=(
   "ppo2gm_|closest-approach columns, no forecast-collision reward, random start frames, 0.5 m goal margin"
+  "ppo2gm25_|closest-approach columns, no forecast-collision reward, random start frames, 0.25 m goal margin"
   "ppo2rs_|closest-approach columns, no forecast-collision reward, random start frames"
   "ppo2cpa_|closest-approach columns"
   "ppo2cpa_nofcpen_|closest-approach columns, no forecast-collision reward"
