@@ -27,7 +27,7 @@ def main(argv=None) -> None:
 
     torch.set_num_threads(1)
     from agents.config import TrainConfig, resolve_env_config
-    from agents.evaluate import load_policy, make_eval_env
+    from agents.evaluate import _outcome, load_policy, make_eval_env
 
     with open(args.results_csv, newline="") as f:
         failed = [int(r["scenario_id"]) for r in csv.DictReader(f)
@@ -46,12 +46,11 @@ def main(argv=None) -> None:
         while True:
             obs, _, terminated, truncated, info = env.step(policy.act(obs))
             distance.append(info["distance_to_goal"])
-            speed.append(float(env.unwrapped.vehicle.speed))
+            speed.append(info["speed"])
             if terminated or truncated:
                 break
         k = int(np.argmin(distance))
-        outcome = "out_of_bounds" if info.get("out_of_bounds") else "timeout"
-        print(f"{sid} | {outcome} | {distance[k]:.2f} | {k + 1} | {speed[k]:.2f} | {len(distance)}")
+        print(f"{sid} | {_outcome(info)} | {distance[k]:.2f} | {k + 1} | {speed[k]:.2f} | {len(distance)}")
 
 
 if __name__ == "__main__":
