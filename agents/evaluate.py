@@ -97,7 +97,7 @@ class ConstantSpeedPolicy(Policy):
     """Keep the starting speed and turn toward the goal; ignores everyone (a lower bound on safety).
 
     Reads the action semantics from the env's ``config["action"]``: with ``"Unicycle"`` action[0]
-    commands a speed on ``[-max_speed or 0, max_speed]`` and action[1] a heading change of
+    commands a speed on the action type's ``speed_range`` (m/s) and action[1] a heading change of
     ``action[1] * max_heading_change`` per step; with ``"ContinuousAction"`` (bicycle) action[0] is
     an acceleration (0 holds the speed) and action[1] the steering angle on ``steering_range``.
     """
@@ -109,8 +109,7 @@ class ConstantSpeedPolicy(Policy):
         self.kind = action_cfg.get("type", "ContinuousAction")
         speed = self.start_speed(obs)
         if self.kind == "Unicycle":
-            v_max = float(action_cfg.get("max_speed", 15 / 3.6))
-            lo = -v_max if action_cfg.get("allow_reverse", True) else 0.0
+            lo, v_max = env.unwrapped.action_type.speed_range
             self.speed_action = float(np.clip(2 * (speed - lo) / (v_max - lo) - 1, -1, 1))
             self.turn_scale = float(action_cfg.get("max_heading_change", 0.1))
         elif hasattr(env.unwrapped, "speed_to_action"):  # the test stand-in

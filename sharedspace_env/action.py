@@ -10,7 +10,8 @@ to :data:`ACTION_TYPES` needs no change to the env. Non-finite actions or a wron
   (rad); the speed stays in ``speed_range`` (m/s; default no reversing, at most 15 km/h).
 - ``"Unicycle"``: the published benchmark's kinematics: ``[speed, heading change]`` mapped onto
   ``[-max_speed, max_speed]`` (15/3.6 m/s) and ``[-max_heading_change, max_heading_change]`` (0.1 rad
-  per 0.5 s decision); ``allow_reverse=False`` maps speed onto ``[0, max_speed]`` instead.
+  per 0.5 s decision); ``max_reverse_speed`` (m/s, default ``max_speed``) maps speed onto
+  ``[-max_reverse_speed, max_speed]`` instead, and ``allow_reverse=False`` onto ``[0, max_speed]``.
 - ``"Replay"``: the ego follows the recorded car (the human-driver reference); the action is ignored.
 """
 
@@ -65,17 +66,28 @@ class PlazaContinuousAction(ContinuousAction):
 class UnicycleAction(ActionType):
     """``[speed, heading change]`` in [-1, 1] on a :class:`UnicycleEgo`."""
 
-    OPTIONS = frozenset({"type", "max_speed", "max_heading_change", "allow_reverse"})
+    OPTIONS = frozenset({"type", "max_speed", "max_heading_change", "allow_reverse", "max_reverse_speed"})
 
-    def __init__(self, env, max_speed: float = 15 / 3.6, max_heading_change: float = 0.1, allow_reverse: bool = True, **kwargs) -> None:
+    def __init__(self, env, max_speed: float = 15 / 3.6, max_heading_change: float = 0.1, allow_reverse: bool = True,
+                 max_reverse_speed: float | None = None, **kwargs) -> None:
         kwargs.pop("type", None)
         if kwargs:
-            raise ValueError(f"unknown Unicycle action options {sorted(kwargs)}; valid: max_speed, max_heading_change, allow_reverse")
+            raise ValueError(f"unknown Unicycle action options {sorted(kwargs)}; valid: {sorted(self.OPTIONS - {'type'})}")
         super().__init__(env)
         self.max_speed = float(max_speed)
         self.max_heading_change = float(max_heading_change)
         self.allow_reverse = bool(allow_reverse)
+        reverse = self.max_speed if max_reverse_speed is None else max_reverse_speed
+        if isinstance(reverse, bool) or not isinstance(reverse, (int, float)) or not 0.0 <= reverse <= self.max_speed:
+            raise ValueError(f"action option max_reverse_speed must be None or a number of m/s in [0, max_speed = "
+                             f"{self.max_speed:g}], got {max_reverse_speed!r}")
+        self.max_reverse_speed = float(reverse) if self.allow_reverse else 0.0
         self.last_action = np.zeros(2)
+
+    @property
+    def speed_range(self) -> tuple[float, float]:
+        """(slowest, fastest) commanded speed in m/s, i.e. action[0] = -1 and +1 (negative: reversing)."""
+        return -self.max_reverse_speed, self.max_speed
 
     def space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -88,9 +100,8 @@ class UnicycleAction(ActionType):
         return _checked(action, 2)
 
     def get_action(self, action: np.ndarray) -> dict:
-        lo = -self.max_speed if self.allow_reverse else 0.0
         return {
-            "speed": float(utils.lmap(action[0], [-1, 1], [lo, self.max_speed])),
+            "speed": float(utils.lmap(action[0], [-1, 1], list(self.speed_range))),
             "heading_change": float(action[1] * self.max_heading_change),
         }
 

@@ -170,6 +170,38 @@ def test_reward_sums_terms_and_steering_penalty():
     assert info["speed"] < 0 and info["rewards"]["reversing"] == -1.0
 
 
+@pytest.mark.parametrize("options, lowest", [({}, -15 / 3.6), ({"max_reverse_speed": 1.0}, -1.0),
+                                             ({"allow_reverse": False}, 0.0),
+                                             ({"allow_reverse": False, "max_reverse_speed": 1.0}, 0.0)])
+def test_unicycle_reverse_speed_limit(options, lowest):
+    env = make_env(car_scene().build(), **{**PAPER_CONFIG, "action": {"type": "Unicycle", **options}})
+    env.reset(seed=0, options={"scenario_id": 0})
+    assert env.action_type.speed_range == pytest.approx((lowest, 15 / 3.6))
+    _, _, _, _, info = env.step(np.array([-1.0, 0.0], dtype=np.float32))
+    assert info["speed"] == pytest.approx(lowest)
+    assert info["rewards"]["reversing"] == (-1.0 if lowest < 0 else 0.0)
+    _, _, _, _, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+    assert info["speed"] == pytest.approx(15 / 3.6)
+
+
+@pytest.mark.parametrize("options", [{}, {"max_reverse_speed": 1.0}, {"allow_reverse": False}])
+def test_constant_speed_baseline_holds_the_start_speed_under_any_reverse_limit(options):
+    from agents.evaluate import ConstantSpeedPolicy
+
+    env = make_env(car_scene().build(), **{**PAPER_CONFIG, "action": {"type": "Unicycle", **options}, "forecaster": "none"})
+    obs, info = env.reset(seed=0, options={"scenario_id": 0})
+    policy = ConstantSpeedPolicy()
+    policy.reset(env, obs, info)
+    _, _, _, _, info = env.step(policy.act(obs))
+    assert info["speed"] == pytest.approx(2.0, abs=1e-5)
+
+
+@pytest.mark.parametrize("bad", [-0.5, 5.0, True, "1"])
+def test_unicycle_bad_reverse_speed_is_named(bad):
+    with pytest.raises(ValueError, match=r"max_reverse_speed must be None or a number of m/s in \[0, max_speed = 4\.1"):
+        make_env(car_scene().build(), **{**PAPER_CONFIG, "action": {"type": "Unicycle", "max_reverse_speed": bad}})
+
+
 def test_bicycle_never_reverses_by_default():
     env = make_env(car_scene().build())
     env.reset(seed=0, options={"scenario_id": 0})

@@ -1,0 +1,98 @@
+"""Validation-split summary of every training run: compare recipes without looking at the test split.
+
+Reads ``<runs>/<name>_s<seed>/selection.json`` (the validation history ``agents.train`` writes) and
+groups runs by ``<name>`` (recipe prefix + training forecaster). Per group, over seeds:
+
+- the selected checkpoint's validation rates (upward-biased: it is the maximum of the history);
+- the mean over each run's last ``--last`` evaluations (a recipe-level estimate with no selection).
+
+    python scripts/validation_summary.py                      # all runs under runs/
+    python scripts/validation_summary.py --out results/agents/validation_summary.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+RUN_NAME = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
+
+
+def load_histories(runs: Path) -> dict[str, dict[int, dict]]:
+    """``{group: {seed: selection.json contents}}`` for every run directory with a validation history."""
+    groups: dict[str, dict[int, dict]] = defaultdict(dict)
+    for path in sorted(runs.glob("*/selection.json")):
+        match = RUN_NAME.match(path.parent.name)
+        if match is None:
+            continue
+        try:
+            selection = json.loads(path.read_text())
+            history = selection["history"]
+        except (json.JSONDecodeError, KeyError, TypeError) as error:
+            raise SystemExit(f"{path}: not a validation history written by agents.train ({error})") from None
+        if history:
+            groups[match["group"]][int(match["seed"])] = selection
+    return dict(groups)
+
+
+def _mean(entries: list[dict], key: str) -> float:
+    return float(np.mean([e[key] for e in entries]))
+
+
+def summary_rows(groups: dict[str, dict[int, dict]], last: int) -> list[str]:
+    """Markdown rows, one per group: seeds, selected step(s), selected and last-``last`` rates."""
+    rows = []
+    for group, seeds in sorted(groups.items()):
+        best = [s["best"] for s in seeds.values()]
+        tails = [s["history"][-last:] for s in seeds.values()]
+
+        tail = [_mean(t, "success_rate") for t in tails]
+        rows.append(
+            f"| {group} | {len(seeds)} | {', '.join(str(b['num_timesteps'] // 1000) + 'k' for b in best)} "
+            f"| {_mean(best, 'success_rate'):.3f} | {_mean(best, 'collision_rate'):.3f} | {_mean(best, 'timeout_rate'):.3f} "
+            f"| {np.mean(tail):.3f} ± {np.std(tail):.3f} "
+            f"| {np.mean([_mean(t, 'collision_rate') for t in tails]):.3f} "
+            f"| {np.mean([_mean(t, 'timeout_rate') for t in tails]):.3f} "
+            f"| {min(len(s['history']) for s in seeds.values())} |"
+        )
+    return rows
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", default="runs", type=Path, help="directory of training runs")
+    parser.add_argument("--last", default=5, type=int, help="evaluations at the end of each run to average")
+    parser.add_argument("--out", default=None, help="also write the table to this markdown file")
+    args = parser.parse_args(argv)
+    if args.last < 1:
+        parser.error("--last must be >= 1")
+    groups = load_histories(args.runs)
+    if not groups:
+        raise SystemExit(f"{args.runs}: no run directory <name>_s<seed> with a selection.json")
+    episodes = sorted({h["episodes"] for g in groups.values() for s in g.values() for h in s["history"]})
+    lines = [
+        f"Validation split only ({'/'.join(map(str, episodes))} episodes per evaluation). Selected = the "
+        "checkpoint agents.train kept (max validation success; biased upwards), mean over seeds. "
+        f"Last {args.last} = mean over each run's last {args.last} evaluations, then mean ± std over seeds "
+        "(no selection).",
+        "",
+        f"| run group | seeds | selected at | selected success | selected collision | selected timeout "
+        f"| last {args.last} success | last {args.last} collision | last {args.last} timeout | evaluations |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *summary_rows(groups, args.last),
+    ]
+    text = "\n".join(lines) + "\n"
+    print(text, end="")
+    if args.out:
+        from predictor.data.atomic import atomic_write_text
+
+        atomic_write_text(args.out, text)
+
+
+if __name__ == "__main__":
+    main()
