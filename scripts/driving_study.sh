@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The driving study of issue 5: PPO on SharedSpace-v0 (paper rules) trained with each forecaster,
 # evaluated on the 58 test scenarios (and the 174-episode start-offset protocol), and the across-seed
-# summary. Every number of the README's driving table comes from the files this writes.
+# summary. Every number of the driving tables (README, docs/driving_study.md) comes from the files this writes.
 #
 #   SHAREDSPACE_DATA=/dir/with/hbs.csv bash scripts/driving_study.sh            # all runs, then evaluate
 #   STEPS=1500000 JOBS="pcg_cached:0 none:0" bash scripts/driving_study.sh     # a subset

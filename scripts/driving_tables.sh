@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's driving tables: mean ± std over training seeds of every study run's test results,
+# The driving tables of docs/driving_study.md (and the README's): mean ± std over training seeds of every study run's test results,
 # one row per (recipe, training forecaster, test forecaster), for both protocols:
 # results/agents/driving_tables_test.md (58 scenarios) and driving_tables_test_offsets.md (174).
 # Reads the result files that scripts/driving_study.sh writes; trains nothing.
@@ -9,6 +9,9 @@ PY=${PYTHON:-python}
 r=results/agents
 # recipe prefix | label
 recipes=(
+  "ppo2nrgm25_|closest-approach columns, no forecast-collision reward, random start frames, no reversing, 0.25 m goal margin"
+  "ppo2nr_|closest-approach columns, no forecast-collision reward, random start frames, no reversing"
+  "ppo2srgm25_|closest-approach columns, no forecast-collision reward, random start frames, reversing at most 5 km/h, 0.25 m goal margin"
   "ppo2gm_|closest-approach columns, no forecast-collision reward, random start frames, 0.5 m goal margin"
   "ppo2gm25_|closest-approach columns, no forecast-collision reward, random start frames, 0.25 m goal margin"
   "ppo2rs_|closest-approach columns, no forecast-collision reward, random start frames"
