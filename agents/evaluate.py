@@ -96,7 +96,7 @@ class ConstantActionPolicy(Policy):
 class ConstantSpeedPolicy(Policy):
     """Keep the starting speed and turn toward the goal; ignores everyone (a lower bound on safety).
 
-    Reads the action semantics from the env's ``config["action"]``: with ``"Unicycle"`` action[0]
+    Reads the action semantics from the env (``config["action"]`` and its action type): with ``"Unicycle"`` action[0]
     commands a speed on the action type's ``speed_range`` (m/s) and action[1] a heading change of
     ``action[1] * max_heading_change`` per step; with ``"ContinuousAction"`` (bicycle) action[0] is
     an acceleration (0 holds the speed) and action[1] the steering angle on ``steering_range``.
