@@ -11,6 +11,7 @@ r=results/agents
 recipes=(
   "ppo2nrgm25_|closest-approach columns, no forecast-collision reward, random start frames, no reversing, 0.25 m goal margin"
   "ppo2nr_|closest-approach columns, no forecast-collision reward, random start frames, no reversing"
+  "ppo2sr_|closest-approach columns, no forecast-collision reward, random start frames, reversing at most 5 km/h"
   "ppo2srgm25_|closest-approach columns, no forecast-collision reward, random start frames, reversing at most 5 km/h, 0.25 m goal margin"
   "ppo2gm_|closest-approach columns, no forecast-collision reward, random start frames, 0.5 m goal margin"
   "ppo2gm25_|closest-approach columns, no forecast-collision reward, random start frames, 0.25 m goal margin"

@@ -32,7 +32,7 @@ def load_histories(runs: Path) -> dict[str, dict[int, dict]]:
             continue
         try:
             selection = json.loads(path.read_text())
-            history = selection["history"]
+            history, _ = selection["history"], selection["best"]["num_timesteps"]
         except (json.JSONDecodeError, KeyError, TypeError) as error:
             raise SystemExit(f"{path}: not a validation history written by agents.train ({error})") from None
         if history:
@@ -50,7 +50,6 @@ def summary_rows(groups: dict[str, dict[int, dict]], last: int) -> list[str]:
     for group, seeds in sorted(groups.items()):
         best = [s["best"] for s in seeds.values()]
         tails = [s["history"][-last:] for s in seeds.values()]
-
         tail = [_mean(t, "success_rate") for t in tails]
         rows.append(
             f"| {group} | {len(seeds)} | {', '.join(str(b['num_timesteps'] // 1000) + 'k' for b in best)} "
