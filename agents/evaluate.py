@@ -109,9 +109,10 @@ class ConstantSpeedPolicy(Policy):
         self.kind = action_cfg.get("type", "ContinuousAction")
         speed = self.start_speed(obs)
         if self.kind == "Unicycle":
-            lo, v_max = env.unwrapped.action_type.speed_range
+            action_type = env.unwrapped.action_type
+            lo, v_max = action_type.speed_range
             self.speed_action = float(np.clip(2 * (speed - lo) / (v_max - lo) - 1, -1, 1))
-            self.turn_scale = float(action_cfg.get("max_heading_change", 0.1))
+            self.turn_scale = action_type.max_heading_change
         elif hasattr(env.unwrapped, "speed_to_action"):  # the test stand-in
             self.speed_action = float(env.unwrapped.speed_to_action(speed))
             self.turn_scale = 0.1

@@ -26,17 +26,16 @@ def main(argv=None) -> None:
     import torch
 
     torch.set_num_threads(1)
-    from agents.config import TrainConfig, resolve_env_config
+    from agents.config import TrainConfig
     from agents.evaluate import _outcome, load_policy, make_eval_env
 
     with open(args.results_csv, newline="") as f:
         failed = [int(r["scenario_id"]) for r in csv.DictReader(f)
                   if r["outcome"] in ("timeout", "out_of_bounds") and not r["start_offset"]]
     config = TrainConfig.load(f"{args.run}/config.json")
-    env_config = dict(config.env_config)
     if args.forecaster:
-        env_config["forecaster"] = args.forecaster
-    env = make_eval_env(config.env_id, resolve_env_config(config.rules, env_config, "test"))
+        config = config.replace(env_config={**config.env_config, "forecaster": args.forecaster})
+    env = make_eval_env(config.env_id, config.env_kwargs_config("test"))
     policy = load_policy(args.run, env.observation_space)
     print("scenario | outcome | closest to goal m | at step | speed m/s | steps")
     for sid in failed:

@@ -76,12 +76,11 @@ class UnicycleAction(ActionType):
         super().__init__(env)
         self.max_speed = float(max_speed)
         self.max_heading_change = float(max_heading_change)
-        self.allow_reverse = bool(allow_reverse)
         reverse = self.max_speed if max_reverse_speed is None else max_reverse_speed
         if isinstance(reverse, bool) or not isinstance(reverse, (int, float)) or not 0.0 <= reverse <= self.max_speed:
             raise ValueError(f"action option max_reverse_speed must be None or a number of m/s in [0, max_speed = "
                              f"{self.max_speed:g}], got {max_reverse_speed!r}")
-        self.max_reverse_speed = float(reverse) if self.allow_reverse else 0.0
+        self.max_reverse_speed = float(reverse) if allow_reverse else 0.0
         self.last_action = np.zeros(2)
 
     @property
