@@ -181,8 +181,9 @@ class SharedSpaceEnv(AbstractEnv):
                 "pedestrian_overlap": "collision",  # "collision" | "intrusion" (human-replay rule)
                 "discomfort_distance": 1.0,  # m surface distance: intrusion below it
                 # observation
-                # closest_approach: two more columns per row (see sharedspace_env.observation)
-                "observation": {"type": "SharedSpaceObservation", "closest_approach": False},
+                # closest_approach: two more columns per row; goal_arc: two more ego entries
+                # (see sharedspace_env.observation)
+                "observation": {"type": "SharedSpaceObservation", "closest_approach": False, "goal_arc": False},
                 "sensor_range": 15.0,
                 "max_pedestrians": 60,
                 "max_vehicles": 10,

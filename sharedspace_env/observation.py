@@ -22,6 +22,15 @@ forecaster ``"none"`` the agent is taken as standing still at its current positi
 its future). The policy could learn this from the forecast columns and the ego speed; handing it
 over makes the forecasts usable after far fewer PPO steps. Off by default (the published layout).
 
+With ``config["observation"]["goal_arc"] = True`` two more entries end ``"ego"`` (9,):
+``goal_curvature`` 1/m, the curvature ``2 goal_y / distance**2`` of the circular arc that leaves the
+ego along its heading and passes through the goal centre (positive = turn left), and
+``goal_yaw_rate`` rad/s, ``goal_curvature * speed``, the yaw rate that arc needs at the current speed.
+A car with a bounded yaw rate (the unicycle's 0.2 rad/s) reaches the goal on that arc only while
+``|goal_yaw_rate|`` is below the bound; slowing down shrinks it. The policy could learn both from
+the goal and speed entries; handing them over targets the goal near misses the study found (a car
+passing 2-4 m from the goal at full speed, a 21 m turning radius, cannot come back). Off by default.
+
 With ``flatten`` the same numbers come as one Box, in the order of :data:`OBSERVATION_KEYS`.
 Values are clipped into the space's bounds (positions ±:data:`POSITION_BOUND` m, velocities
 ±:data:`VELOCITY_BOUND` m/s).
@@ -50,6 +59,8 @@ PEDESTRIAN_FEATURES_WITH_COVARIANCE = PEDESTRIAN_FEATURES + COVARIANCE_FEATURES
 VEHICLE_FEATURES = PEDESTRIAN_FEATURES
 #: the two columns appended with ``closest_approach``
 CLOSEST_APPROACH_FEATURES = ("cpa_distance", "cpa_time")
+#: the two ego entries appended with ``goal_arc``
+GOAL_ARC_FEATURES = ("goal_curvature", "goal_yaw_rate")
 OBSERVATION_KEYS = ("ego", "pedestrians", "pedestrians_mask", "vehicles", "vehicles_mask")
 
 POSITION_BOUND = 500.0
@@ -57,6 +68,7 @@ VELOCITY_BOUND = 100.0
 VARIANCE_BOUND = 1.0e4
 SPEED_BOUND = 100.0
 TIME_BOUND = 1.0e5
+CURVATURE_BOUND = 10.0  # 1/m: a 0.1 m radius; the arc to a goal under the ego's nose is clipped to it
 
 
 def row_width(forecast_covariance: bool, closest_approach: bool = False) -> int:
@@ -93,25 +105,51 @@ def closest_approach(future_rel: np.ndarray, ego_speed: float, dt: float) -> tup
     return d.min(axis=1), (d.argmin(axis=1) + 1) * dt  # K = 0 gives empty arrays
 
 
+def goal_arc(goal_rel: np.ndarray, speed: float) -> tuple[float, float]:
+    """Curvature of the arc tangent to the ego's heading through the goal, and the yaw rate it needs.
+
+    Args:
+        goal_rel: (2,) m, the goal centre in the ego frame (x forward, y left).
+        speed: m/s (negative when reversing).
+    Returns:
+        ``(curvature 1/m, yaw rate rad/s)``, curvature ``2 y / (x**2 + y**2)`` clipped to
+        ``±CURVATURE_BOUND`` (0 with the goal at the ego's centre), yaw rate ``curvature * speed``.
+    """
+    x, y = float(goal_rel[0]), float(goal_rel[1])
+    d2 = x * x + y * y
+    curvature = 0.0 if d2 < 1e-12 else float(np.clip(2.0 * y / d2, -CURVATURE_BOUND, CURVATURE_BOUND))
+    return curvature, curvature * float(speed)
+
+
 class SharedSpaceObservation(ObservationType):
     """Formats the env's perception (see module docstring for the layout)."""
 
-    def __init__(self, env: "SharedSpaceEnv", closest_approach: bool = False, **kwargs) -> None:
+    def __init__(self, env: "SharedSpaceEnv", closest_approach: bool = False, goal_arc: bool = False, **kwargs) -> None:
         super().__init__(env)
         unknown = sorted(set(kwargs) - {"type"})
         if unknown:
-            raise ValueError(f"config['observation']: unknown keys {unknown}; expected 'type' and 'closest_approach'")
+            raise ValueError(
+                f"config['observation']: unknown keys {unknown}; expected 'type', 'closest_approach' and 'goal_arc'"
+            )
+        for name, value in (("closest_approach", closest_approach), ("goal_arc", goal_arc)):
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"config['observation'][{name!r}] must be true or false, got {value!r}")
         cfg = env.config
         self.num_pedestrians = int(cfg["max_pedestrians"])
         self.num_vehicles = int(cfg["max_vehicles"])
         self.covariance = bool(cfg["forecast_covariance"])
         self.closest_approach = bool(closest_approach)
+        self.goal_arc = bool(goal_arc)
         self.flatten = bool(cfg["flatten"])
         self.width = row_width(self.covariance, self.closest_approach)
         rlo, rhi = _row_bounds(self.covariance, self.closest_approach)
         self._row_lo, self._row_hi = rlo, rhi
-        self._ego_lo = np.array([-SPEED_BOUND, -1, -1, -POSITION_BOUND, -POSITION_BOUND, 0, 0], np.float32)
-        self._ego_hi = np.array([SPEED_BOUND, 1, 1, POSITION_BOUND, POSITION_BOUND, 2 * POSITION_BOUND, TIME_BOUND], np.float32)
+        ego_lo = [-SPEED_BOUND, -1, -1, -POSITION_BOUND, -POSITION_BOUND, 0, 0]
+        ego_hi = [SPEED_BOUND, 1, 1, POSITION_BOUND, POSITION_BOUND, 2 * POSITION_BOUND, TIME_BOUND]
+        if self.goal_arc:
+            ego_lo += [-CURVATURE_BOUND, -CURVATURE_BOUND * SPEED_BOUND]
+            ego_hi += [CURVATURE_BOUND, CURVATURE_BOUND * SPEED_BOUND]
+        self._ego_lo, self._ego_hi = np.array(ego_lo, np.float32), np.array(ego_hi, np.float32)
         self._dict_space = spaces.Dict(
             {
                 "ego": spaces.Box(self._ego_lo, self._ego_hi, dtype=np.float32),
@@ -154,8 +192,11 @@ class SharedSpaceObservation(ObservationType):
 
     def observe(self):
         p = self.env.perception
-        ego = np.clip(np.asarray(p.ego_features, np.float32), self._ego_lo, self._ego_hi)
         speed = float(p.ego_features[0])
+        ego = np.asarray(p.ego_features, np.float32)
+        if self.goal_arc:
+            ego = np.concatenate([ego, np.asarray(goal_arc(p.ego_features[3:5], speed), np.float32)])
+        ego = np.clip(ego, self._ego_lo, self._ego_hi)
         peds, pmask = self._rows(p.pedestrians, self.num_pedestrians, speed)
         vehs, vmask = self._rows(p.vehicles, self.num_vehicles, speed)
         obs = {"ego": ego, "pedestrians": peds, "pedestrians_mask": pmask, "vehicles": vehs, "vehicles_mask": vmask}

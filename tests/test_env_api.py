@@ -325,3 +325,31 @@ def test_merge_options_merges_the_same_type_and_replaces_another():
     assert merge_options(uni, {"type": "ContinuousAction"}) == {"type": "ContinuousAction"}
     assert merge_options({"a": 1}, {"b": 2}) == {"a": 1, "b": 2}  # untyped dicts merge, no "type" added
     assert uni == {"type": "Unicycle", "max_speed": 4.0, "allow_reverse": True}  # inputs untouched
+
+
+def test_goal_arc_entries_on_a_constructed_scene():
+    from sharedspace_env.observation import CURVATURE_BOUND, EGO_FEATURES, goal_arc
+
+    # the arc tangent to +x at the origin through (3, 4) is the circle about (0, 3.125): radius 3.125 m
+    assert goal_arc(np.array([3.0, 4.0]), 2.0) == pytest.approx((0.32, 0.64))
+    assert goal_arc(np.array([3.0, -4.0]), -1.0) == pytest.approx((-0.32, 0.32))  # right turn, reversing
+    assert goal_arc(np.array([10.0, 0.0]), 4.0) == (0.0, 0.0)  # straight ahead
+    assert goal_arc(np.zeros(2), 3.0) == (0.0, 0.0)  # on the goal centre
+    assert goal_arc(np.array([0.0, 1e-3]), 1.0)[0] == CURVATURE_BOUND  # clipped
+
+    b = SceneBuilder(20)
+    b.add((0.0, 0.0), (2.0, 0.0), cls=AgentClass.VEHICLE)
+    b.add((8.0, 4.0), (0.0, -1.0))
+    plain = make_env(b.build(), **PAPER_CONFIG)
+    arc = make_env(b.build(), **PAPER_CONFIG, observation={"goal_arc": True})
+    assert arc.observation_space["ego"].shape == (len(EGO_FEATURES) + 2,)
+    obs_plain, _ = plain.reset(options={"scenario_id": 0})
+    obs, _ = arc.reset(options={"scenario_id": 0})
+    np.testing.assert_array_equal(obs["ego"][:-2], obs_plain["ego"])  # the published entries unchanged
+    speed, gx, gy = (float(v) for v in obs_plain["ego"][[0, 3, 4]])
+    np.testing.assert_allclose(obs["ego"][-2:], goal_arc(np.array([gx, gy]), speed), rtol=1e-5)
+    assert obs in arc.observation_space
+    obs, *_ = arc.step(np.array([0.0, 1.0], dtype=np.float32))
+    assert obs in arc.observation_space
+    with pytest.raises(ValueError, match="goal_arc"):
+        make_env(observation={"goal_arc": "yes"})
