@@ -118,7 +118,7 @@ class ConstantSpeedPolicy(Policy):
             self.turn_scale = 0.1
         else:
             self.speed_action = 0.0  # zero acceleration holds the speed
-            steering = action_cfg.get("steering_range", (-np.pi / 4, np.pi / 4))
+            steering = env.unwrapped.action_type.steering_range  # rad
             self.turn_scale = float(max(abs(steering[0]), abs(steering[1])))
 
     def start_speed(self, obs) -> float:

@@ -9,6 +9,9 @@ PY=${PYTHON:-python}
 r=results/agents
 # recipe prefix | label
 recipes=(
+  "ppo2ga_|closest-approach columns, no forecast-collision reward, random start frames, goal-arc ego entries"
+  "ppo2g30_|closest-approach columns, no forecast-collision reward, random start frames, goal reward 30"
+  "ppo2t3_|closest-approach columns, no forecast-collision reward, random start frames, terminal rewards x3 (goal 30, collisions and leaving -60)"
   "ppo2nrgm25_|closest-approach columns, no forecast-collision reward, random start frames, no reversing, 0.25 m goal margin"
   "ppo2nr_|closest-approach columns, no forecast-collision reward, random start frames, no reversing"
   "ppo2sr_|closest-approach columns, no forecast-collision reward, random start frames, reversing at most 5 km/h"

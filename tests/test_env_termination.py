@@ -196,6 +196,22 @@ def test_constant_speed_baseline_holds_the_start_speed_under_any_reverse_limit(o
     assert info["speed"] == pytest.approx(2.0, abs=1e-5)
 
 
+@pytest.mark.parametrize("steering", [None, (-0.3, 0.3)])
+def test_constant_speed_baseline_steers_on_the_bicycles_steering_range(steering):
+    from agents.evaluate import ConstantSpeedPolicy
+
+    config = {"forecaster": "none"} if steering is None else {"forecaster": "none", "action": {"steering_range": steering}}
+    env = make_env(car_scene().build(), **config)
+    obs, info = env.reset(seed=0, options={"scenario_id": 0})
+    policy = ConstantSpeedPolicy()
+    policy.reset(env, obs, info)
+    assert policy.speed_action == 0.0  # zero acceleration holds the speed
+    assert policy.turn_scale == pytest.approx(np.pi / 4 if steering is None else 0.3)
+    obs = {**obs, "ego": obs["ego"].copy()}
+    obs["ego"][3:5] = [1.0, 0.1]  # goal 0.0997 rad to the left
+    assert policy.act(obs)[1] == pytest.approx(np.arctan2(0.1, 1.0) / policy.turn_scale, rel=1e-5)
+
+
 @pytest.mark.parametrize("bad", [-0.5, 5.0, True, "1"])
 def test_unicycle_bad_reverse_speed_is_named(bad):
     with pytest.raises(ValueError, match=r"max_reverse_speed must be None or a number of m/s in \[0, max_speed = 4\.1"):
