@@ -1,4 +1,4 @@
-"""scripts/: the validation summary of training runs and the table splicer of the docs."""
+"""scripts/: the validation summary of training runs, the failed-scenario table and the table splicer of the docs."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
@@ -74,3 +75,57 @@ def test_splice_replaces_only_generated_tables(tmp_path):
     (tmp_path / "results/agents/validation_summary.md").write_text("no table\n")
     with pytest.raises(SystemExit, match="validation_summary.md: no table"):
         st.main([str(doc), "--root", str(tmp_path)])
+
+
+def _episodes_csv(path: Path, outcomes: dict[int, str]) -> str:
+    rows = ["scenario_id,start_offset,outcome,steps"] + [f"{sid},,{o},10" for sid, o in outcomes.items()]
+    path.write_text("\n".join(rows) + "\n")
+    return str(path)
+
+
+def test_failed_scenarios_counts_failures_per_group_most_failed_first(tmp_path):
+    fs = _load("failed_scenarios")
+    _episodes_csv(tmp_path / "a_s0.csv", {1: "success", 2: "timeout", 3: "collision"})
+    _episodes_csv(tmp_path / "a_s1.csv", {1: "success", 2: "timeout", 3: "success"})
+    _episodes_csv(tmp_path / "b_s0.csv", {1: "out_of_bounds", 2: "collision", 3: "success"})
+    table = fs.main([f"A={tmp_path}/a_s*.csv", f"B={tmp_path}/b_s*.csv", "--out", str(tmp_path / "t.md")])
+    rows = [line for line in table.splitlines() if line.startswith("| ") and line[2].isdigit()]
+    assert rows == ["| 2 | 5 | 2 (tt) | 1 (c) | 3 of 3 |",
+                    "| 1 | 5 | 0 | 1 (o) | 1 of 3 |",
+                    "| 3 | 5 | 1 (c) | 0 | 1 of 3 |"]
+    assert "| scenario | start frame | A (2 runs) | B (1 runs) | runs failing |" in table
+    assert (tmp_path / "t.md").read_text() == table
+
+
+def test_failed_scenarios_names_the_bad_file_and_line(tmp_path):
+    fs = _load("failed_scenarios")
+    (tmp_path / "x.csv").write_text("scenario_id,outcome\n1,success\n")
+    with pytest.raises(SystemExit, match=r"x\.csv: not an agents.evaluate episode CSV \(missing columns \['start_offset'\]\)"):
+        fs.main([f"A={tmp_path}/x.csv"])
+    _episodes_csv(tmp_path / "y.csv", {1: "success", 2: "crashed"})
+    with pytest.raises(SystemExit, match=r"y\.csv, line 3: unknown outcome 'crashed'"):
+        fs.main([f"A={tmp_path}/y.csv"])
+    with pytest.raises(SystemExit, match="no file matches"):
+        fs.main([f"A={tmp_path}/none*.csv"])
+    with pytest.raises(SystemExit, match="expected LABEL=GLOB"):
+        fs.main([str(tmp_path / "y.csv")])
+
+
+def test_start_headings_flags_a_standing_car_that_crept_backwards():
+    from sharedspace_env.scenarios import Scenario
+
+    sh = _load("start_headings")
+
+    def scenario(sid, track):
+        track = np.asarray(track, float)
+        return Scenario(scenario_id=sid, agent_id=sid, column=0, split="test", first_frame=0,
+                        last_frame=len(track) - 1, track=track, max_steps=len(track))
+
+    standing = [[0.0, 0.0]] * 5 + [[-0.01, 0.0]] + [[0.5 * k, 0.0] for k in range(1, 6)]  # creeps 1 cm back, drives +x
+    driving = [[0.5 * k, 0.0] for k in range(11)]  # always +x
+    parked = [[0.0, 0.0]] * 5 + [[-0.01, 0.0]] * 6  # never moves 1 m
+    found = sh.heading_mismatches([scenario(1, standing), scenario(2, driving), scenario(3, parked)], dt=0.5)
+    assert [f["scenario_id"] for f in found] == [1]
+    assert found[0]["start_heading_deg"] == pytest.approx(180.0) and found[0]["motion_deg"] == pytest.approx(0.0)
+    assert found[0]["difference_deg"] == pytest.approx(180.0) and found[0]["start_speed"] == pytest.approx(0.02)
+    assert sh.heading_mismatches([scenario(1, standing)], dt=0.5, max_angle=180.0) == []

@@ -1,0 +1,101 @@
+"""Which test scenarios the trained policies fail, and how often, across seeds and recipes.
+
+Reads the per-episode CSVs ``agents.evaluate`` writes and prints (or writes) one markdown row per
+scenario (and start offset) that at least one run failed: per group of runs, how many of its runs
+failed it and how (c = pedestrian collision, v = vehicle collision, t = timeout, o = out of bounds).
+A scenario failed by most runs of every recipe is a property of the scenario, not of a recipe.
+
+    python scripts/failed_scenarios.py \\
+        "current=results/agents/ppo2rs_pcg_cached_s*_eval-pcg_test.csv" \\
+        "no reversing=results/agents/ppo2nr_pcg_cached_s*_eval-pcg_test.csv" \\
+        --out results/agents/failed_scenarios_pcg_test.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import glob
+from collections import Counter
+from pathlib import Path
+
+OUTCOME_LETTERS = {"collision": "c", "vehicle_collision": "v", "timeout": "t", "out_of_bounds": "o"}
+REQUIRED_COLUMNS = ("scenario_id", "start_offset", "outcome")
+
+
+def read_failures(path: str) -> tuple[set[tuple[int, str]], dict[tuple[int, str], str]]:
+    """``(every episode key, {key: outcome} of the failed ones)`` of one result CSV; key = (scenario, offset)."""
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        missing = [c for c in REQUIRED_COLUMNS if c not in (reader.fieldnames or [])]
+        if missing:
+            raise SystemExit(f"{path}: not an agents.evaluate episode CSV (missing columns {missing})")
+        keys, failed = set(), {}
+        for line, row in enumerate(reader, start=2):
+            try:
+                key = (int(row["scenario_id"]), row["start_offset"] or "")
+            except ValueError:
+                raise SystemExit(f"{path}, line {line}: scenario_id {row['scenario_id']!r} is not an integer") from None
+            keys.add(key)
+            if row["outcome"] != "success":
+                if row["outcome"] not in OUTCOME_LETTERS:
+                    raise SystemExit(f"{path}, line {line}: unknown outcome {row['outcome']!r}; "
+                                     f"expected success or one of {sorted(OUTCOME_LETTERS)}")
+                failed[key] = row["outcome"]
+    return keys, failed
+
+
+def failure_table(groups: dict[str, list[str]]) -> str:
+    """Markdown table over groups ``{label: [csv path, ...]}``, most-failed scenarios first."""
+    counts: dict[str, dict[tuple[int, str], Counter]] = {}
+    for label, paths in groups.items():
+        counts[label] = {}
+        for path in paths:
+            _, failed = read_failures(path)
+            for key, outcome in failed.items():
+                counts[label].setdefault(key, Counter())[OUTCOME_LETTERS[outcome]] += 1
+    keys = sorted({k for c in counts.values() for k in c},
+                  key=lambda k: (-sum(sum(c.get(k, Counter()).values()) for c in counts.values()), k))
+    head = "| scenario | start frame | " + " | ".join(f"{label} ({len(groups[label])} runs)" for label in groups) + " | runs failing |"
+    lines = [head, "|" + "---|" * (len(groups) + 3)]
+    for key in keys:
+        cells = []
+        for label in groups:
+            c = counts[label].get(key, Counter())
+            n = sum(c.values())
+            cells.append(f"{n} ({''.join(letter * c[letter] for letter in 'cvto')})" if n else "0")
+        total = sum(sum(c.get(key, Counter()).values()) for c in counts.values())
+        lines.append(f"| {key[0]} | {key[1] or 5} | " + " | ".join(cells) + f" | {total} of {sum(map(len, groups.values()))} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> str:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("groups", nargs="+", metavar="LABEL=GLOB",
+                        help="a label and a glob of episode CSVs (one per run), e.g. 'pcg=results/agents/ppo2rs_pcg_cached_s*_eval-pcg_test.csv'")
+    parser.add_argument("--out", default=None, help="markdown file to write (atomically)")
+    args = parser.parse_args(argv)
+    groups: dict[str, list[str]] = {}
+    for spec in args.groups:
+        label, sep, pattern = spec.partition("=")
+        if not sep or not label or not pattern:
+            raise SystemExit(f"group {spec!r}: expected LABEL=GLOB")
+        paths = sorted(glob.glob(pattern))
+        if not paths:
+            raise SystemExit(f"group {label!r}: no file matches {pattern!r}")
+        groups[label] = paths
+    table = ("Failed episodes per scenario (c = pedestrian collision, v = vehicle collision, t = timeout, "
+             "o = out of bounds); start frame 5 is the paper's protocol. Runs: "
+             + "; ".join(f"{label}: {', '.join(Path(p).name for p in paths)}" for label, paths in groups.items())
+             + ".\n\n" + failure_table(groups))
+    if args.out:
+        out = Path(args.out)
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(table)
+        tmp.replace(out)
+    print(table, end="")
+    return table
+
+
+if __name__ == "__main__":
+    main()
