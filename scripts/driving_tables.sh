@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The driving tables of docs/driving_study.md (and the README's): mean ± std over training seeds of every study run's test results,
 # one row per (recipe, training forecaster, test forecaster), for both protocols:
-# results/agents/driving_tables_test.md (58 scenarios) and driving_tables_test_offsets.md (174).
+# results/agents/driving_tables_test.md (58 scenarios) and driving_tables_test_offsets.md (174); and
+# results/agents/failed_scenarios_test.md (which test scenarios the runs fail).
 # Reads the result files that scripts/driving_study.sh writes; trains nothing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -41,3 +42,16 @@ for suffix in _test _test_offsets; do
   $PY -m agents.evaluate --seeds "${groups[@]}" --out $r/driving_tables${suffix}.md > /dev/null
   echo "wrote $r/driving_tables${suffix}.md"
 done
+
+# which test scenarios the PCG recipes (and the current recipe's other forecasters) fail, per seed
+$PY scripts/failed_scenarios.py \
+  "current=$r/ppo2rs_pcg_cached_s*_eval-pcg_test.csv" \
+  "goal arc=$r/ppo2ga_pcg_cached_s*_eval-pcg_test.csv" \
+  "goal 30=$r/ppo2g30_pcg_cached_s*_eval-pcg_test.csv" \
+  "terminal x3=$r/ppo2t3_pcg_cached_s*_eval-pcg_test.csv" \
+  "no reversing=$r/ppo2nr_pcg_cached_s*_eval-pcg_test.csv" \
+  "5 km/h reverse + 0.25 m margin=$r/ppo2srgm25_pcg_cached_s*_eval-pcg_test.csv" \
+  "current, ground truth=$r/ppo2rs_ground_truth_s*_eval-ground_truth_test.csv" \
+  "current, none=$r/ppo2rs_none_s*_eval-none_test.csv" \
+  --out $r/failed_scenarios_test.md > /dev/null
+echo "wrote $r/failed_scenarios_test.md"

@@ -8,7 +8,7 @@ A scenario failed by most runs of every recipe is a property of the scenario, no
     python scripts/failed_scenarios.py \\
         "current=results/agents/ppo2rs_pcg_cached_s*_eval-pcg_test.csv" \\
         "no reversing=results/agents/ppo2nr_pcg_cached_s*_eval-pcg_test.csv" \\
-        --out results/agents/failed_scenarios_pcg_test.md
+        --out results/agents/failed_scenarios_test.md
 """
 
 from __future__ import annotations
@@ -89,10 +89,9 @@ def main(argv=None) -> str:
              + "; ".join(f"{label}: {', '.join(Path(p).name for p in paths)}" for label, paths in groups.items())
              + ".\n\n" + failure_table(groups))
     if args.out:
-        out = Path(args.out)
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(table)
-        tmp.replace(out)
+        from predictor.data.atomic import atomic_write_text
+
+        atomic_write_text(Path(args.out), table)
     print(table, end="")
     return table
 

@@ -1,8 +1,8 @@
 """Copy generated tables into a markdown document: ``python scripts/splice_tables.py docs/driving_study.md``.
 
 Every table in the document whose header row starts like one of ``SOURCES`` is replaced by the first
-table with that header in the source file (written by ``scripts/driving_tables.sh`` or
-``scripts/validation_summary.py``), so a document never carries numbers typed by hand.
+table with that header in the source file (written by ``scripts/driving_tables.sh``,
+``scripts/validation_summary.py`` or ``scripts/failed_scenarios.py``), so a document never carries numbers typed by hand.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ SOURCES = {
     "| policy | seeds | episodes / seed |": "results/agents/driving_tables_test.md",
     "| policy | episodes | success | collision | timeout | collisions while reversing": "results/agents/driving_tables_test_offsets.md",
     "| run group | seeds | selected at |": "results/agents/validation_summary.md",
+    "| scenario | start frame |": "results/agents/failed_scenarios_test.md",
 }
 
 
