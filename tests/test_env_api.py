@@ -328,7 +328,7 @@ def test_merge_options_merges_the_same_type_and_replaces_another():
 
 
 def test_goal_arc_entries_on_a_constructed_scene():
-    from sharedspace_env.observation import CURVATURE_BOUND, EGO_FEATURES, goal_arc
+    from sharedspace_env.observation import CURVATURE_BOUND, EGO_FEATURES, GOAL_ARC_FEATURES, goal_arc
 
     # the arc tangent to +x at the origin through (3, 4) is the circle about (0, 3.125): radius 3.125 m
     assert goal_arc(np.array([3.0, 4.0]), 2.0) == pytest.approx((0.32, 0.64))
@@ -342,7 +342,7 @@ def test_goal_arc_entries_on_a_constructed_scene():
     b.add((8.0, 4.0), (0.0, -1.0))
     plain = make_env(b.build(), **PAPER_CONFIG)
     arc = make_env(b.build(), **PAPER_CONFIG, observation={"goal_arc": True})
-    assert arc.observation_space["ego"].shape == (len(EGO_FEATURES) + 2,)
+    assert arc.observation_space["ego"].shape == (len(EGO_FEATURES) + len(GOAL_ARC_FEATURES),)
     obs_plain, _ = plain.reset(options={"scenario_id": 0})
     obs, _ = arc.reset(options={"scenario_id": 0})
     np.testing.assert_array_equal(obs["ego"][:-2], obs_plain["ego"])  # the published entries unchanged
