@@ -10,6 +10,7 @@ PY=${PYTHON:-python}
 r=results/agents
 # recipe prefix | label
 recipes=(
+  "ppo2g30ga_|closest-approach columns, no forecast-collision reward, random start frames, goal-arc ego entries, goal reward 30"
   "ppo2ga_|closest-approach columns, no forecast-collision reward, random start frames, goal-arc ego entries"
   "ppo2g30_|closest-approach columns, no forecast-collision reward, random start frames, goal reward 30"
   "ppo2t3_|closest-approach columns, no forecast-collision reward, random start frames, terminal rewards x3 (goal 30, collisions and leaving -60)"
@@ -48,6 +49,7 @@ $PY scripts/failed_scenarios.py \
   "current=$r/ppo2rs_pcg_cached_s*_eval-pcg_test.csv" \
   "goal arc=$r/ppo2ga_pcg_cached_s*_eval-pcg_test.csv" \
   "goal 30=$r/ppo2g30_pcg_cached_s*_eval-pcg_test.csv" \
+  "goal arc + goal 30=$r/ppo2g30ga_pcg_cached_s*_eval-pcg_test.csv" \
   "terminal x3=$r/ppo2t3_pcg_cached_s*_eval-pcg_test.csv" \
   "no reversing=$r/ppo2nr_pcg_cached_s*_eval-pcg_test.csv" \
   "5 km/h reverse + 0.25 m margin=$r/ppo2srgm25_pcg_cached_s*_eval-pcg_test.csv" \
