@@ -23,26 +23,25 @@ OUTCOME_LETTERS = {"collision": "c", "vehicle_collision": "v", "timeout": "t", "
 REQUIRED_COLUMNS = ("scenario_id", "start_offset", "outcome")
 
 
-def read_failures(path: str) -> tuple[set[tuple[int, str]], dict[tuple[int, str], str]]:
-    """``(every episode key, {key: outcome} of the failed ones)`` of one result CSV; key = (scenario, offset)."""
+def read_failures(path: str) -> dict[tuple[int, str], str]:
+    """``{(scenario id, start offset): outcome}`` of the failed episodes of one result CSV."""
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         missing = [c for c in REQUIRED_COLUMNS if c not in (reader.fieldnames or [])]
         if missing:
             raise SystemExit(f"{path}: not an agents.evaluate episode CSV (missing columns {missing})")
-        keys, failed = set(), {}
+        failed = {}
         for line, row in enumerate(reader, start=2):
             try:
                 key = (int(row["scenario_id"]), row["start_offset"] or "")
             except ValueError:
                 raise SystemExit(f"{path}, line {line}: scenario_id {row['scenario_id']!r} is not an integer") from None
-            keys.add(key)
             if row["outcome"] != "success":
                 if row["outcome"] not in OUTCOME_LETTERS:
                     raise SystemExit(f"{path}, line {line}: unknown outcome {row['outcome']!r}; "
                                      f"expected success or one of {sorted(OUTCOME_LETTERS)}")
                 failed[key] = row["outcome"]
-    return keys, failed
+    return failed
 
 
 def failure_table(groups: dict[str, list[str]]) -> str:
@@ -51,11 +50,13 @@ def failure_table(groups: dict[str, list[str]]) -> str:
     for label, paths in groups.items():
         counts[label] = {}
         for path in paths:
-            _, failed = read_failures(path)
-            for key, outcome in failed.items():
+            for key, outcome in read_failures(path).items():
                 counts[label].setdefault(key, Counter())[OUTCOME_LETTERS[outcome]] += 1
-    keys = sorted({k for c in counts.values() for k in c},
-                  key=lambda k: (-sum(sum(c.get(k, Counter()).values()) for c in counts.values()), k))
+    totals = Counter()
+    for per_key in counts.values():
+        for key, c in per_key.items():
+            totals[key] += sum(c.values())
+    keys = sorted(totals, key=lambda k: (-totals[k], k))
     head = "| scenario | start frame | " + " | ".join(f"{label} ({len(groups[label])} runs)" for label in groups) + " | runs failing |"
     lines = [head, "|" + "---|" * (len(groups) + 3)]
     for key in keys:
@@ -64,8 +65,7 @@ def failure_table(groups: dict[str, list[str]]) -> str:
             c = counts[label].get(key, Counter())
             n = sum(c.values())
             cells.append(f"{n} ({''.join(letter * c[letter] for letter in 'cvto')})" if n else "0")
-        total = sum(sum(c.get(key, Counter()).values()) for c in counts.values())
-        lines.append(f"| {key[0]} | {key[1] or 5} | " + " | ".join(cells) + f" | {total} of {sum(map(len, groups.values()))} |")
+        lines.append(f"| {key[0]} | {key[1] or 5} | " + " | ".join(cells) + f" | {totals[key]} of {sum(map(len, groups.values()))} |")
     return "\n".join(lines) + "\n"
 
 
