@@ -29,7 +29,8 @@ def heading_mismatches(scenarios: Iterable, dt: float, min_motion: float = 1.0, 
         max_angle: degrees.
     Returns:
         one dict per mismatch: scenario id, split, start speed m/s, start heading and motion
-        direction (degrees), and their difference; scenarios that never move ``min_motion`` are skipped.
+        direction (degrees), their difference, and the goal's distance (m) and bearing from the
+        start heading (degrees, positive = left); scenarios that never move ``min_motion`` are skipped.
     """
     from sharedspace_env.scenarios import HISTORY_FRAMES
 
@@ -43,9 +44,12 @@ def heading_mismatches(scenarios: Iterable, dt: float, min_motion: float = 1.0, 
         motion = float(np.arctan2(later[far[0], 1], later[far[0], 0]))
         diff = float(np.degrees(abs((heading - motion + np.pi) % (2 * np.pi) - np.pi)))
         if diff > max_angle:
+            to_goal = sc.goal - position
+            bearing = (np.arctan2(to_goal[1], to_goal[0]) - heading + np.pi) % (2 * np.pi) - np.pi
             found.append({"scenario_id": int(sc.scenario_id), "split": sc.split, "start_speed": speed,
                           "start_heading_deg": float(np.degrees(heading)), "motion_deg": float(np.degrees(motion)),
-                          "difference_deg": diff})
+                          "difference_deg": diff, "goal_distance": float(np.hypot(to_goal[0], to_goal[1])),
+                          "goal_bearing_deg": float(np.degrees(bearing))})
     return found
 
 
@@ -63,11 +67,12 @@ def main(argv=None) -> list[dict]:
     found = heading_mismatches((scenarios[int(i)] for i in scenarios.ids), recording.dt, args.min_motion, args.max_angle)
     print(f"{len(found)} of {len(scenarios)} scenarios start more than {args.max_angle:g} deg off the direction of "
           f"their car's first {args.min_motion:g} m of later motion")
-    print("| scenario | split | start speed m/s | start heading deg | later motion deg | difference deg |")
-    print("|---|---|---|---|---|---|")
+    print("| scenario | split | start speed m/s | start heading deg | later motion deg | difference deg "
+          "| goal distance m | goal bearing deg |")
+    print("|---|---|---|---|---|---|---|---|")
     for f in found:
         print(f"| {f['scenario_id']} | {f['split']} | {f['start_speed']:.2f} | {f['start_heading_deg']:.0f} "
-              f"| {f['motion_deg']:.0f} | {f['difference_deg']:.0f} |")
+              f"| {f['motion_deg']:.0f} | {f['difference_deg']:.0f} | {f['goal_distance']:.1f} | {f['goal_bearing_deg']:.0f} |")
     return found
 
 

@@ -128,4 +128,6 @@ def test_start_headings_flags_a_standing_car_that_crept_backwards():
     assert [f["scenario_id"] for f in found] == [1]
     assert found[0]["start_heading_deg"] == pytest.approx(180.0) and found[0]["motion_deg"] == pytest.approx(0.0)
     assert found[0]["difference_deg"] == pytest.approx(180.0) and found[0]["start_speed"] == pytest.approx(0.02)
+    # the goal (2.5, 0) is 2.51 m away, straight behind the backward start heading
+    assert found[0]["goal_distance"] == pytest.approx(2.51) and abs(found[0]["goal_bearing_deg"]) == pytest.approx(180.0)
     assert sh.heading_mismatches([scenario(1, standing)], dt=0.5, max_angle=180.0) == []
