@@ -2,7 +2,8 @@
 # The driving tables of docs/driving_study.md (and the README's): mean ± std over training seeds of every study run's test results,
 # one row per (recipe, training forecaster, test forecaster), for both protocols:
 # results/agents/driving_tables_test.md (58 scenarios) and driving_tables_test_offsets.md (174); and
-# results/agents/failed_scenarios_test.md (which test scenarios the runs fail).
+# results/agents/failed_scenarios_test.md (which test scenarios the runs fail); and
+# results/agents/recipe_differences_test{,_offsets}.md (recipe differences with bootstrap intervals).
 # Reads the result files that scripts/driving_study.sh writes; trains nothing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -57,3 +58,28 @@ $PY scripts/failed_scenarios.py \
   "current, none=$r/ppo2rs_none_s*_eval-none_test.csv" \
   --out $r/failed_scenarios_test.md > /dev/null
 echo "wrote $r/failed_scenarios_test.md"
+
+# do the 3-seed PCG recipes (and the current recipe's other forecasters) differ from the current
+# recipe beyond scenario and seed noise? (paired two-level bootstrap; reporting only)
+for suffix in _test _test_offsets; do
+  $PY scripts/recipe_differences.py \
+    "current=$r/ppo2rs_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "goal arc=$r/ppo2ga_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "goal 30=$r/ppo2g30_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "goal arc + goal 30=$r/ppo2g30ga_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "terminal x3=$r/ppo2t3_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "no reversing=$r/ppo2nr_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "no reversing + 0.25 m margin=$r/ppo2nrgm25_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "5 km/h reverse=$r/ppo2sr_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "5 km/h reverse + 0.25 m margin=$r/ppo2srgm25_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "0.5 m margin=$r/ppo2gm_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "0.25 m margin=$r/ppo2gm25_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "closest-approach columns, fixed start frame=$r/ppo2cpa_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "fixed start frame, no forecast-collision reward=$r/ppo2cpa_nofcpen_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "first recipe (no closest-approach columns)=$r/ppo2_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "current, ground truth=$r/ppo2rs_ground_truth_s*_eval-ground_truth${suffix}.csv" \
+    "current, constant velocity=$r/ppo2rs_constant_velocity_s*_eval-constant_velocity${suffix}.csv" \
+    "current, none=$r/ppo2rs_none_s*_eval-none${suffix}.csv" \
+    --out $r/recipe_differences${suffix}.md > /dev/null
+  echo "wrote $r/recipe_differences${suffix}.md"
+done

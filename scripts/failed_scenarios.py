@@ -2,7 +2,8 @@
 
 Reads the per-episode CSVs ``agents.evaluate`` writes and prints (or writes) one markdown row per
 scenario (and start offset) that at least one run failed: per group of runs, how many of its runs
-failed it and how (c = pedestrian collision, v = vehicle collision, t = timeout, o = out of bounds).
+failed it and how (c = pedestrian collision, v = vehicle collision, t = timeout, o = out of bounds,
+x = ended for no named reason: ``agents.evaluate``'s outcome ``other``).
 A scenario failed by most runs of every recipe is a property of the scenario, not of a recipe.
 
     python scripts/failed_scenarios.py \\
@@ -19,29 +20,34 @@ import glob
 from collections import Counter
 from pathlib import Path
 
-OUTCOME_LETTERS = {"collision": "c", "vehicle_collision": "v", "timeout": "t", "out_of_bounds": "o"}
+OUTCOME_LETTERS = {"collision": "c", "vehicle_collision": "v", "timeout": "t", "out_of_bounds": "o", "other": "x"}
 REQUIRED_COLUMNS = ("scenario_id", "start_offset", "outcome")
 
 
-def read_failures(path: str) -> dict[tuple[int, str], str]:
-    """``{(scenario id, start offset): outcome}`` of the failed episodes of one result CSV."""
+def read_outcomes(path: str) -> dict[tuple[int, str], str]:
+    """``{(scenario id, start offset): outcome}`` of every episode of one result CSV (the offset is
+    ``""`` for the paper's protocol); errors name the file and line."""
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         missing = [c for c in REQUIRED_COLUMNS if c not in (reader.fieldnames or [])]
         if missing:
             raise SystemExit(f"{path}: not an agents.evaluate episode CSV (missing columns {missing})")
-        failed = {}
+        outcomes = {}
         for line, row in enumerate(reader, start=2):
             try:
                 key = (int(row["scenario_id"]), row["start_offset"] or "")
             except ValueError:
                 raise SystemExit(f"{path}, line {line}: scenario_id {row['scenario_id']!r} is not an integer") from None
-            if row["outcome"] != "success":
-                if row["outcome"] not in OUTCOME_LETTERS:
-                    raise SystemExit(f"{path}, line {line}: unknown outcome {row['outcome']!r}; "
-                                     f"expected success or one of {sorted(OUTCOME_LETTERS)}")
-                failed[key] = row["outcome"]
-    return failed
+            if row["outcome"] != "success" and row["outcome"] not in OUTCOME_LETTERS:
+                raise SystemExit(f"{path}, line {line}: unknown outcome {row['outcome']!r}; "
+                                 f"expected success or one of {sorted(OUTCOME_LETTERS)}")
+            outcomes[key] = row["outcome"]
+    return outcomes
+
+
+def read_failures(path: str) -> dict[tuple[int, str], str]:
+    """``{(scenario id, start offset): outcome}`` of the failed episodes of one result CSV."""
+    return {key: outcome for key, outcome in read_outcomes(path).items() if outcome != "success"}
 
 
 def failure_table(groups: dict[str, list[str]]) -> str:
@@ -64,9 +70,23 @@ def failure_table(groups: dict[str, list[str]]) -> str:
         for label in groups:
             c = counts[label].get(key, Counter())
             n = sum(c.values())
-            cells.append(f"{n} ({''.join(letter * c[letter] for letter in 'cvto')})" if n else "0")
+            cells.append(f"{n} ({''.join(letter * c[letter] for letter in OUTCOME_LETTERS.values())})" if n else "0")
         lines.append(f"| {key[0]} | {key[1] or 5} | " + " | ".join(cells) + f" | {totals[key]} of {sum(map(len, groups.values()))} |")
     return "\n".join(lines) + "\n"
+
+
+def parse_groups(specs: list[str]) -> dict[str, list[str]]:
+    """``["LABEL=GLOB", ...]`` -> ``{label: [matching paths, sorted]}``; errors name the bad spec."""
+    groups: dict[str, list[str]] = {}
+    for spec in specs:
+        label, sep, pattern = spec.partition("=")
+        if not sep or not label or not pattern:
+            raise SystemExit(f"group {spec!r}: expected LABEL=GLOB")
+        paths = sorted(glob.glob(pattern))
+        if not paths:
+            raise SystemExit(f"group {label!r}: no file matches {pattern!r}")
+        groups[label] = paths
+    return groups
 
 
 def main(argv=None) -> str:
@@ -75,17 +95,9 @@ def main(argv=None) -> str:
                         help="a label and a glob of episode CSVs (one per run), e.g. 'pcg=results/agents/ppo2rs_pcg_cached_s*_eval-pcg_test.csv'")
     parser.add_argument("--out", default=None, help="markdown file to write (atomically)")
     args = parser.parse_args(argv)
-    groups: dict[str, list[str]] = {}
-    for spec in args.groups:
-        label, sep, pattern = spec.partition("=")
-        if not sep or not label or not pattern:
-            raise SystemExit(f"group {spec!r}: expected LABEL=GLOB")
-        paths = sorted(glob.glob(pattern))
-        if not paths:
-            raise SystemExit(f"group {label!r}: no file matches {pattern!r}")
-        groups[label] = paths
+    groups = parse_groups(args.groups)
     table = ("Failed episodes per scenario (c = pedestrian collision, v = vehicle collision, t = timeout, "
-             "o = out of bounds); start frame 5 is the paper's protocol. Runs: "
+             "o = out of bounds, x = other); start frame 5 is the paper's protocol. Runs: "
              + "; ".join(f"{label}: {', '.join(Path(p).name for p in paths)}" for label, paths in groups.items())
              + ".\n\n" + failure_table(groups))
     if args.out:

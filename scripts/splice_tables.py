@@ -2,7 +2,7 @@
 
 Every table in the document whose header row starts like one of ``SOURCES`` is replaced by the first
 table with that header in the source file (written by ``scripts/driving_tables.sh``,
-``scripts/validation_summary.py`` or ``scripts/failed_scenarios.py``), so a document never carries numbers typed by hand.
+``scripts/validation_summary.py``, ``scripts/failed_scenarios.py`` or ``scripts/recipe_differences.py``), so a document never carries numbers typed by hand.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ SOURCES = {
     "| policy | episodes | success | collision | timeout | collisions while reversing": "results/agents/driving_tables_test_offsets.md",
     "| run group | seeds | selected at |": "results/agents/validation_summary.md",
     "| scenario | start frame |": "results/agents/failed_scenarios_test.md",
+    "| group (runs) | episodes per run |": "results/agents/recipe_differences_test_offsets.md",
 }
 
 

@@ -1,9 +1,11 @@
-"""scripts/: the validation summary of training runs, the failed-scenario table and the table splicer of the docs."""
+"""scripts/: the validation summary of training runs, the failed-scenario and recipe-difference tables and the
+table splicer of the docs."""
 
 from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,8 @@ SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
 
 def _load(name: str):
+    if str(SCRIPTS) not in sys.path:  # as when run as `python scripts/<name>.py`: siblings import each other
+        sys.path.insert(0, str(SCRIPTS))
     spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -88,12 +92,13 @@ def test_failed_scenarios_counts_failures_per_group_most_failed_first(tmp_path):
     _episodes_csv(tmp_path / "a_s0.csv", {1: "success", 2: "timeout", 3: "collision"})
     _episodes_csv(tmp_path / "a_s1.csv", {1: "success", 2: "timeout", 3: "success"})
     _episodes_csv(tmp_path / "b_s0.csv", {1: "out_of_bounds", 2: "collision", 3: "success"})
+    _episodes_csv(tmp_path / "b_s1.csv", {1: "other", 2: "success", 3: "success"})  # other = x
     table = fs.main([f"A={tmp_path}/a_s*.csv", f"B={tmp_path}/b_s*.csv", "--out", str(tmp_path / "t.md")])
     rows = [line for line in table.splitlines() if line.startswith("| ") and line[2].isdigit()]
-    assert rows == ["| 2 | 5 | 2 (tt) | 1 (c) | 3 of 3 |",
-                    "| 1 | 5 | 0 | 1 (o) | 1 of 3 |",
-                    "| 3 | 5 | 1 (c) | 0 | 1 of 3 |"]
-    assert "| scenario | start frame | A (2 runs) | B (1 runs) | runs failing |" in table
+    assert rows == ["| 2 | 5 | 2 (tt) | 1 (c) | 3 of 4 |",
+                    "| 1 | 5 | 0 | 2 (ox) | 2 of 4 |",
+                    "| 3 | 5 | 1 (c) | 0 | 1 of 4 |"]
+    assert "| scenario | start frame | A (2 runs) | B (2 runs) | runs failing |" in table
     assert (tmp_path / "t.md").read_text() == table
 
 
@@ -131,3 +136,57 @@ def test_start_headings_flags_a_standing_car_that_crept_backwards():
     # the goal (2.5, 0) is 2.51 m away, straight behind the backward start heading
     assert found[0]["goal_distance"] == pytest.approx(2.51) and abs(found[0]["goal_bearing_deg"]) == pytest.approx(180.0)
     assert sh.heading_mismatches([scenario(1, standing)], dt=0.5, max_angle=180.0) == []
+
+
+def _group(tmp_path: Path, name: str, runs: list[dict[int, str]]) -> str:
+    for seed, outcomes in enumerate(runs):
+        _episodes_csv(tmp_path / f"{name}_s{seed}.csv", outcomes)
+    return f"{name}={tmp_path}/{name}_s*.csv"
+
+
+def test_recipe_differences_by_hand(tmp_path):
+    rd = _load("recipe_differences")
+    ok = {sid: "success" for sid in range(10)}
+    worse = {**ok, 0: "collision", 1: "collision", 2: "timeout"}  # 0.7 / 0.2 / 0.1
+    text = rd.main([_group(tmp_path, "ref", [ok, ok]), _group(tmp_path, "same", [ok, ok]),
+                    _group(tmp_path, "worse", [worse, worse]), "--draws", "500", "--out", str(tmp_path / "d.md")])
+    rows = {line.split(" |")[0][2:]: line for line in text.splitlines() if line.startswith("| ") and "(2)" in line}
+    assert rows["ref (2)"] == ("| ref (2) | 10 | 1.000 [1.000, 1.000] | 0.000 [0.000, 0.000] | 0.000 [0.000, 0.000] | "
+                               "reference | reference | reference |")
+    assert rows["same (2)"].endswith("| +0.000 [+0.000, +0.000] | +0.000 [+0.000, +0.000] | +0.000 [+0.000, +0.000] |")
+    cells = rows["worse (2)"].split(" | ")
+    assert cells[2].startswith("0.700 [") and cells[3].startswith("0.200 [") and cells[4].startswith("0.100 [")
+    assert cells[5].startswith("-0.300 [") and cells[6].startswith("+0.200 [") and cells[7].startswith("+0.100 [")
+    # each draw of the 10 scenarios holds some copies of the 3 failing ones: the interval brackets -0.3, stays <= 0
+    low, high = (float(x) for x in cells[5].split("[")[1].rstrip("]").split(", "))
+    assert -0.7 <= low < -0.3 < high <= 0.0
+    assert (tmp_path / "d.md").read_text() == text
+    with pytest.raises(SystemExit, match="at least one group"):
+        rd.main([_group(tmp_path, "ref", [ok, ok])])
+
+
+def test_recipe_differences_pairs_scenarios_and_resamples_runs():
+    rd = _load("recipe_differences")
+    rng = np.random.default_rng(1)
+    a = {name: rng.random((1, 40)) < 0.5 for name in rd.RATES}
+    scenario_of = np.repeat(np.arange(20), 2)  # two start offsets per scenario
+    ref, twin = rd.bootstrap_rates([a, a], scenario_of, draws=300)
+    assert ref["success"].std() > 0.05  # scenario resampling moves each rate ...
+    assert np.array_equal(ref["success"], twin["success"])  # ... but the same draw serves both groups
+    # runs only: the replicates are means of resampled runs (2 runs at rates 0.5 and 1.0)
+    two = {name: np.array([[True, False] * 2, [True] * 4]) for name in rd.RATES}
+    (runs_only,) = rd.bootstrap_rates([two], np.arange(4), draws=200, resample="runs")
+    assert set(np.round(runs_only["success"], 6)) == {0.5, 0.75, 1.0}
+    (scen_only,) = rd.bootstrap_rates([two], np.arange(4), draws=200, resample="scenarios")
+    assert scen_only["success"].min() >= 0.5 and scen_only["success"].max() <= 1.0
+    with pytest.raises(ValueError, match="resample 'seeds'"):
+        rd.bootstrap_rates([two], np.arange(4), resample="seeds")
+
+
+def test_recipe_differences_names_a_file_with_other_episodes(tmp_path):
+    rd = _load("recipe_differences")
+    ok = {sid: "success" for sid in range(4)}
+    ref = _group(tmp_path, "ref", [ok])
+    _episodes_csv(tmp_path / "short_s0.csv", {0: "success", 1: "success", 2: "success"})
+    with pytest.raises(SystemExit, match=r"short_s0\.csv: holds other episodes .*missing \[\(3, ''\)\]"):
+        rd.main([ref, f"short={tmp_path}/short_s*.csv"])

@@ -1,0 +1,137 @@
+"""Do two recipes' test results differ beyond seed and scenario noise? A paired, two-level bootstrap.
+
+Reads the per-episode CSVs ``agents.evaluate`` writes (one per training run) for a reference group
+and any number of other groups, and prints (or writes) one markdown row per group: its pooled
+success, pedestrian-collision and timeout rates, and the difference from the reference with a 95 %
+percentile interval. An interval that contains 0 means the test split cannot tell the two apart.
+
+    python scripts/recipe_differences.py \\
+        "current=results/agents/ppo2rs_pcg_cached_s*_eval-pcg_test_offsets.csv" \\
+        "goal 30=results/agents/ppo2g30_pcg_cached_s*_eval-pcg_test_offsets.csv" \\
+        --out results/agents/recipe_differences_test_offsets.md
+
+Bootstrap (each draw): the scenarios (cars) are resampled with replacement, the same draw for every
+group (paired: the groups ran the same episodes), all start offsets of a drawn car together (they
+share a car and a goal, so they are not independent); and each group's runs (training seeds) are
+resampled with replacement, so that seed spread counts too. Every group must hold the same episodes.
+This is a reporting tool: it reads the test split, so it must never choose a recipe.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from failed_scenarios import parse_groups, read_outcomes
+
+#: rate name -> the outcomes it counts
+RATES = {"success": ("success",), "collision": ("collision",), "timeout": ("timeout",)}
+
+
+def outcome_indicators(paths: list[str], keys: list[tuple[int, str]] | None = None):
+    """Episode keys (sorted) and ``{rate: (runs, episodes) bool}`` for one group of result CSVs.
+
+    ``keys``: the episodes every file must hold (default: those of the first file)."""
+    runs = [read_outcomes(p) for p in paths]
+    if keys is None:
+        keys = sorted(runs[0])
+    for path, run in zip(paths, runs):
+        if sorted(run) != keys:
+            missing, extra = sorted(set(keys) - set(run)), sorted(set(run) - set(keys))
+            raise SystemExit(f"{path}: holds other episodes than the reference group's first file (missing "
+                             f"{missing[:5]}, extra {extra[:5]}); compare results of the same protocol and split")
+    flags = {name: np.array([[run[k] in outcomes for k in keys] for run in runs]) for name, outcomes in RATES.items()}
+    return keys, flags
+
+
+#: what each bootstrap draw resamples: scenarios and runs (the default), or one of them alone
+RESAMPLE = ("both", "scenarios", "runs")
+
+
+def bootstrap_rates(groups: list[dict[str, np.ndarray]], scenario_of: np.ndarray, draws: int = 10_000,
+                    seed: int = 0, resample: str = "both") -> list[dict[str, np.ndarray]]:
+    """Bootstrap replicates of every group's pooled rates: ``[{rate: (draws,)}, ...]``, one per group.
+
+    groups: ``[{rate: (runs, episodes) bool}, ...]`` over the same episodes; scenario_of:
+    ``(episodes,)`` int, the scenario of each episode (the unit of resampling). One scenario draw
+    serves every group (paired); each group's runs are redrawn on their own. ``resample``
+    "scenarios" or "runs" keeps the other level fixed, to show which one the width comes from."""
+    if resample not in RESAMPLE:
+        raise ValueError(f"resample {resample!r}: expected one of {RESAMPLE}")
+    rng = np.random.default_rng(seed)
+    _, cluster = np.unique(scenario_of, return_inverse=True)
+    n_clusters = int(cluster.max()) + 1
+    # (draws, scenarios) multiplicities -> (draws, episodes) weights, shared by all groups
+    weights = rng.multinomial(n_clusters, np.full(n_clusters, 1.0 / n_clusters), size=draws)[:, cluster].astype(float)
+    if resample == "runs":
+        weights = np.ones_like(weights)
+    total = weights.sum(axis=1)
+    replicates = []
+    for flags in groups:
+        n_runs = len(flags["success"])
+        picks = rng.integers(n_runs, size=(draws, n_runs))  # the same resampled runs for every rate
+        if resample == "scenarios":
+            picks = np.broadcast_to(np.arange(n_runs), (draws, n_runs))
+        replicates.append({name: (weights * flags[name][picks].mean(axis=1)).sum(axis=1) / total for name in RATES})
+    return replicates
+
+
+def _interval(values: np.ndarray) -> str:
+    low, high = np.percentile(values, [2.5, 97.5])
+    return f"[{low:+.3f}, {high:+.3f}]"
+
+
+def differences_table(groups: dict[str, list[str]], draws: int = 10_000, seed: int = 0, resample: str = "both") -> str:
+    """Markdown table: the first group is the reference, every other group against it."""
+    labels = list(groups)
+    keys, first = outcome_indicators(groups[labels[0]])
+    flags = [first] + [outcome_indicators(groups[label], keys)[1] for label in labels[1:]]
+    replicates = bootstrap_rates(flags, np.array([k[0] for k in keys]), draws, seed, resample)
+    head = ("| group (runs) | episodes per run | " + " | ".join(f"{name} [95 %]" for name in RATES) + " | "
+            + " | ".join(f"{name} difference [95 %]" for name in RATES) + " |")
+    lines = [head, "|" + "---|" * (2 + 2 * len(RATES))]
+    for i, label in enumerate(labels):
+        rates = [f"{flags[i][name].mean():.3f} {_interval(replicates[i][name]).replace('+', '')}" for name in RATES]
+        if i == 0:
+            diffs = ["reference"] * len(RATES)
+        else:
+            diffs = [f"{flags[i][name].mean() - first[name].mean():+.3f} {_interval(replicates[i][name] - replicates[0][name])}"
+                     for name in RATES]
+        lines.append(f"| {label} ({len(groups[label])}) | {len(keys)} | " + " | ".join(rates + diffs) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> str:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("groups", nargs="+", metavar="LABEL=GLOB",
+                        help="a label and a glob of episode CSVs (one per run); the first group is the reference")
+    parser.add_argument("--draws", type=int, default=10_000, help="bootstrap draws (default 10000)")
+    parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+    parser.add_argument("--resample", choices=RESAMPLE, default="both",
+                        help="resample scenarios and runs (default), or only one of the two levels")
+    parser.add_argument("--out", default=None, help="markdown file to write (atomically)")
+    args = parser.parse_args(argv)
+    groups = parse_groups(args.groups)
+    if len(groups) < 2:
+        raise SystemExit("give a reference group and at least one group to compare with it")
+    how = {"both": "scenarios resampled with all their start offsets, the same draw for every group; runs "
+                   "resampled within each group",
+           "scenarios": "scenarios resampled with all their start offsets, the same draw for every group; runs fixed",
+           "runs": "runs resampled within each group; scenarios fixed"}[args.resample]
+    text = (f"Pooled rates over each group's runs and the difference from the reference ({args.draws} draws of a "
+            f"paired bootstrap, numpy seed {args.seed}: {how}; 95 % percentile intervals). The test split is read for "
+            "reporting only; no recipe was chosen by it. Runs: "
+            + "; ".join(f"{label}: {', '.join(Path(p).name for p in paths)}" for label, paths in groups.items())
+            + ".\n\n" + differences_table(groups, args.draws, args.seed, args.resample))
+    if args.out:
+        from predictor.data.atomic import atomic_write_text
+
+        atomic_write_text(Path(args.out), text)
+    print(text, end="")
+    return text
+
+
+if __name__ == "__main__":
+    main()
