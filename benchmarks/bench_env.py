@@ -25,6 +25,19 @@ REFERENCE = {"none": "315", "pcg": "27-29", "pcg_cached": "27-29", "constant_vel
 TARGET = {"none": ">= 2000", "pcg": ">= 500"}
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux ``/proc/cpuinfo``), else what ``platform`` knows: throughput
+    figures differ several-fold between machines of the same kind, so results name the CPU."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def measure(config: dict, steps: int, seed: int = 0, passes: int = 1) -> tuple[float, float]:
     """(steps per CPU-second, steps per wall-second) of the last of ``passes`` identical runs
     (same seed and actions: later passes see warm caches)."""
@@ -134,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
 
-    print(f"SharedSpace-v0 throughput, one core ({platform.processor() or platform.machine()}, torch threads 1, load average {os.getloadavg()[0]:.1f})")
+    print(f"SharedSpace-v0 throughput, one core ({cpu_model()}, torch threads 1, load average {os.getloadavg()[0]:.1f})")
     row("no forecasts (default env)", {"forecaster": "none"}, args.steps)
     row("no forecasts (paper rules: unicycle, circle)", {**PAPER_CONFIG, "forecaster": "none"}, args.steps)
     row("constant-velocity forecasts", {"forecaster": "constant_velocity"}, args.steps)
@@ -177,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             "command": "python benchmarks/bench_env.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             "python": sys.version.split()[0],
             "machine": platform.machine(),
+            "cpu_model": cpu_model(),
             "cpu_count": os.cpu_count(),
             "load_average_at_end": [round(x, 2) for x in os.getloadavg()],  # shared machine: other jobs slow these numbers
             "results": rows,
