@@ -244,8 +244,10 @@ def record_training_time(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
     return record
 
 
-def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
-    """Train according to ``cfg``; with ``resume`` continue from ``cfg.run_dir``'s latest checkpoint."""
+def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = ()) -> dict[str, Any]:
+    """Train according to ``cfg``; with ``resume`` continue from ``cfg.run_dir``'s latest checkpoint.
+
+    ``callbacks``: more SB3 callbacks, run after the run's own (progress, validation, checkpoints)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
@@ -282,7 +284,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
 
         remaining = cfg.total_timesteps - model.num_timesteps
         start, start_steps = time.time(), model.num_timesteps
-        model.learn(total_timesteps=remaining, callback=CallbackList(list(make_callbacks(cfg, state))),
+        model.learn(total_timesteps=remaining, callback=CallbackList([*make_callbacks(cfg, state), *callbacks]),
                     reset_num_timesteps=not resume, tb_log_name="PPO")
         wall = time.time() - start
         save_policy_dir(run_dir / "final", model, venv, cfg, extra={"num_timesteps": int(model.num_timesteps)})

@@ -60,6 +60,28 @@ def test_resume_continues_the_step_count(tmp_path):
         train_main(["--resume", str(run), "--learning-rate", "0.1"])
 
 
+def test_extra_callbacks_run_after_the_runs_own(tmp_path):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.train import train
+
+    seen = []
+
+    class RolloutEnds(BaseCallback):
+        def _on_rollout_end(self) -> None:
+            seen.append(self.num_timesteps)
+
+        def _on_step(self) -> bool:
+            return True
+
+    cfg = TrainConfig(env_id=ENV_ID, rules="highway", env_config={"n_pedestrians": 8}, n_envs=2, n_steps=128, batch_size=128,
+                      n_epochs=2, embed_dim=16, n_heads=2, features_dim=32, net_arch=[32], checkpoint_freq=256, eval_freq=0,
+                      seed=1, total_timesteps=512, run_dir=str(tmp_path / "run"))
+    summary = train(cfg, callbacks=[RolloutEnds()])
+    assert seen == [256, 512] and summary["num_timesteps"] == 512
+    assert (tmp_path / "run" / "checkpoints" / "step_512").is_dir()  # the run's own callbacks still ran
+
+
 def test_unknown_config_keys_are_rejected_with_the_valid_list(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"learnin_rate": 0.1}')
