@@ -89,6 +89,21 @@ def parse_groups(specs: list[str]) -> dict[str, list[str]]:
     return groups
 
 
+def runs_sentence(groups: dict[str, list[str]]) -> str:
+    """``"label: file, file; label: file"``: every input file of a table, by name."""
+    return "; ".join(f"{label}: {', '.join(Path(p).name for p in paths)}" for label, paths in groups.items())
+
+
+def print_and_write(text: str, out: str | None) -> str:
+    """Print ``text`` and, if ``out`` is given, write it there atomically; return it."""
+    if out:
+        from predictor.data.atomic import atomic_write_text
+
+        atomic_write_text(Path(out), text)
+    print(text, end="")
+    return text
+
+
 def main(argv=None) -> str:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("groups", nargs="+", metavar="LABEL=GLOB",
@@ -98,14 +113,8 @@ def main(argv=None) -> str:
     groups = parse_groups(args.groups)
     table = ("Failed episodes per scenario (c = pedestrian collision, v = vehicle collision, t = timeout, "
              "o = out of bounds, x = other); start frame 5 is the paper's protocol. Runs: "
-             + "; ".join(f"{label}: {', '.join(Path(p).name for p in paths)}" for label, paths in groups.items())
-             + ".\n\n" + failure_table(groups))
-    if args.out:
-        from predictor.data.atomic import atomic_write_text
-
-        atomic_write_text(Path(args.out), table)
-    print(table, end="")
-    return table
+             + runs_sentence(groups) + ".\n\n" + failure_table(groups))
+    return print_and_write(table, args.out)
 
 
 if __name__ == "__main__":

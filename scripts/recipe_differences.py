@@ -20,11 +20,10 @@ This is a reporting tool: it reads the test split, so it must never choose a rec
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
-from failed_scenarios import parse_groups, read_outcomes
+from failed_scenarios import parse_groups, print_and_write, read_outcomes, runs_sentence
 
 #: rate name -> the outcomes it counts
 RATES = {"success": ("success",), "collision": ("collision",), "timeout": ("timeout",)}
@@ -116,21 +115,15 @@ def main(argv=None) -> str:
     groups = parse_groups(args.groups)
     if len(groups) < 2:
         raise SystemExit("give a reference group and at least one group to compare with it")
-    how = {"both": "scenarios resampled with all their start offsets, the same draw for every group; runs "
+    how = {"both": "two levels: scenarios resampled with all their start offsets, the same draw for every group; runs "
                    "resampled within each group",
            "scenarios": "scenarios resampled with all their start offsets, the same draw for every group; runs fixed",
            "runs": "runs resampled within each group; scenarios fixed"}[args.resample]
     text = (f"Pooled rates over each group's runs and the difference from the reference ({args.draws} draws of a "
             f"paired bootstrap, numpy seed {args.seed}: {how}; 95 % percentile intervals). The test split is read for "
             "reporting only; no recipe was chosen by it. Runs: "
-            + "; ".join(f"{label}: {', '.join(Path(p).name for p in paths)}" for label, paths in groups.items())
-            + ".\n\n" + differences_table(groups, args.draws, args.seed, args.resample))
-    if args.out:
-        from predictor.data.atomic import atomic_write_text
-
-        atomic_write_text(Path(args.out), text)
-    print(text, end="")
-    return text
+            + runs_sentence(groups) + ".\n\n" + differences_table(groups, args.draws, args.seed, args.resample))
+    return print_and_write(text, args.out)
 
 
 if __name__ == "__main__":
