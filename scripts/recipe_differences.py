@@ -77,9 +77,10 @@ def bootstrap_rates(groups: list[dict[str, np.ndarray]], scenario_of: np.ndarray
     return replicates
 
 
-def _interval(values: np.ndarray) -> str:
+def _interval(values: np.ndarray, signed: bool = False) -> str:
+    """The 95 % percentile interval of bootstrap replicates, as a table cell's ``[low, high]``."""
     low, high = np.percentile(values, [2.5, 97.5])
-    return f"[{low:+.3f}, {high:+.3f}]"
+    return f"[{low:+.3f}, {high:+.3f}]" if signed else f"[{low:.3f}, {high:.3f}]"
 
 
 def differences_table(groups: dict[str, list[str]], draws: int = 10_000, seed: int = 0, resample: str = "both") -> str:
@@ -92,11 +93,11 @@ def differences_table(groups: dict[str, list[str]], draws: int = 10_000, seed: i
             + " | ".join(f"{name} difference [95 %]" for name in RATES) + " |")
     lines = [head, "|" + "---|" * (2 + 2 * len(RATES))]
     for i, label in enumerate(labels):
-        rates = [f"{flags[i][name].mean():.3f} {_interval(replicates[i][name]).replace('+', '')}" for name in RATES]
+        rates = [f"{flags[i][name].mean():.3f} {_interval(replicates[i][name])}" for name in RATES]
         if i == 0:
             diffs = ["reference"] * len(RATES)
         else:
-            diffs = [f"{flags[i][name].mean() - first[name].mean():+.3f} {_interval(replicates[i][name] - replicates[0][name])}"
+            diffs = [f"{flags[i][name].mean() - first[name].mean():+.3f} {_interval(replicates[i][name] - replicates[0][name], signed=True)}"
                      for name in RATES]
         lines.append(f"| {label} ({len(groups[label])}) | {len(keys)} | " + " | ".join(rates + diffs) + " |")
     return "\n".join(lines) + "\n"
