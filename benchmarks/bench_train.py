@@ -6,7 +6,8 @@
 Trains a fresh policy for ``--steps`` env steps exactly as ``scripts/driving_study.sh`` does (one
 process, 8 in-process envs, 1 torch thread, the current recipe's env config, the study's PPO
 settings) in a temporary run directory, without validation, and prints env steps per wall-second
-and per CPU-second over the first and the second half of the run. With ``pcg_cached`` the first
+and per CPU-second over the first half of the run (building the envs and the model included) and
+the second half. With ``pcg_cached`` the first
 pass over the train scenarios fills the forecast memo (``benchmarks/bench_env.py``: cold about 10x
 slower per step than warm), so the second half is the closer estimate of a long run's rate; the
 projected 1.5 M-step time uses it and leaves out the validation evaluations. Target (issue 5): a run
