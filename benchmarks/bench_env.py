@@ -17,7 +17,6 @@ import json
 import os
 import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -185,7 +184,6 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.json:
         path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
         payload = {
             "command": "python benchmarks/bench_env.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             "python": sys.version.split()[0],
@@ -195,14 +193,9 @@ def main(argv: list[str] | None = None) -> int:
             "load_average_at_end": [round(x, 2) for x in os.getloadavg()],  # shared machine: other jobs slow these numbers
             "results": rows,
         }
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(payload, fh, indent=2)
-            fh.write("\n")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files
-        os.replace(tmp, path)
+        from predictor.data.atomic import atomic_write_text
+
+        atomic_write_text(path, json.dumps(payload, indent=2) + "\n")
         print(f"wrote {path}")
     return 0
 

@@ -69,22 +69,21 @@ def main(argv=None) -> dict:
     for name, ((s0, w0, c0), (s1, w1, c1)) in phases.items():
         rates[name] = {"steps": s1 - s0, "steps_per_wall_s": round((s1 - s0) / max(w1 - w0, 1e-9), 1),
                        "steps_per_cpu_s": round((s1 - s0) / max(c1 - c0, 1e-9), 1)}
-    late = rates["second half"]["steps_per_wall_s"]
+    projected_min = RUN_STEPS / rates["second half"]["steps_per_wall_s"] / 60
     cpu = cpu_model()
     print(f"PPO training throughput ({cpu}, {os.cpu_count()} cores, 1 torch thread, load average {os.getloadavg()[0]:.1f}); "
           f"forecaster {args.forecaster}, {args.steps} env steps")
     for name, r in rates.items():
         print(f"  {name:<12} {r['steps']:>7} steps  {r['steps_per_wall_s']:>7.0f} /wall-s  {r['steps_per_cpu_s']:>7.0f} /CPU-s")
-    print(f"  a {RUN_STEPS / 1e6:.1f} M-step run at the second half's rate: {RUN_STEPS / late / 60:.0f} min "
+    print(f"  a {RUN_STEPS / 1e6:.1f} M-step run at the second half's rate: {projected_min:.0f} min "
           "(without validation evaluations; target: within 2 h)")
     out = {"command": "python benchmarks/bench_train.py " + " ".join(argv if argv is not None else sys.argv[1:]),
            "cpu_model": cpu, "cpu_count": os.cpu_count(), "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
            "forecaster": args.forecaster, "env_config": cfg.env_config, "ppo": STUDY_PPO, "rates": rates,
-           "projected_run_minutes": round(RUN_STEPS / late / 60, 1), "run_steps": RUN_STEPS}
+           "projected_run_minutes": round(projected_min, 1), "run_steps": RUN_STEPS}
     if args.json:
         from predictor.data.atomic import atomic_write_text
 
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(Path(args.json), json.dumps(out, indent=1) + "\n")
     return out
 

@@ -64,6 +64,8 @@ def bootstrap_rates(groups: list[dict[str, np.ndarray]], scenario_of: np.ndarray
     n_clusters = int(cluster.max()) + 1
     # (draws, scenarios) multiplicities -> (draws, episodes) weights, shared by all groups
     weights = rng.multinomial(n_clusters, np.full(n_clusters, 1.0 / n_clusters), size=draws)[:, cluster].astype(float)
+    # each mode draws both levels and discards the one it keeps fixed, so that a level's draws are
+    # the same in every mode (--resample scenarios uses exactly the scenario draws of "both")
     if resample == "runs":
         weights = np.ones_like(weights)
     total = weights.sum(axis=1)
