@@ -41,6 +41,7 @@ class Episode:
     start_offset: int | None
     outcome: str  # "success", "collision", "vehicle_collision", "out_of_bounds", "timeout" or "other"
     episode_return: float
+    interventions: int = 0  # steps whose action a safety filter changed (sharedspace_env.safety)
 
     @property
     def scenario_id(self) -> int:
@@ -56,7 +57,8 @@ class Episode:
                 "steps": self.steps, "episode_return": self.episode_return, "nav_time_s": r.nav_time,
                 "path_length_m": r.path_length, "intrusion_ratio_pct": r.intrusion_ratio,
                 "intrusion_distances_m": np.asarray(r.intrusion_distances).tolist(),
-                "intrusion_speeds_mps": np.asarray(r.intrusion_speeds).tolist(), "final_speed_mps": r.final_speed}
+                "intrusion_speeds_mps": np.asarray(r.intrusion_speeds).tolist(), "final_speed_mps": r.final_speed,
+                "safety_interventions": self.interventions}
 
 
 def _outcome(info: dict[str, Any]) -> str:
@@ -297,7 +299,9 @@ def run_episode(env, policy: Policy, scenario_id: int, start_offset: int | None 
             break
     dt = float(getattr(env.unwrapped, "data_dt", 1.0 / policy_frequency(env)))  # s per decision
     record = EpisodeRecord.from_infos(infos, dt)
-    return Episode(record=record, start_offset=start_offset, outcome=_outcome(info), episode_return=ret)
+    interventions = sum(i.get("safety_filter", {}).get("mode", "pass") != "pass" for i in infos[1:])
+    return Episode(record=record, start_offset=start_offset, outcome=_outcome(info), episode_return=ret,
+                   interventions=interventions)
 
 
 def split_scenario_ids(env, split: str) -> list[int]:
@@ -308,12 +312,19 @@ def split_scenario_ids(env, split: str) -> list[int]:
     return sorted(int(i) for i in base.scenarios.split_ids(split))
 
 
-def make_eval_env(env_id: str, env_config: dict[str, Any], render: bool = False):
+def make_eval_env(env_id: str, env_config: dict[str, Any], render: bool = False,
+                  safety_filter: dict[str, Any] | None = None):
     """``env_config`` complete, split included (see ``agents.config.resolve_env_config``); training-only
-    augmentations are switched off (``agents.config.evaluation_env_config``)."""
+    augmentations are switched off (``agents.config.evaluation_env_config``). ``safety_filter``: options
+    of a :class:`sharedspace_env.safety.ForecastSafetyFilter` wrapped around the env (None: no filter)."""
     import gymnasium as gym
 
-    return gym.make(env_id, config=evaluation_env_config(env_config), render_mode="rgb_array" if render else None)
+    env = gym.make(env_id, config=evaluation_env_config(env_config), render_mode="rgb_array" if render else None)
+    if safety_filter is not None:
+        from sharedspace_env.safety import ForecastSafetyFilter
+
+        env = ForecastSafetyFilter(env, **safety_filter)
+    return env
 
 
 def run_protocol(env, policy: Policy, scenario_ids: Sequence[int], start_offsets: Sequence[int | None] = (None,),
@@ -351,6 +362,7 @@ def benchmark_table(episodes: Sequence[Episode]) -> dict[str, Any]:
     table["collision_speed"] = {"mean": _finite_or_none(mean), "std": _finite_or_none(std)}
     table["collisions_standing"] = int(summary["collisions_standing"])
     table["collisions_reversing"] = int(summary["collisions_reversing"])
+    table["safety_interventions"] = {"count": sum(e.interventions for e in episodes), "decisions": sum(e.steps for e in episodes)}
     returns = np.array([e.episode_return for e in episodes])
     table["mean_return"] = {"mean": float(returns.mean()), "std": float(returns.std())}
     return table
@@ -410,15 +422,16 @@ def episodes_csv(episodes: Sequence[Episode]) -> str:
 
 
 def write_results(out_stem: Path, name: str, protocol: dict[str, Any], episodes: Sequence[Episode]) -> dict[str, Any]:
-    """Write ``<stem>.json``, ``<stem>.csv`` and ``<stem>.md`` atomically; return the JSON payload."""
+    """Write ``<stem>.json``, ``<stem>.csv`` and ``<stem>.md`` atomically; return the JSON payload.
+    The suffixes are appended, so a stem with dots (``margin0.3_test``) keeps its whole name."""
     table = benchmark_table(episodes)
     payload = {"policy": name, "protocol": protocol, "metrics": "sharedspace_env.metrics.summarize", "table": table,
                "episodes": [e.to_dict() for e in episodes]}
     out_stem.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out_stem.with_suffix(".json"), json.dumps(payload, indent=1) + "\n")
-    atomic_write_text(out_stem.with_suffix(".csv"), episodes_csv(episodes))
+    atomic_write_text(out_stem.with_name(out_stem.name + ".json"), json.dumps(payload, indent=1) + "\n")
+    atomic_write_text(out_stem.with_name(out_stem.name + ".csv"), episodes_csv(episodes))
     md = f"Protocol: {json.dumps(protocol)}\n\n" + markdown_table([table_row(name, table)]) + collision_note(table)
-    atomic_write_text(out_stem.with_suffix(".md"), md)
+    atomic_write_text(out_stem.with_name(out_stem.name + ".md"), md)
     return payload
 
 
@@ -571,6 +584,16 @@ def _int_list(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
+def _json_dict(text: str, flag: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"{flag}: not valid JSON ({exc}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise SystemExit(f"{flag}: expected a JSON object, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -597,6 +620,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also run the larger protocol: every scenario from each of these start frames, e.g. 5,10,15")
     p.add_argument("--video", type=_int_list, default=[], help="record these scenario ids (GIF/MP4, see --video-format)")
     p.add_argument("--video-format", default="gif", choices=["gif", "mp4"])
+    p.add_argument("--safety-filter", default=None, metavar="JSON",
+                   help="run the policy behind sharedspace_env.safety.ForecastSafetyFilter (Unicycle ego only): a JSON "
+                   "dict of its options, '{}' for the defaults, e.g. '{\"margin\": 0.3, \"horizon\": 1.0}'")
     p.add_argument("--out-dir", default=str(RESULTS_DIR))
     p.add_argument("--name", default=None, help="name of the result files (default: the policy's name)")
     p.add_argument("--no-progress", action="store_true")
@@ -645,20 +671,22 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     rules = args.rules or (trained_config.rules if trained_config else "paper")
     extra = dict(trained_config.env_config) if trained_config else {}
     if args.env_config:
-        try:
-            overrides = json.loads(args.env_config)
-        except json.JSONDecodeError as exc:
-            raise SystemExit(f"--env-config: not valid JSON ({exc}): {args.env_config!r}")
-        if not isinstance(overrides, dict):
-            raise SystemExit(f"--env-config: expected a JSON object, got {args.env_config!r}")
-        extra.update(overrides)
+        extra.update(_json_dict(args.env_config, "--env-config"))
     if args.policy == "human":
         rules, env_config = "human-replay", {**human_env_config(), **extra, "split": args.split}
     else:
         env_config = resolve_env_config(rules, extra, args.split)
     env_config = evaluation_env_config(env_config)  # so the protocol written below says so
 
-    env = make_eval_env(env_id, env_config)
+    safety = None
+    if args.safety_filter is not None:
+        from sharedspace_env.safety import safety_options
+
+        try:
+            safety = safety_options(_json_dict(args.safety_filter, "--safety-filter"))
+        except (KeyError, ValueError) as exc:
+            raise SystemExit(f"--safety-filter: {exc.args[0]}") from None
+    env = make_eval_env(env_id, env_config, safety_filter=safety)
     policy = load_policy(args.policy, env.observation_space)
     name = args.name or (args.policy if args.policy in bundled_policies() else policy.name)
     scenario_ids = args.scenarios or split_scenario_ids(env, args.split)
@@ -667,7 +695,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     forecaster = (getattr(env.unwrapped, "config", {}) or {}).get("forecaster")
     protocol = {"env_id": env_id, "rules": rules, "forecaster": forecaster, "env_config": _jsonable(env_config),
                 "split": args.split, "scenarios": len(scenario_ids),
-                "start_offsets": None, "deterministic": True, "policy": args.policy}
+                "start_offsets": None, "deterministic": True, "policy": args.policy,
+                "safety_filter": None if safety is None else _jsonable(safety)}
     episodes = run_protocol(env, policy, scenario_ids, progress=not args.no_progress)
     results = {"paper": write_results(out_dir / f"{name}_{args.split}", name, protocol, episodes)}
     rows = [table_row(f"{name} ({len(episodes)} episodes)", results["paper"]["table"])]
@@ -681,7 +710,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     env.close()
 
     if args.video:
-        venv = make_eval_env(env_id, env_config, render=True)
+        venv = make_eval_env(env_id, env_config, render=True, safety_filter=safety)
         for sid in args.video:
             frames: list[np.ndarray] = []
             record = run_episode(venv, policy, sid, frames=frames)

@@ -43,9 +43,7 @@ def measure(config: dict, steps: int, seed: int = 0, passes: int = 1) -> tuple[f
     import gymnasium as gym
     import numpy as np
 
-    import sharedspace_env  # noqa: F401  (registers the id)
-
-    env = gym.make("SharedSpace-v0", config=config)
+    env = gym.make("sharedspace_env:SharedSpace-v0", config=config)  # the module prefix registers the id
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1, 1, (steps, 2)).astype(np.float32)
     actions[:, 0] = np.abs(actions[:, 0])  # mostly forward, so episodes are not all stand-stills

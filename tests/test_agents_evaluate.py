@@ -74,6 +74,13 @@ def test_written_files_hold_the_same_table(episodes, tmp_path):
     assert rows[0].startswith("scenario_id,") and len(rows) == 5 and rows[2].startswith("15,,collision,4,")
 
 
+def test_result_names_with_dots_keep_their_whole_name(episodes, tmp_path):
+    ev.write_results(tmp_path / "margin0.3_test", "margin0.3", {"split": "test"}, episodes)
+    ev.write_results(tmp_path / "margin0.3_test_offsets", "margin0.3", {"split": "test"}, episodes[:2])
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"margin0.3_test{s}.{e}" for s in ("", "_offsets") for e in ("csv", "json", "md")]
+    assert json.loads((tmp_path / "margin0.3_test_offsets.json").read_text())["table"]["episodes"] == 2
+
+
 def test_a_table_with_no_success_has_empty_cells_not_nan(tmp_path):
     env = StandInEnv({"split": "test"})
     eps = ev.run_protocol(env, ev.ConstantActionPolicy([0.0, 0.0]), [16], progress=False)

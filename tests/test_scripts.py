@@ -190,3 +190,44 @@ def test_recipe_differences_names_a_file_with_other_episodes(tmp_path):
     _episodes_csv(tmp_path / "short_s0.csv", {0: "success", 1: "success", 2: "success"})
     with pytest.raises(SystemExit, match=r"short_s0\.csv: holds other episodes .*missing \[\(3, ''\)\]"):
         rd.main([ref, f"short={tmp_path}/short_s*.csv"])
+
+
+def _validation_result(path: Path, policy: str, options, success: int, collision: int, interventions: int = 0,
+                       split: str = "validation") -> None:
+    table = {"episodes": 10, "success": {"count": success}, "collision": {"count": collision},
+             "timeout": {"count": 10 - success - collision}, "safety_interventions": {"count": interventions, "decisions": 100}}
+    path.write_text(json.dumps({"policy": policy, "protocol": {"split": split, "safety_filter": options}, "table": table}))
+
+
+def test_safety_filter_selection_pools_runs_and_breaks_ties_in_order(tmp_path, capsys):
+    sel = _load("select_safety_filter")
+    wide, tight, near = {"margin": 0.6, "horizon": 1.0}, {"margin": 0.3, "horizon": 1.0}, {"margin": 0.0, "horizon": 0.5}
+    for run in ("a", "b"):
+        _validation_result(tmp_path / f"{run}_nofilter_validation_offsets.json", run, None, 6, 4)
+        _validation_result(tmp_path / f"{run}_wide_validation_offsets.json", run, wide, 9, 0, interventions=30)
+        _validation_result(tmp_path / f"{run}_tight_validation_offsets.json", run, tight, 9, 0, interventions=10)
+    # near: 18 of 20 as well, but with collisions; the no-filter row is never chosen
+    _validation_result(tmp_path / "a_near_validation_offsets.json", "a", near, 10, 0)
+    _validation_result(tmp_path / "b_near_validation_offsets.json", "b", near, 8, 2)
+    out = tmp_path / "chosen.md"
+    # wide and tight tie on success and collisions: the preferred setting wins, else fewer changed actions
+    assert sel.main([str(tmp_path), "--out", str(out), "--prefer", json.dumps(wide)]) == "margin 0.6 m, horizon 1 s"
+    assert json.loads(out.with_suffix(".json").read_text())["chosen"] == wide
+    text = out.read_text()
+    assert "| margin 0.3 m, horizon 1 s | 2 | 20 | 18 (0.900) | 0 (0.000) | 2 (0.100) | 10.0 % |" in text
+    assert "| margin 0.6 m, horizon 1 s (chosen) | 2 | 20 | 18 (0.900) | 0 (0.000) | 2 (0.100) | 30.0 % |" in text
+    assert "| no filter | 2 | 20 | 12 (0.600) | 8 (0.400) | 0 (0.000) | - |" in text
+    assert sel.main([str(tmp_path)]) == "margin 0.3 m, horizon 1 s"
+    # success decides before anything else
+    _validation_result(tmp_path / "a_near_validation_offsets.json", "a", near, 10, 0)
+    _validation_result(tmp_path / "b_near_validation_offsets.json", "b", near, 9, 1)
+    assert sel.main([str(tmp_path), "--prefer", json.dumps(wide)]) == "margin 0 m, horizon 0.5 s"
+
+
+def test_safety_filter_selection_refuses_test_results(tmp_path):
+    sel = _load("select_safety_filter")
+    _validation_result(tmp_path / "a_validation_offsets.json", "a", {"margin": 0.3}, 9, 0, split="test")
+    with pytest.raises(SystemExit, match="only validation results"):
+        sel.main([str(tmp_path)])
+    with pytest.raises(SystemExit, match="no \\*_validation_offsets.json"):
+        sel.main([str(tmp_path / "empty")])

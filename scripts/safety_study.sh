@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# The forecast safety filter (sharedspace_env.safety.ForecastSafetyFilter) behind trained PCG policies:
+# 1. validation: every run without the filter and with each setting of GRID (start frames 5, 10, 15
+#    of the 48 validation cars, online PCG forecasts) -> results/agents/safety_validation/;
+# 2. choose the setting on validation only (scripts/select_safety_filter.py: highest pooled success,
+#    ties fewer collisions, then fewer changed actions, then PREFER) -> results/agents/safety_filter_validation.{md,json};
+# 3. test: every run with the chosen setting, both protocols -> results/agents/<run>_eval-pcg-filtered_test{,_offsets}.*
+#    (the same policies without the filter are the <run>_eval-pcg_* files of scripts/driving_study.sh).
+# Trains nothing; needs the runs of scripts/driving_study.sh in runs/.
+#
+#   bash scripts/safety_study.sh                                   # every ppo2rs_ PCG run found
+#   RUNS="ppo2rs_pcg_cached_s3" STAGES="test" bash scripts/safety_study.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export OMP_NUM_THREADS=1
+PY=${PYTHON:-python}
+RUNS=${RUNS:-$(cd runs && ls -d ppo2rs_pcg_cached_s[0-9]* 2>/dev/null | tr '\n' ' ')}
+GRID=${GRID:-"1.0:0.3 1.0:0.0 0.5:0.3 0.5:0.0"}  # horizon s : margin m
+PREFER=${PREFER:-'{"margin": 0.3, "horizon": 1.0}'}  # fixed before any evaluation: the tie-break
+STAGES=${STAGES:-"validation select test"}
+val=results/agents/safety_validation
+[ -n "$RUNS" ] || { echo "no runs/ppo2rs_pcg_cached_s* run directories (train them with scripts/driving_study.sh)" >&2; exit 1; }
+
+evaluate() {  # run split name [extra args]
+  $PY -m agents.evaluate --policy "runs/$1" --split "$2" --name "$3" --env-config '{"forecaster":"pcg"}' \
+    --start-offsets 5,10,15 --no-progress "${@:4}" > /dev/null
+  echo "evaluated $3 ($2)"
+}
+
+for stage in $STAGES; do
+  case $stage in
+    validation)
+      for run in $RUNS; do
+        [ -f "$val/${run}_nofilter_validation_offsets.json" ] || evaluate "$run" validation "${run}_nofilter" --out-dir "$val"
+        for hm in $GRID; do
+          h=${hm%%:*}; m=${hm##*:}; name=${run}_filter-h${h}-m${m}
+          [ -f "$val/${name}_validation_offsets.json" ] || \
+            evaluate "$run" validation "$name" --out-dir "$val" --safety-filter "{\"margin\": $m, \"horizon\": $h}"
+        done
+      done ;;
+    select)
+      $PY scripts/select_safety_filter.py "$val" --prefer "$PREFER" --out results/agents/safety_filter_validation.md ;;
+    test)
+      chosen=$($PY -c 'import json; print(json.dumps(json.load(open("results/agents/safety_filter_validation.json"))["chosen"]))')
+      for run in $RUNS; do evaluate "$run" test "${run}_eval-pcg-filtered" --safety-filter "$chosen"; done ;;
+    *) echo "unknown stage $stage (validation, select, test)" >&2; exit 1 ;;
+  esac
+done
