@@ -58,7 +58,7 @@ class Episode:
                 "path_length_m": r.path_length, "intrusion_ratio_pct": r.intrusion_ratio,
                 "intrusion_distances_m": np.asarray(r.intrusion_distances).tolist(),
                 "intrusion_speeds_mps": np.asarray(r.intrusion_speeds).tolist(), "final_speed_mps": r.final_speed,
-                "safety_interventions": self.interventions}
+                "collision_appeared": bool(r.collision and r.collision_appeared), "safety_interventions": self.interventions}
 
 
 def _outcome(info: dict[str, Any]) -> str:
@@ -112,8 +112,7 @@ class ConstantSpeedPolicy(Policy):
         speed = self.start_speed(obs)
         if self.kind == "Unicycle":
             action_type = env.unwrapped.action_type
-            lo, v_max = action_type.speed_range
-            self.speed_action = float(np.clip(2 * (speed - lo) / (v_max - lo) - 1, -1, 1))
+            self.speed_action = float(np.clip(action_type.speed_action(speed), -1, 1))
             self.turn_scale = action_type.max_heading_change
         elif hasattr(env.unwrapped, "speed_to_action"):  # the test stand-in
             self.speed_action = float(env.unwrapped.speed_to_action(speed))
@@ -362,6 +361,7 @@ def benchmark_table(episodes: Sequence[Episode]) -> dict[str, Any]:
     table["collision_speed"] = {"mean": _finite_or_none(mean), "std": _finite_or_none(std)}
     table["collisions_standing"] = int(summary["collisions_standing"])
     table["collisions_reversing"] = int(summary["collisions_reversing"])
+    table["collisions_appeared"] = int(summary["collisions_appeared"])
     table["safety_interventions"] = {"count": sum(e.interventions for e in episodes), "decisions": sum(e.steps for e in episodes)}
     returns = np.array([e.episode_return for e in episodes])
     table["mean_return"] = {"mean": float(returns.mean()), "std": float(returns.std())}
@@ -396,9 +396,12 @@ def collision_note(table: dict[str, Any]) -> str:
     n = table["collision"]["count"]
     if not n:
         return ""
+    appeared = table.get("collisions_appeared")
+    appeared = "" if appeared is None else (f", {appeared} of {n} with pedestrians who were not in the recording at "
+                                            "the step's decision (they appear within reach of the car)")
     return (f"\nPedestrian collisions: {table['collisions_standing']} of {n} with the ego below {STANDING_SPEED} m/s "
             f"(a replayed pedestrian walked into a (nearly) standing car), {table['collisions_reversing']} of {n} "
-            f"while reversing; |ego speed| at collision {_ms_cell(table['collision_speed'])} m/s.\n")
+            f"while reversing{appeared}; |ego speed| at collision {_ms_cell(table['collision_speed'])} m/s.\n")
 
 
 def markdown_table(rows: Sequence[list[str]]) -> str:
@@ -522,7 +525,7 @@ def _pooled_rates(payloads: Sequence[dict[str, Any]]) -> dict[str, Any]:
     for metric in ("success", "collision", "timeout"):
         k = sum(int(pl["table"][metric]["count"]) for pl in payloads)
         pooled[metric] = {"count": k, "rate": k / n if n else None, "ci95": [float(v) for v in clopper_pearson(k, n)] if n else None}
-    for key in ("collisions_reversing", "collisions_standing"):  # None when a file predates the diagnostic
+    for key in ("collisions_reversing", "collisions_standing", "collisions_appeared"):  # None when a file predates it
         have = all(key in pl["table"] for pl in payloads)
         pooled[key] = sum(int(pl["table"][key]) for pl in payloads) if have else None
     return pooled
@@ -546,11 +549,13 @@ def seeds_markdown(stats: dict[str, dict[str, Any]]) -> str:
              + "; ".join(f"{k}: {', '.join(v['files'])}" for k, v in stats.items()) + ".\n")
     pooled = ["", "Pooled over seeds (all episodes of all seeds; count / episodes, rate, 95 % Clopper-Pearson interval "
               "treating episodes as independent, so it shows the episode noise, not the seed spread):", "",
-              "| policy | episodes | success | collision | timeout | collisions while reversing | collisions below 0.5 m/s |",
-              "|---|---|---|---|---|---|---|"]
+              "| policy | episodes | success | collision | timeout | collisions while reversing | collisions below 0.5 m/s "
+              "| collisions with a pedestrian who just appeared |",
+              "|---|---|---|---|---|---|---|---|"]
     for label, e in stats.items():
         pl = e["pooled"]
-        diag = ["-" if pl.get(k) is None else f"{pl[k]} / {pl['collision']['count']}" for k in ("collisions_reversing", "collisions_standing")]
+        diag = ["-" if pl.get(k) is None else f"{pl[k]} / {pl['collision']['count']}"
+                for k in ("collisions_reversing", "collisions_standing", "collisions_appeared")]
         pooled.append(f"| {label} | {pl['episodes']} | " + " | ".join(
             f"{pl[m]['count']} ({pl[m]['rate']:.3f} [{pl[m]['ci95'][0]:.3f}, {pl[m]['ci95'][1]:.3f}])" if pl[m]["rate"] is not None else "-"
             for m in ("success", "collision", "timeout")) + " | " + " | ".join(diag) + " |")

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 from gymnasium import spaces
-from highway_env import utils
 from highway_env.envs.common.action import ActionType, ContinuousAction
 
 from .ego import BicycleEgo, ReplayEgo, UnicycleEgo
@@ -91,6 +90,18 @@ class UnicycleAction(ActionType):
     def space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
+    def commanded_speed(self, speed_action):
+        """m/s commanded by ``action[0]`` values in [-1, 1] (array or float): the linear map onto
+        :attr:`speed_range`."""
+        lo, hi = self.speed_range
+        return lo + (np.asarray(speed_action, dtype=np.float64) + 1.0) * (hi - lo) / 2.0  # highway-env's lmap, same rounding
+
+    def speed_action(self, speed):
+        """The ``action[0]`` value that commands ``speed`` m/s (array or float; the inverse of
+        :meth:`commanded_speed`, not clipped)."""
+        lo, hi = self.speed_range
+        return 2.0 * (np.asarray(speed, dtype=np.float64) - lo) / (hi - lo) - 1.0
+
     @property
     def vehicle_class(self):
         return UnicycleEgo
@@ -100,7 +111,7 @@ class UnicycleAction(ActionType):
 
     def get_action(self, action: np.ndarray) -> dict:
         return {
-            "speed": float(utils.lmap(action[0], [-1, 1], list(self.speed_range))),
+            "speed": float(self.commanded_speed(action[0])),
             "heading_change": float(action[1] * self.max_heading_change),
         }
 

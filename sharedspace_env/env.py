@@ -401,6 +401,8 @@ class SharedSpaceEnv(AbstractEnv):
         self._step_count = 0
         self._distance = 0.0
         self._collision = self._vehicle_collision = False
+        self._collision_appeared = False
+        self._step_row = start
         self._success = self._out_of_bounds = False
         self._over = False
         self.ego_history = sc.track[start - HISTORY_FRAMES + 1 : start + 1].copy()
@@ -425,9 +427,16 @@ class SharedSpaceEnv(AbstractEnv):
         """
         return EGO_SHAPES[self.config["ego_shape"]](points - ego_pos, heading, self.config)
 
-    def _register_contacts(self, d: np.ndarray, is_ped: np.ndarray) -> None:
-        """Collision flags from surface distances ``d (..., m)`` to agents (``is_ped (m,)``)."""
+    def _register_contacts(self, d: np.ndarray, is_ped: np.ndarray, idx: np.ndarray) -> None:
+        """Collision flags from surface distances ``d (..., m)`` to window agents ``idx (m,)`` (``is_ped (m,)``).
+
+        A first pedestrian collision whose pedestrians were all absent from the recording at the
+        step's decision frame (they appear in it within reach of the car) sets ``collision_appeared``."""
         if self.config["pedestrian_overlap"] == "collision" and is_ped.any() and d[..., is_ped].min() < 0:
+            if not self._collision:
+                contact = (d[..., is_ped] < 0).reshape(-1, int(is_ped.sum())).any(0)
+                new = ~self.replay.present[self._step_row, idx[is_ped]]
+                self._collision_appeared = bool(new[contact].all())
             self._collision = True
         if self._check_vehicles and not is_ped.all() and d[..., ~is_ped].min() < 0:
             self._vehicle_collision = True
@@ -445,7 +454,7 @@ class SharedSpaceEnv(AbstractEnv):
         self._crowd_idx, self._crowd_pos = idx, pos
         ped_d = d[is_ped]
         self._min_distance = float(ped_d.min()) if ped_d.size else float("inf")
-        self._register_contacts(d, is_ped)
+        self._register_contacts(d, is_ped, idx)
 
     def _intermediate_frames_wanted(self) -> bool:
         if self.viewer is None or not self.enable_auto_render:
@@ -465,6 +474,7 @@ class SharedSpaceEnv(AbstractEnv):
             self.action_type.act(action)
         ego, S, w = self.vehicle, self._substeps, self.replay
         row = self.start_frame + self._tick // S
+        self._step_row = row
         track = np.empty((S + 1, 2))
         heading = np.empty(S)
         track[0] = ego.position
@@ -490,7 +500,7 @@ class SharedSpaceEnv(AbstractEnv):
                 frac = (np.arange(1, S) / S)[:, None, None]
                 pos = w.positions[row, idx] + frac * w.step_delta[row, idx]  # (S-1, m, 2)
                 d = self._surface_distance(pos, track[1:S, None, :], heading[: S - 1, None]) - self._radii[idx]
-                self._register_contacts(d, w.is_pedestrian[idx])
+                self._register_contacts(d, w.is_pedestrian[idx], idx)
             idx = w.present_idx[row + 1]
             pos = w.positions[row + 1, idx]
             self._set_decision_crowd(idx, pos, self._surface_distance(pos, track[S], heading[S - 1]))
@@ -599,6 +609,8 @@ class SharedSpaceEnv(AbstractEnv):
             "time": self._step_count * self.data_dt,
             "is_success": bool(self._success),
             "collision": bool(self._collision),
+            # the pedestrians hit were not in the recording at this step's decision: no one could see them coming
+            "collision_appeared": bool(self._collision_appeared),
             "vehicle_collision": bool(self._vehicle_collision),
             "out_of_bounds": bool(self._out_of_bounds),
             "timeout": self._is_truncated(),

@@ -14,8 +14,9 @@ Definitions (they reproduce the published human-driver table exactly, see ``shar
   distance and the ego speed at every intrusion state, pooled over all episodes (mean ± std);
 - speed at collision (diagnostic, not in the published table): the ego's speed when a pedestrian
   collision ends the episode, how many collisions happen below :data:`STANDING_SPEED` (the
-  replayed pedestrians do not react, so they walk into a car that stands still) and how many while
-  reversing faster than that.
+  replayed pedestrians do not react, so they walk into a car that stands still), how many while
+  reversing faster than that, and how many with pedestrians who were not yet in the recording at
+  the step's decision (they appear within reach of the car: no forecast or policy could see them).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class EpisodeRecord:
     intrusion_distances: np.ndarray = field(repr=False)  # (n,) m, surface distances at intrusion states
     intrusion_speeds: np.ndarray = field(repr=False)  # (n,) m/s
     final_speed: float = 0.0  # m/s, the ego speed at the end of the episode
+    collision_appeared: bool = False  # the pedestrians hit were absent at the step's decision frame
 
     @classmethod
     def from_infos(cls, infos: list[dict], dt: float) -> "EpisodeRecord":
@@ -72,6 +74,7 @@ class EpisodeRecord:
             intrusion_distances=dist[intr],
             intrusion_speeds=speed[intr],
             final_speed=float(last["speed"]),
+            collision_appeared=bool(last.get("collision_appeared", False)),
         )
 
 
@@ -150,6 +153,7 @@ def summarize(records: list[EpisodeRecord], confidence: float = 0.95) -> dict:
     out["collision_speed"] = _mean_std(np.abs(crash))
     out["collisions_standing"] = int((np.abs(crash) < STANDING_SPEED).sum())
     out["collisions_reversing"] = int((crash <= -STANDING_SPEED).sum())
+    out["collisions_appeared"] = sum(bool(r.collision and r.collision_appeared) for r in records)
     return out
 
 
@@ -174,4 +178,5 @@ def format_table(summary: dict, title: str = "") -> str:
         lines.append(f"{label:<28}{m:.2f} ± {s:.2f}")
     lines.append(f"{'collisions below ' + str(STANDING_SPEED) + ' m/s':<28}{summary['collisions_standing']}/{summary['collision']['count']}")
     lines.append(f"{'collisions reversing':<28}{summary['collisions_reversing']}/{summary['collision']['count']}")
+    lines.append(f"{'collisions, ped. just appeared':<28}{summary['collisions_appeared']}/{summary['collision']['count']}")
     return "\n".join(lines)

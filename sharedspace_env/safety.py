@@ -138,8 +138,7 @@ class ForecastSafetyFilter(gym.Wrapper):
             return np.full(len(actions), np.inf)
         dt = 1.0 / base.config["simulation_frequency"]
         times = dt * np.arange(1, int(round(self.options["horizon"] / dt)) + 1)  # (M,) s
-        lo, hi = base.action_type.speed_range
-        speeds = lo + (actions[:, 0] + 1) * 0.5 * (hi - lo)
+        speeds = base.action_type.commanded_speed(actions[:, 0])
         turns = actions[:, 1] * base.action_type.max_heading_change
         ego, headings = unicycle_paths(base.vehicle.position, base.vehicle.heading, speeds, turns, times)
         peds = pedestrian_paths(now, forecast, base.data_dt, times)  # (M, K, 2)
@@ -149,10 +148,9 @@ class ForecastSafetyFilter(gym.Wrapper):
     def filter(self, action: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         """The action to execute for the policy's normalised ``action (2,)``, and what was done."""
         base = self.env.unwrapped
-        a = base.action_type.validate(action)
-        lo, hi = base.action_type.speed_range
-        speed = lo + (a[0] + 1) * 0.5 * (hi - lo)
-        slowed = np.stack([2 * (self._factors * speed - lo) / (hi - lo) - 1, np.full(len(self._factors), a[1])], -1)
+        kind = base.action_type
+        a = kind.validate(action)
+        slowed = np.stack([kind.speed_action(self._factors * kind.commanded_speed(a[0])), np.full(len(self._factors), a[1])], -1)
         candidates = np.concatenate([a[None], slowed])
         clear = self.clearances(candidates)
         safe = np.nonzero(clear >= self.options["margin"])[0]

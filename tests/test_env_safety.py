@@ -108,3 +108,13 @@ def test_evaluation_counts_the_interventions(tmp_path):
                          ('{"horizon": -1}', "'horizon' must be > 0")):
         with pytest.raises(SystemExit, match=f"--safety-filter: .*{message}"):
             ev.main(["--policy", "constant-speed", "--safety-filter", bad, "--out-dir", str(tmp_path)])
+
+
+def test_unicycle_speed_maps_are_inverse_and_match_the_action():
+    env = paper_env(car_scene().build())
+    env.reset(seed=0)
+    kind = env.action_type
+    x = np.linspace(-1, 1, 9)
+    np.testing.assert_allclose(kind.speed_action(kind.commanded_speed(x)), x, atol=1e-12)
+    assert kind.commanded_speed(-1.0) == pytest.approx(-15 / 3.6) and kind.commanded_speed(0.0) == pytest.approx(0.0)
+    assert [kind.get_action(np.array([v, 0.0]))["speed"] for v in x] == list(kind.commanded_speed(x))

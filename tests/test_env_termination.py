@@ -76,6 +76,19 @@ def test_pedestrian_collision_terminates():
     assert last["rewards"]["event"] == -20.0
     # circle ego (1 m) + pedestrian (0.3 m): first overlap when the ego centre passes x = 8.7, during step 4
     assert last["step"] == 4
+    assert not last["collision_appeared"]  # they stood there all along
+
+
+def test_collision_with_a_pedestrian_who_appears_on_the_car_is_flagged():
+    # the replayed car is at x = 9 at frame 9, when a pedestrian enters the recording right there
+    rec = car_scene(extra=[(((9.0, 0.0), (0.0, 0.0)), {"first": 9})]).build()
+    env = make_env(rec, **{**HUMAN_REPLAY_CONFIG, "pedestrian_overlap": "collision"})
+    terminated, _, infos, _ = run(env, [0, 0])
+    assert terminated and infos[-1]["collision"] and infos[-1]["collision_appeared"] and infos[-1]["step"] == 4
+    assert not any(i["collision_appeared"] for i in infos[:-1])
+    from sharedspace_env.metrics import EpisodeRecord, summarize
+
+    assert summarize([EpisodeRecord.from_infos(infos, 0.5)])["collisions_appeared"] == 1
 
 
 def test_overlap_is_intrusion_for_human_replay():
