@@ -37,13 +37,18 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def measure(config: dict, steps: int, seed: int = 0, passes: int = 1) -> tuple[float, float]:
+def measure(config: dict, steps: int, seed: int = 0, passes: int = 1, safety_filter: dict | None = None) -> tuple[float, float]:
     """(steps per CPU-second, steps per wall-second) of the last of ``passes`` identical runs
-    (same seed and actions: later passes see warm caches)."""
+    (same seed and actions: later passes see warm caches); ``safety_filter``: options of a
+    ``ForecastSafetyFilter`` around the env."""
     import gymnasium as gym
     import numpy as np
 
     env = gym.make("sharedspace_env:SharedSpace-v0", config=config)  # the module prefix registers the id
+    if safety_filter is not None:
+        from sharedspace_env.safety import ForecastSafetyFilter
+
+        env = ForecastSafetyFilter(env, **safety_filter)
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1, 1, (steps, 2)).astype(np.float32)
     actions[:, 0] = np.abs(actions[:, 0])  # mostly forward, so episodes are not all stand-stills
@@ -124,8 +129,8 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = []
 
-    def row(name, config, steps, note="", passes=1):
-        per_cpu, per_wall = measure(config, steps, passes=passes)
+    def row(name, config, steps, note="", passes=1, safety_filter=None):
+        per_cpu, per_wall = measure(config, steps, passes=passes, safety_filter=safety_filter)
         fc = config.get("forecaster", "constant_velocity")
         rows.append(
             {
@@ -148,7 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     row("no forecasts (default env)", {"forecaster": "none"}, args.steps)
     row("no forecasts (paper rules: unicycle, circle)", {**PAPER_CONFIG, "forecaster": "none"}, args.steps)
     row("constant-velocity forecasts", {"forecaster": "constant_velocity"}, args.steps)
-    row("ground-truth forecasts", {"forecaster": "ground_truth"}, args.steps)
+    paper_cv = {**PAPER_CONFIG, "forecaster": "constant_velocity"}
+    row("paper rules, constant-velocity forecasts", paper_cv, args.steps)
+    row("  the same behind the safety filter", paper_cv, args.steps, "sharedspace_env.safety defaults", safety_filter={})    row("ground-truth forecasts", {"forecaster": "ground_truth"}, args.steps)
     pcg_note = ""
     try:
         from predictor.inference import Predictor

@@ -48,6 +48,7 @@ done
 # which test scenarios the PCG recipes (and the current recipe's other forecasters) fail, per seed
 $PY scripts/failed_scenarios.py \
   "current=$r/ppo2rs_pcg_cached_s*_eval-pcg_test.csv" \
+  "current + safety filter=$r/ppo2rs_pcg_cached_s*_eval-pcg-filtered_test.csv" \
   "goal arc=$r/ppo2ga_pcg_cached_s*_eval-pcg_test.csv" \
   "goal 30=$r/ppo2g30_pcg_cached_s*_eval-pcg_test.csv" \
   "goal arc + goal 30=$r/ppo2g30ga_pcg_cached_s*_eval-pcg_test.csv" \
@@ -64,6 +65,7 @@ echo "wrote $r/failed_scenarios_test.md"
 for suffix in _test _test_offsets; do
   $PY scripts/recipe_differences.py \
     "current=$r/ppo2rs_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "current + safety filter=$r/ppo2rs_pcg_cached_s*_eval-pcg-filtered${suffix}.csv" \
     "goal arc=$r/ppo2ga_pcg_cached_s*_eval-pcg${suffix}.csv" \
     "goal 30=$r/ppo2g30_pcg_cached_s*_eval-pcg${suffix}.csv" \
     "goal arc + goal 30=$r/ppo2g30ga_pcg_cached_s*_eval-pcg${suffix}.csv" \

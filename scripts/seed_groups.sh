@@ -1,7 +1,8 @@
 # Sourced by driving_study.sh and driving_tables.sh: the (training, test) forecaster pairs of the
 # driving tables and the `agents.evaluate --seeds` groups built from a study's result files.
-# PCG runs train with pcg_cached and are tested with both the online pcg and pcg_cached.
-FORECASTER_PAIRS="pcg_cached:pcg pcg_cached:pcg_cached none:none constant_velocity:constant_velocity ground_truth:ground_truth"
+# PCG runs train with pcg_cached and are tested with both the online pcg and pcg_cached, and with the
+# online pcg behind the forecast safety filter (pcg-filtered: scripts/safety_study.sh).
+FORECASTER_PAIRS="pcg_cached:pcg pcg_cached:pcg_cached pcg_cached:pcg-filtered none:none constant_velocity:constant_velocity ground_truth:ground_truth"
 
 # seed_groups PREFIX SUFFIX LABEL: append "LABEL trained with X, tested with Y=file,file,..." to the
 # array `groups` for every pair with result files results/agents/PREFIX<X>_s<seed>_eval-<Y>SUFFIX.json
@@ -10,6 +11,6 @@ seed_groups() {
   for pair in $FORECASTER_PAIRS; do
     fc=${pair%%:*}; eval_fc=${pair##*:}
     files=$(ls results/agents/${prefix}${fc}_s[0-9]*_eval-${eval_fc}${suffix}.json 2>/dev/null | paste -sd, - || true)
-    if [ -n "$files" ]; then groups+=("${label}trained with ${fc}, tested with ${eval_fc}=$files"); fi
+    if [ -n "$files" ]; then groups+=("${label}trained with ${fc}, tested with ${eval_fc/-filtered/ behind the safety filter}=$files"); fi
   done
 }

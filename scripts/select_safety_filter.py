@@ -50,7 +50,7 @@ def pool(directory: Path) -> dict[str, dict]:
         options = proto.get("safety_filter")
         row = rows.setdefault(setting_label(options), {"options": options, "runs": [], "episodes": 0, "success": 0,
                                                        "collision": 0, "timeout": 0, "interventions": 0, "decisions": 0})
-        row["runs"].append(payload["policy"])
+        row["runs"].append(str(proto.get("policy", payload["policy"])))
         row["episodes"] += int(table["episodes"])
         for key in ("success", "collision", "timeout"):
             row[key] += int(table[key]["count"])
@@ -84,8 +84,9 @@ def markdown(rows: dict[str, dict], chosen: str, directory: Path) -> str:
         lines.append(f"| {label}{mark} | {len(r['runs'])} | {n} | {r['success']} ({r['success'] / n:.3f}) | "
                      f"{r['collision']} ({r['collision'] / n:.3f}) | {r['timeout']} ({r['timeout'] / n:.3f}) | {changed} |")
     runs = sorted({p for r in rows.values() for p in r["runs"]})
+    files = sum(len(r["runs"]) for r in rows.values())
     return (f"Safety filter settings on the validation split (start frames 5, 10 and 15 of every validation car), "
-            f"pooled over the runs' result files in `{directory}` ({', '.join(runs)}). Rule: highest pooled "
+            f"pooled over runs {', '.join(runs)} ({files} result files in `{directory}`). Rule: highest pooled "
             "success; ties: fewer collisions, then the setting fixed beforehand, then fewer changed actions. "
             "The test split was not used.\n\n" + "\n".join(lines) + "\n")
 

@@ -39,6 +39,7 @@ _LAZY = {
     "DEFAULT_FORECASTER": "forecasters",
     "ScenarioSet": "scenarios",
     "FrameRecorder": "rendering",
+    "ForecastSafetyFilter": "safety",
 }
 
 
