@@ -155,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     row("constant-velocity forecasts", {"forecaster": "constant_velocity"}, args.steps)
     paper_cv = {**PAPER_CONFIG, "forecaster": "constant_velocity"}
     row("paper rules, constant-velocity forecasts", paper_cv, args.steps)
-    row("  the same behind the safety filter", paper_cv, args.steps, "sharedspace_env.safety defaults", safety_filter={})    row("ground-truth forecasts", {"forecaster": "ground_truth"}, args.steps)
+    row("  the same behind the safety filter", paper_cv, args.steps, "sharedspace_env.safety defaults", safety_filter={})
+    row("ground-truth forecasts", {"forecaster": "ground_truth"}, args.steps)
     pcg_note = ""
     try:
         from predictor.inference import Predictor
