@@ -46,9 +46,9 @@ for suffix in _test _test_offsets; do
 done
 
 # which test scenarios the PCG recipes (and the current recipe's other forecasters) fail, per seed
+# (the safety-filter results are the current recipe's policies again, so they are left out of the counts)
 $PY scripts/failed_scenarios.py \
   "current=$r/ppo2rs_pcg_cached_s*_eval-pcg_test.csv" \
-  "current + safety filter=$r/ppo2rs_pcg_cached_s*_eval-pcg-filtered_test.csv" \
   "goal arc=$r/ppo2ga_pcg_cached_s*_eval-pcg_test.csv" \
   "goal 30=$r/ppo2g30_pcg_cached_s*_eval-pcg_test.csv" \
   "goal arc + goal 30=$r/ppo2g30ga_pcg_cached_s*_eval-pcg_test.csv" \
