@@ -3,7 +3,7 @@
 # 1. validation: every run without the filter and with each setting of GRID (start frames 5, 10, 15
 #    of the 48 validation cars, online PCG forecasts) -> results/agents/safety_validation/;
 # 2. choose the setting on validation only (scripts/select_safety_filter.py: highest pooled success,
-#    ties fewer collisions, then fewer changed actions, then PREFER) -> results/agents/safety_filter_validation.{md,json};
+#    ties fewer collisions, then PREFER, then fewer changed actions) -> results/agents/safety_filter_validation.{md,json};
 # 3. test: every run with the chosen setting, both protocols -> results/agents/<run>_eval-pcg-filtered_test{,_offsets}.*
 #    (the same policies without the filter are the <run>_eval-pcg_* files of scripts/driving_study.sh).
 # Trains nothing; needs the runs of scripts/driving_study.sh in runs/.
