@@ -30,7 +30,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-#: the filter's defaults (the constructor's keyword arguments)
+#: the filter's defaults (the constructor's keyword arguments): a conservative preset; the driving
+#: study chose margin 0 m, horizon 0.5 s on the validation split (results/agents/safety_filter_validation.md)
 DEFAULT_SAFETY_CONFIG: dict[str, Any] = {
     "margin": 0.3,  # m, smallest predicted clearance accepted
     "horizon": 1.0,  # s, how far ahead the action (held constant) is checked
