@@ -41,6 +41,9 @@ for suffix in _test _test_offsets; do
       [ -n "$files" ] && groups+=("${entry#*|}: trained with none (the closest-approach recipe's runs), tested with none=$files")
     fi
   done
+  # the current recipe's PCG seeds that the safety filter ran behind, without it (like for like)
+  files=$(ls $r/ppo2rs_pcg_cached_s[0134]_eval-pcg${suffix}.json 2>/dev/null | paste -sd, - || true)
+  [ -n "$files" ] && groups+=("closest-approach columns, no forecast-collision reward, random start frames: trained with pcg_cached, tested with pcg, seeds 0, 1, 3, 4 (those of the safety filter)=$files")
   $PY -m agents.evaluate --seeds "${groups[@]}" --out $r/driving_tables${suffix}.md > /dev/null
   echo "wrote $r/driving_tables${suffix}.md"
 done
