@@ -9,6 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python}
 r=results/agents
+current="closest-approach columns, no forecast-collision reward, random start frames"  # the README's recipe
 # recipe prefix | label
 recipes=(
   "ppo2g30ga_|closest-approach columns, no forecast-collision reward, random start frames, goal-arc ego entries, goal reward 30"
@@ -21,7 +22,7 @@ recipes=(
   "ppo2srgm25_|closest-approach columns, no forecast-collision reward, random start frames, reversing at most 5 km/h, 0.25 m goal margin"
   "ppo2gm_|closest-approach columns, no forecast-collision reward, random start frames, 0.5 m goal margin"
   "ppo2gm25_|closest-approach columns, no forecast-collision reward, random start frames, 0.25 m goal margin"
-  "ppo2rs_|closest-approach columns, no forecast-collision reward, random start frames"
+  "ppo2rs_|$current"
   "ppo2cpa_|closest-approach columns"
   "ppo2cpa_nofcpen_|closest-approach columns, no forecast-collision reward"
   "ppo2_|no closest-approach columns"
@@ -43,7 +44,7 @@ for suffix in _test _test_offsets; do
   done
   # the current recipe's PCG seeds that the safety filter ran behind, without it (like for like)
   files=$(ls $r/ppo2rs_pcg_cached_s[0134]_eval-pcg${suffix}.json 2>/dev/null | paste -sd, - || true)
-  [ -n "$files" ] && groups+=("closest-approach columns, no forecast-collision reward, random start frames: trained with pcg_cached, tested with pcg, seeds 0, 1, 3, 4 (those of the safety filter)=$files")
+  [ -n "$files" ] && groups+=("$current: trained with pcg_cached, tested with pcg, seeds 0, 1, 3, 4 (those of the safety filter)=$files")
   $PY -m agents.evaluate --seeds "${groups[@]}" --out $r/driving_tables${suffix}.md > /dev/null
   echo "wrote $r/driving_tables${suffix}.md"
 done

@@ -30,6 +30,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from .forecasters import ConstantVelocityForecaster
+
 #: the filter's defaults (the constructor's keyword arguments): a conservative preset; the driving
 #: study chose margin 0 m, horizon 0.5 s on the validation split (results/agents/safety_filter_validation.md)
 DEFAULT_SAFETY_CONFIG: dict[str, Any] = {
@@ -106,6 +108,7 @@ class ForecastSafetyFilter(gym.Wrapper):
         grid = np.stack(np.meshgrid(np.linspace(-1, 1, cfg["evade_speeds"]), np.linspace(-1, 1, cfg["evade_turns"])), -1)
         self._evade_grid = grid.reshape(-1, 2)  # (G, 2) normalised actions
         self._factors = np.asarray(cfg["slow_factors"])
+        self._fallback = ConstantVelocityForecaster({})  # for envs whose forecaster gives none
         self.interventions = 0
         self.decisions = 0
 
@@ -122,12 +125,11 @@ class ForecastSafetyFilter(gym.Wrapper):
     # ---------------------------------------------------------------- prediction
     def _pedestrian_forecast(self, base) -> tuple[np.ndarray, np.ndarray]:
         """Positions now ``(K, 2)`` and forecasts ``(K, H, 2)`` m of the observed pedestrians."""
-        peds, w, row = base.perception.pedestrians, base.replay, base.data_row
-        now = w.positions[row, peds.cols]
+        peds = base.perception.pedestrians
+        now = base.replay.positions[base.data_row, peds.cols]
         if base.forecaster.provides_forecasts:
             return now, peds.forecast_world
-        steps = base.data_dt * np.arange(1, peds.forecast_world.shape[1] + 1)
-        return now, now[:, None, :] + w.velocities[row, peds.cols][:, None, :] * steps[None, :, None]
+        return now, self._fallback.forecast(base, peds.cols)[0]
 
     def clearances(self, actions: np.ndarray) -> np.ndarray:
         """Predicted minimum clearance (m) over the horizon of each normalised action ``(C, 2)``;
@@ -149,9 +151,10 @@ class ForecastSafetyFilter(gym.Wrapper):
     def filter(self, action: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         """The action to execute for the policy's normalised ``action (2,)``, and what was done."""
         base = self.env.unwrapped
-        kind = base.action_type
-        a = kind.validate(action)
-        slowed = np.stack([kind.speed_action(self._factors * kind.commanded_speed(a[0])), np.full(len(self._factors), a[1])], -1)
+        action_type = base.action_type
+        a = action_type.validate(action)
+        slowed_speeds = self._factors * action_type.commanded_speed(a[0])
+        slowed = np.stack([action_type.speed_action(slowed_speeds), np.full(len(self._factors), a[1])], -1)
         candidates = np.concatenate([a[None], slowed])
         clear = self.clearances(candidates)
         safe = np.nonzero(clear >= self.options["margin"])[0]
