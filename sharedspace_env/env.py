@@ -36,7 +36,7 @@ from .forecasters import DEFAULT_FORECASTER, FORECAST_HORIZON, make_forecaster
 from .observation import make_observation_type
 from .replay import ReplayWindow
 from .reward import DEFAULT_REWARD_CONFIG, forecast_hit_step, reward_terms
-from .scenarios import HISTORY_FRAMES, ScenarioSet
+from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline
 
 #: the published benchmark's rules: unicycle ego, 1 m circle, other vehicles ignored
 PAPER_CONFIG = {
@@ -281,6 +281,11 @@ class SharedSpaceEnv(AbstractEnv):
                 or not (0.0 <= margin < cfg["goal_radius"]):
             raise ValueError(f"config['goal_margin'] must be a number in [0, goal_radius = {cfg['goal_radius']!r}) "
                              f"(metres), got {margin!r}")
+        for key in ("off_path_weight", "off_path_tolerance"):
+            value = cfg["reward"][key]
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                    or not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"config['reward'][{key!r}] must be a number >= 0, got {value!r}")
         for key in ("max_pedestrians", "max_vehicles"):
             if not (isinstance(cfg[key], (int, np.integer)) and cfg[key] >= 1):
                 raise ValueError(f"config[{key!r}] must be an integer >= 1, got {cfg[key]!r}")
@@ -590,8 +595,15 @@ class SharedSpaceEnv(AbstractEnv):
             steering=self.action_type.steering_effort(action),
             reversing=self.action_type.reversing(),
             hit_step=hit,
+            off_path=self._off_path(),
         )
         return float(sum(self._last_terms.values()))
+
+    def _off_path(self) -> float:
+        """Metres from the ego to the recorded car's track; 0 when the off-path term is off (saves the search)."""
+        if not self.config["reward"]["off_path_weight"]:
+            return 0.0
+        return float(distance_to_polyline(self.vehicle.position, self.scenario.track)[0])
 
     def _is_terminated(self) -> bool:
         return bool(self._collision or self._vehicle_collision or self._success or self._out_of_bounds)

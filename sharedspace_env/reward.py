@@ -12,9 +12,12 @@ Per decision step, with ``d`` the surface distance to the nearest pedestrian (m)
   forecast step k (1..6) at which any observed pedestrian's forecast centre is within
   ``forecast_collision_distance`` (2.3 m) of the ego's current centre (the worst single hit counts);
 - steering effort: ``-steering_weight * |steering action|`` (normalised action, 0..1);
-- reversing: ``-reverse_penalty`` on every step the ego's speed is negative.
+- reversing: ``-reverse_penalty`` on every step the ego's speed is negative;
+- leaving the recorded path (off by default): ``-off_path_weight * max(0, e - off_path_tolerance)``
+  per step, with ``e`` the ego's distance (m) to the polyline of the recorded car's track. A
+  training-time shaping term: the observation never carries the track, and the metrics ignore it.
 
-The progress, steering and reversing weights are this project's choices (the issue names the terms,
+The progress, steering, reversing and off-path weights are this project's choices (the issue names the terms,
 not their constants).
 """
 
@@ -36,6 +39,8 @@ DEFAULT_REWARD_CONFIG = {
     "forecast_collision_decay": 2.0,
     "steering_weight": 0.1,
     "reverse_penalty": 1.0,
+    "off_path_weight": 0.0,
+    "off_path_tolerance": 2.0,
 }
 
 
@@ -67,6 +72,7 @@ def reward_terms(
     steering: float,
     reversing: bool,
     hit_step: int,
+    off_path: float = 0.0,
 ) -> dict[str, float]:
     """The reward's terms for one step (sum them for the reward)."""
     event = 0.0
@@ -91,4 +97,5 @@ def reward_terms(
         "forecast_collision": float(cfg["forecast_collision"] * cfg["forecast_collision_decay"] ** (-(hit_step - 1))) if hit_step else 0.0,
         "steering": float(-cfg["steering_weight"] * steering),
         "reversing": float(-cfg["reverse_penalty"]) if reversing else 0.0,
+        "off_path": float(-cfg["off_path_weight"] * max(0.0, off_path - cfg["off_path_tolerance"])),
     }

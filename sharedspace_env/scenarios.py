@@ -55,6 +55,20 @@ ALL_PROTOCOL = ScenarioProtocol(name="all", splits={"all": (0, 10**9)})
 PROTOCOLS: dict[str, ScenarioProtocol] = {"hbs": HBS_PROTOCOL, "all": ALL_PROTOCOL}
 
 
+def distance_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Metres from each of ``points (P, 2)`` to the polyline through ``path (L, 2)`` (L >= 1)."""
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    path = np.asarray(path, dtype=float)
+    if len(path) == 1:
+        return np.hypot(*(points - path[0]).T)
+    a, b = path[:-1], path[1:]  # (L-1, 2) segments
+    ab = b - a
+    length2 = np.maximum((ab**2).sum(-1), 1e-12)
+    t = np.clip(((points[:, None, :] - a) * ab).sum(-1) / length2, 0.0, 1.0)  # (P, L-1)
+    nearest = a + t[..., None] * ab
+    return np.hypot(*(points[:, None, :] - nearest).transpose(2, 0, 1)).min(axis=1)
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """One drive: the ego replaces recorded vehicle ``agent_id`` (column ``column``).

@@ -183,6 +183,29 @@ def test_reward_sums_terms_and_steering_penalty():
     assert info["speed"] < 0 and info["rewards"]["reversing"] == -1.0
 
 
+def test_off_path_penalty_follows_the_distance_to_the_recorded_track():
+    # the recorded track runs along y = 0 for 0 <= x <= 20: the distance to it is |y| while x stays inside
+    env = make_env(car_scene().build(), **PAPER_CONFIG, reward={"off_path_weight": 0.5, "off_path_tolerance": 1.0})
+    env.reset(seed=0, options={"scenario_id": 0})
+    terms = []
+    for _ in range(6):
+        _, r, terminated, _, info = env.step(np.array([0.6, 1.0], dtype=np.float32))  # 2.5 m/s, turning left
+        x, y = env.vehicle.position
+        assert 0.0 <= x <= 20.0 and not terminated
+        assert info["rewards"]["off_path"] == pytest.approx(-0.5 * max(0.0, abs(y) - 1.0))
+        assert r == pytest.approx(sum(info["rewards"].values()))
+        terms.append(info["rewards"]["off_path"])
+    assert terms[:3] == [0.0] * 3 and min(terms) < -0.5  # inside the tolerance, then 2.5 m off
+    default = make_env(car_scene().build(), **PAPER_CONFIG)  # off by default
+    default.reset(seed=0, options={"scenario_id": 0})
+    for _ in range(6):
+        _, _, _, _, info = default.step(np.array([0.0, 1.0], dtype=np.float32))
+    assert info["rewards"]["off_path"] == 0.0
+    for bad in ({"off_path_weight": -1.0}, {"off_path_tolerance": float("nan")}, {"off_path_weight": "0.5"}):
+        with pytest.raises(ValueError, match=f"config\\['reward'\\]\\['{next(iter(bad))}'\\] must be a number >= 0"):
+            make_env(car_scene().build(), **PAPER_CONFIG, reward=bad)
+
+
 @pytest.mark.parametrize("options, lowest", [({}, -15 / 3.6), ({"max_reverse_speed": 1.0}, -1.0),
                                              ({"allow_reverse": False}, 0.0),
                                              ({"allow_reverse": False, "max_reverse_speed": 1.0}, 0.0)])
