@@ -3,7 +3,8 @@
 # one row per (recipe, training forecaster, test forecaster), for both protocols:
 # results/agents/driving_tables_test.md (58 scenarios) and driving_tables_test_offsets.md (174); and
 # results/agents/failed_scenarios_test.md (which test scenarios the runs fail); and
-# results/agents/recipe_differences_test{,_offsets}.md (recipe differences with bootstrap intervals).
+# results/agents/recipe_differences_test{,_offsets}.md (recipe differences with bootstrap intervals); and
+# results/agents/readme_tables_test.md (the README's two tables).
 # Reads the result files that scripts/driving_study.sh writes; trains nothing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,6 +13,7 @@ r=results/agents
 current="closest-approach columns, no forecast-collision reward, random start frames"  # the README's recipe
 # recipe prefix | label
 recipes=(
+  "ppo2path_|$current, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training"
   "ppo2pos_|$current, plaza-position ego entries"
   "ppo2g30ga_|closest-approach columns, no forecast-collision reward, random start frames, goal-arc ego entries, goal reward 30"
   "ppo2ga_|closest-approach columns, no forecast-collision reward, random start frames, goal-arc ego entries"
@@ -54,6 +56,7 @@ done
 # (the safety-filter results are the current recipe's policies again, so they are left out of the counts)
 $PY scripts/failed_scenarios.py \
   "current=$r/ppo2rs_pcg_cached_s*_eval-pcg_test.csv" \
+  "off-path penalty=$r/ppo2path_pcg_cached_s*_eval-pcg_test.csv" \
   "plaza position=$r/ppo2pos_pcg_cached_s*_eval-pcg_test.csv" \
   "goal arc=$r/ppo2ga_pcg_cached_s*_eval-pcg_test.csv" \
   "goal 30=$r/ppo2g30_pcg_cached_s*_eval-pcg_test.csv" \
@@ -72,6 +75,8 @@ for suffix in _test _test_offsets; do
   $PY scripts/recipe_differences.py \
     "current=$r/ppo2rs_pcg_cached_s*_eval-pcg${suffix}.csv" \
     "current + safety filter=$r/ppo2rs_pcg_cached_s*_eval-pcg-filtered${suffix}.csv" \
+    "off-path penalty=$r/ppo2path_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "off-path penalty + safety filter=$r/ppo2path_pcg_cached_s*_eval-pcg-filtered${suffix}.csv" \
     "plaza position=$r/ppo2pos_pcg_cached_s*_eval-pcg${suffix}.csv" \
     "plaza position + safety filter=$r/ppo2pos_pcg_cached_s*_eval-pcg-filtered${suffix}.csv" \
     "goal arc=$r/ppo2ga_pcg_cached_s*_eval-pcg${suffix}.csv" \
@@ -93,3 +98,7 @@ for suffix in _test _test_offsets; do
     --out $r/recipe_differences${suffix}.md > /dev/null
   echo "wrote $r/recipe_differences${suffix}.md"
 done
+
+# the README's headline and larger-protocol tables, from the tables above and the single-policy results
+# (scripts/splice_tables.py README.md copies them in)
+$PY scripts/readme_tables.py --results $r

@@ -1,8 +1,9 @@
-"""Copy generated tables into a markdown document: ``python scripts/splice_tables.py docs/driving_study.md``.
+"""Copy generated tables into markdown documents: ``python scripts/splice_tables.py README.md docs/driving_study.md``.
 
 Every table in the document whose header row starts like one of ``SOURCES`` is replaced by the first
 table with that header in the source file (written by ``scripts/driving_tables.sh``,
-``scripts/validation_summary.py``, ``scripts/failed_scenarios.py`` or ``scripts/recipe_differences.py``), so a document never carries numbers typed by hand.
+``scripts/validation_summary.py``, ``scripts/failed_scenarios.py``, ``scripts/recipe_differences.py`` or
+``scripts/readme_tables.py``), so a document never carries numbers typed by hand.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ SOURCES = {
     "| run group | seeds | selected at |": "results/agents/validation_summary.md",
     "| scenario | start frame |": "results/agents/failed_scenarios_test.md",
     "| group (runs) | episodes per run |": "results/agents/recipe_differences_test_offsets.md",
+    "| policy | success | collision | timeout | nav time s |": "results/agents/readme_tables_test.md",
+    "| current recipe, trained and tested with |": "results/agents/readme_tables_test.md",
 }
 
 

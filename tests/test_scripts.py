@@ -235,11 +235,12 @@ def test_safety_filter_selection_refuses_test_results(tmp_path):
 
 
 def test_distance_to_polyline_by_hand():
-    cs = _load("collision_sites")
+    from sharedspace_env.scenarios import distance_to_polyline
+
     path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
     points = np.array([[5.0, 3.0], [12.0, 5.0], [-3.0, -4.0], [10.0, 10.0]])
-    np.testing.assert_allclose(cs.distance_to_polyline(points, path), [3.0, 2.0, 5.0, 0.0])
-    np.testing.assert_allclose(cs.distance_to_polyline(np.array([3.0, 4.0]), path[:1]), [5.0])
+    np.testing.assert_allclose(distance_to_polyline(points, path), [3.0, 2.0, 5.0, 0.0])
+    np.testing.assert_allclose(distance_to_polyline(np.array([3.0, 4.0]), path[:1]), [5.0])
 
 
 def _collision_result(tmp_path, extra, outcome="collision"):
@@ -293,3 +294,42 @@ def test_driving_study_ppo_settings_are_train_config_fields():
     assert {k: getattr(cfg, k) for k in settings} == settings
     with pytest.raises(ValueError):
         TrainConfig.from_dict({**settings, "n_step": 128})
+
+
+def test_readme_tables_relabel_generated_rows(tmp_path):
+    rt = _load("readme_tables")
+    root = Path(__file__).resolve().parents[1]
+    (tmp_path / "human_test.json").write_text((root / "results/agents/human_test.json").read_text())
+    per_seed = ("| policy | seeds | episodes / seed | success | collision | timeout | nav time s | path m | intrusion % |\n"
+                "|---|---|---|---|---|---|---|---|---|\n"
+                "| rec: trained with pcg_cached, tested with pcg | 3 | {n} | 0.94 ± 0.03 [0.90, 0.98] | 0.03 ± 0.02 [0.00, 0.05] | "
+                "0.02 ± 0.01 [0.00, 0.03] | 12.94 ± 0.67 [12.0, 13.9] | 51.52 ± 1.70 [50.0, 53.0] | 1.09 ± 0.31 [0.8, 1.4] |\n")
+    (tmp_path / "driving_tables_test.md").write_text(per_seed.format(n=58))
+    (tmp_path / "driving_tables_test_offsets.md").write_text(
+        per_seed.format(n=174) + "\nnotes\n\n| policy | episodes | success | collision | timeout | collisions while reversing |\n"
+        "|---|---|---|---|---|---|\n| rec: trained with pcg_cached, tested with pcg | 522 | 493 (0.944 [0.926, 0.958]) | "
+        "19 (0.036 [0.024, 0.050]) | 8 (0.015 [0.008, 0.025]) | 3 / 19 |\n")
+    head = rt.headline_table(tmp_path, [("published: human", "published", "Human driver (replay)"),
+                                        ("ours ({seeds} seeds)", "seeds", "rec: trained with pcg_cached, tested with pcg"),
+                                        ("human replay", "result", "human_test.json")])
+    assert head[2:] == ["| published: human | 1.00 | 0.00 | 0.00 | 16.10 ± 5.57 | 45.83 ± 6.59 | 2.54 ± 3.93 |",
+                        "| ours (3 seeds) | 0.94 ± 0.03 | 0.03 ± 0.02 | 0.02 ± 0.01 | 12.94 ± 0.67 | 51.52 ± 1.70 | 1.09 ± 0.31 |",
+                        "| human replay | 1.00 [0.94, 1.00] | 0.00 [0.00, 0.06] | 0.00 [0.00, 0.06] | 16.10 ± 5.57 | 45.83 ± 6.59 | 2.54 ± 3.93 |"]
+    larger = rt.larger_table(tmp_path, [("PCG ({seeds} seeds)", "rec: trained with pcg_cached, tested with pcg")])
+    assert larger == [rt.LARGER_HEADER, "|---|---|---|---|",
+                      "| PCG (3 seeds) | 0.944 [0.926, 0.958] | 0.036 [0.024, 0.050] | 0.015 [0.008, 0.025] |"]
+    with pytest.raises(SystemExit, match="driving_tables_test.md: no row labelled 'missing'"):
+        rt.headline_table(tmp_path, [("x", "seeds", "missing")])
+    with pytest.raises(SystemExit, match="cannot be read"):
+        rt.larger_table(tmp_path / "nowhere", [])
+
+
+@pytest.mark.parametrize("document", ["README.md", "docs/driving_study.md"])
+def test_committed_documents_carry_the_generated_tables(document):
+    # a table edited by hand, or results regenerated without `python scripts/splice_tables.py`, fails here
+    st = _load("splice_tables")
+    root = SCRIPTS.parent
+    lines = (root / document).read_text().splitlines()
+    spliced, replaced = st.splice(lines, root)
+    assert replaced >= 2
+    assert spliced == lines

@@ -1,0 +1,162 @@
+"""The README's two driving tables, built from generated files: ``python scripts/readme_tables.py``.
+
+Writes ``results/agents/readme_tables_test.md``: the headline table (the published T-IV 2024 rows, then
+ours) and the larger protocol's table. Each row of ours is a row of ``driving_tables_test.md`` (mean ±
+std over seeds; the ``[min, max]`` is dropped), of the pooled table of ``driving_tables_test_offsets.md``,
+or a single result JSON of ``agents.evaluate`` (rate with its 95 % interval), under the README's own
+label. ``python scripts/splice_tables.py README.md`` then copies both tables into the README, so it
+carries no number typed by hand. Run ``scripts/driving_tables.sh`` first (it calls this at its end).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+CURRENT = "closest-approach columns, no forecast-collision reward, random start frames"  # the README's recipe
+PCG = "trained with pcg_cached, tested with pcg"
+
+#: README label -> (source, key). Sources: "published" (agents.evaluate.PUBLISHED), "seeds" (a row label of
+#: driving_tables_test.md; "{seeds}" in the README label is its seed count), "result" (a result JSON).
+HEADLINE = [
+    ("published: DRL + PCG forecasts (40 M steps)", "published", "DRL + PCG forecasts"),
+    ("published: DRL + uncertainty-aware PCG", "published", "DRL + uncertainty-aware PCG"),
+    ("published: DRL + ground-truth forecasts", "published", "DRL + ground-truth forecasts"),
+    ("published: DRL, no forecasts", "published", "DRL, no forecasts"),
+    ("published: human driver", "published", "Human driver (replay)"),
+    ("**ours: PPO + PCG forecasts** (trained with `pcg_cached`, tested with online `pcg`; {seeds} seeds)", "seeds", f"{CURRENT}: {PCG}"),
+    ("ours: PPO + PCG forecasts, seeds 0, 1, 3, 4 only (those the filter ran behind)", "seeds",
+     f"{CURRENT}: {PCG}, seeds 0, 1, 3, 4 (those of the safety filter)"),
+    ("ours: the same {seeds} policies behind the forecast safety filter (setting chosen on validation)", "seeds",
+     f"{CURRENT}: {PCG} behind the safety filter"),
+    ("ours: PPO + PCG, current recipe with an off-path penalty in training ({seeds} seeds)", "seeds",
+     f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG}"),
+    ("ours: the same {seeds} policies behind the forecast safety filter", "seeds",
+     f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG} behind the safety filter"),
+    ("ours: PPO + PCG, current recipe with plaza-position ego entries ({seeds} seeds)", "seeds",
+     f"{CURRENT}, plaza-position ego entries: {PCG}"),
+    ("ours: the same {seeds} policies behind the forecast safety filter", "seeds",
+     f"{CURRENT}, plaza-position ego entries: {PCG} behind the safety filter"),
+    ("ours: PPO + ground-truth forecasts", "seeds", f"{CURRENT}: trained with ground_truth, tested with ground_truth"),
+    ("ours: PPO + constant-velocity forecasts", "seeds", f"{CURRENT}: trained with constant_velocity, tested with constant_velocity"),
+    ("ours: PPO, no forecasts", "seeds", f"{CURRENT}: trained with none, tested with none"),
+    ("ours: PPO + PCG, current recipe without reversing (ablation)", "seeds", f"{CURRENT}, no reversing: {PCG}"),
+    ("ours: PPO + PCG, current recipe with reversing at most 5 km/h and a 0.25 m goal margin in training (ablation)", "seeds",
+     f"{CURRENT}, reversing at most 5 km/h, 0.25 m goal margin: {PCG}"),
+    ("ours: PPO + PCG, current recipe with goal reward 30 in training (ablation)", "seeds", f"{CURRENT}, goal reward 30: {PCG}"),
+    ("ours: `ppo_paper_pcg` (bundled, the demo's; an earlier recipe's best-validation seed), online PCG", "result",
+     "ppo_paper_pcg_test.json"),
+    ("ours: PPO with highway-env bicycle kinematics, other cars collide (current recipe, 1 seed, PCG)", "result",
+     "ppo2rs_highway_pcg_cached_s0_eval-pcg_test.json"),
+    ("ours: `stopped` (stands still from the first decision; never arrives)", "result", "stopped_test.json"),
+    ("ours: constant speed toward the goal", "result", "constant-speed_test.json"),
+    ("ours: human driver (replay)", "result", "human_test.json"),
+]
+
+#: README label -> row label of the pooled table of driving_tables_test_offsets.md
+LARGER = [
+    ("PCG (tested with online `pcg`; {seeds} seeds)", f"{CURRENT}: {PCG}"),
+    ("PCG, seeds 0, 1, 3, 4 only", f"{CURRENT}: {PCG}, seeds 0, 1, 3, 4 (those of the safety filter)"),
+    ("PCG, the same 4 seeds behind the forecast safety filter", f"{CURRENT}: {PCG} behind the safety filter"),
+    ("PCG, off-path penalty in training ({seeds} seeds)",
+     f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG}"),
+    ("PCG, off-path penalty behind the forecast safety filter",
+     f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG} behind the safety filter"),
+    ("PCG, plaza-position ego entries ({seeds} seeds)", f"{CURRENT}, plaza-position ego entries: {PCG}"),
+    ("PCG, plaza-position ego entries behind the forecast safety filter", f"{CURRENT}, plaza-position ego entries: {PCG} behind the safety filter"),
+    ("ground truth", f"{CURRENT}: trained with ground_truth, tested with ground_truth"),
+    ("constant velocity", f"{CURRENT}: trained with constant_velocity, tested with constant_velocity"),
+    ("none", f"{CURRENT}: trained with none, tested with none"),
+    ("PCG, without reversing (ablation)", f"{CURRENT}, no reversing: {PCG}"),
+    ("PCG, reversing at most 5 km/h, 0.25 m goal margin (ablation)", f"{CURRENT}, reversing at most 5 km/h, 0.25 m goal margin: {PCG}"),
+    ("PCG, goal reward 30 (ablation)", f"{CURRENT}, goal reward 30: {PCG}"),
+]
+
+HEADLINE_HEADER = "| policy | success | collision | timeout | nav time s | path m | intrusion % |"
+LARGER_HEADER = "| current recipe, trained and tested with | success | collision | timeout |"
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in line.strip().strip("|").split("|")]
+
+
+def read_rows(path: Path, header_start: str) -> dict[str, list[str]]:
+    """Row label -> cells of the first table in ``path`` whose header starts with ``header_start``."""
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise SystemExit(f"{path}: cannot be read ({exc}); run scripts/driving_tables.sh first") from None
+    start = next((i for i, line in enumerate(lines) if line.startswith(header_start)), None)
+    if start is None:
+        raise SystemExit(f"{path}: no table whose header starts with {header_start!r}")
+    rows = {}
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        cells = _cells(line)
+        rows[cells[0]] = cells
+    return rows
+
+
+def _row(rows: dict[str, list[str]], key: str, path: Path) -> list[str]:
+    if key not in rows:
+        raise SystemExit(f"{path}: no row labelled {key!r}")
+    return rows[key]
+
+
+def _drop_range(cell: str) -> str:
+    return cell.split(" [")[0]  # "0.94 ± 0.03 [0.90, 0.98]" -> "0.94 ± 0.03"
+
+
+def headline_table(results: Path, spec=HEADLINE) -> list[str]:
+    """The headline table's lines: one row per ``(README label, source, key)`` of ``spec``."""
+    from agents.evaluate import PUBLISHED, _load_result, _ms_cell, _rate_cell
+
+    seeds_path = results / "driving_tables_test.md"
+    seeds = read_rows(seeds_path, "| policy | seeds |")
+    lines = [HEADLINE_HEADER, "|---|---|---|---|---|---|---|"]
+    for label, source, key in spec:
+        if source == "published":
+            succ, coll, tout, nav, path, intr = PUBLISHED[key]
+            cells = [f"{succ:.2f}", f"{coll:.2f}", f"{tout:.2f}"] + [f"{m:.2f} ± {s:.2f}" for m, s in (nav, path, intr)]
+        elif source == "seeds":
+            row = _row(seeds, key, seeds_path)  # policy, seeds, episodes / seed, success ... intrusion %
+            label = label.format(seeds=row[1])
+            cells = [_drop_range(c) for c in row[3:9]]
+        else:
+            t = _load_result(results / key)["table"]
+            cells = [_rate_cell(t["success"]), _rate_cell(t["collision"]), _rate_cell(t["timeout"]),
+                     _ms_cell(t["nav_time"]), _ms_cell(t["path_length"]), _ms_cell(t["intrusion_ratio"])]
+        lines.append("| " + " | ".join([label, *cells]) + " |")
+    return lines
+
+
+def larger_table(results: Path, spec=LARGER) -> list[str]:
+    """The larger protocol's table: pooled success, collision and timeout per ``(README label, row label)``."""
+    path = results / "driving_tables_test_offsets.md"
+    pooled = read_rows(path, "| policy | episodes | success | collision | timeout |")
+    per_seed = read_rows(path, "| policy | seeds |")
+    lines = [LARGER_HEADER, "|---|---|---|---|"]
+    for label, key in spec:
+        row = _row(pooled, key, path)  # policy, episodes, "k (rate [lo, hi])" x 3, ...
+        label = label.format(seeds=_row(per_seed, key, path)[1])
+        cells = [c.split("(", 1)[1].rstrip(")") for c in row[2:5]]
+        lines.append("| " + " | ".join([label, *cells]) + " |")
+    return lines
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=Path("results/agents"), help="the generated tables and result JSONs")
+    parser.add_argument("--out", type=Path, default=None, help="default: RESULTS/readme_tables_test.md")
+    args = parser.parse_args(argv)
+    from predictor.data.atomic import atomic_write_text
+
+    out = args.out or args.results / "readme_tables_test.md"
+    text = "\n".join(headline_table(args.results) + [""] + larger_table(args.results)) + "\n"
+    atomic_write_text(out, text)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
