@@ -123,10 +123,12 @@ def headline_table(results: Path, spec=HEADLINE) -> list[str]:
             row = _row(seeds, key, seeds_path)  # policy, seeds, episodes / seed, success ... intrusion %
             label = label.format(seeds=row[1])
             cells = [_drop_range(c) for c in row[3:9]]
-        else:
+        elif source == "result":
             t = _load_result(results / key)["table"]
             cells = [_rate_cell(t["success"]), _rate_cell(t["collision"]), _rate_cell(t["timeout"]),
                      _ms_cell(t["nav_time"]), _ms_cell(t["path_length"]), _ms_cell(t["intrusion_ratio"])]
+        else:
+            raise ValueError(f"row {label!r}: unknown source {source!r}; expected 'published', 'seeds' or 'result'")
         lines.append("| " + " | ".join([label, *cells]) + " |")
     return lines
 

@@ -38,6 +38,11 @@ from .replay import ReplayWindow
 from .reward import DEFAULT_REWARD_CONFIG, forecast_hit_step, reward_terms
 from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline
 
+def _is_real(value) -> bool:
+    """A real number (Python or numpy), not a bool or a string."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
 #: the published benchmark's rules: unicycle ego, 1 m circle, other vehicles ignored
 PAPER_CONFIG = {
     "action": {"type": "Unicycle", "max_speed": 15 / 3.6, "max_heading_change": 0.1, "allow_reverse": True},
@@ -277,14 +282,12 @@ class SharedSpaceEnv(AbstractEnv):
             if not (np.isfinite(cfg[key]) and cfg[key] > 0):
                 raise ValueError(f"config[{key!r}] must be a positive number, got {cfg[key]!r}")
         margin = cfg["goal_margin"]
-        if isinstance(margin, bool) or not isinstance(margin, (int, float, np.integer, np.floating)) \
-                or not (0.0 <= margin < cfg["goal_radius"]):
+        if not (_is_real(margin) and 0.0 <= margin < cfg["goal_radius"]):
             raise ValueError(f"config['goal_margin'] must be a number in [0, goal_radius = {cfg['goal_radius']!r}) "
                              f"(metres), got {margin!r}")
         for key in ("off_path_weight", "off_path_tolerance"):
             value = cfg["reward"][key]
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-                    or not (np.isfinite(value) and value >= 0):
+            if not (_is_real(value) and np.isfinite(value) and value >= 0):
                 raise ValueError(f"config['reward'][{key!r}] must be a number >= 0, got {value!r}")
         for key in ("max_pedestrians", "max_vehicles"):
             if not (isinstance(cfg[key], (int, np.integer)) and cfg[key] >= 1):
