@@ -452,14 +452,26 @@ PUBLISHED = {
 }
 
 
+def published_cells(name: str) -> list[str]:
+    """Success, collision, timeout, nav time, path and intrusion cells of the published row ``name``."""
+    succ, coll, tout, nav, path, intr = PUBLISHED[name]
+    return [f"{succ:.2f}", f"{coll:.2f}", f"{tout:.2f}"] + [f"{m:.2f} ± {s:.2f}" for m, s in (nav, path, intr)]
+
+
+def headline_cells(table: dict[str, Any]) -> list[str]:
+    """The same six cells of a measured benchmark table (rates with their 95 % intervals)."""
+    return [_rate_cell(table["success"]), _rate_cell(table["collision"]), _rate_cell(table["timeout"]),
+            _ms_cell(table["nav_time"]), _ms_cell(table["path_length"]), _ms_cell(table["intrusion_ratio"])]
+
+
 def summary_markdown(paths: Sequence[Path]) -> str:
     """Measured results (files written by this command) next to the published table."""
     cols = ["source", "policy", "episodes", "success", "collision", "timeout", "vehicle coll. + out of bounds",
             "nav time s", "path m", "intrusion %"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for name, (succ, coll, tout, nav, path, intr) in PUBLISHED.items():
-        lines.append(f"| published (T-IV 2024) | {name} | 58 | {succ:.2f} | {coll:.2f} | {tout:.2f} | - | "
-                     f"{nav[0]:.2f} ± {nav[1]:.2f} | {path[0]:.2f} ± {path[1]:.2f} | {intr[0]:.2f} ± {intr[1]:.2f} |")
+    for name in PUBLISHED:
+        cells = published_cells(name)
+        lines.append("| " + " | ".join(["published (T-IV 2024)", name, "58", *cells[:3], "-", *cells[3:]]) + " |")
     for path_ in paths:
         payload = _load_result(path_)
         t, proto = payload["table"], payload["protocol"]
@@ -467,9 +479,8 @@ def summary_markdown(paths: Sequence[Path]) -> str:
         label = f"{payload['policy']} ({proto.get('rules')}, forecaster {forecaster}, split {proto.get('split')}" + (
             f", start offsets {proto['start_offsets']})" if proto.get("start_offsets") else ")")
         others = t["vehicle_collision"]["count"] + t["out_of_bounds"]["count"]
-        lines.append(f"| measured: {path_} | {label} | {t['episodes']} | {_rate_cell(t['success'])} | "
-                     f"{_rate_cell(t['collision'])} | {_rate_cell(t['timeout'])} | {others} | {_ms_cell(t['nav_time'])} | {_ms_cell(t['path_length'])} | "
-                     f"{_ms_cell(t['intrusion_ratio'])} |")
+        cells = headline_cells(t)
+        lines.append("| " + " | ".join([f"measured: {path_}", label, str(t["episodes"]), *cells[:3], str(others), *cells[3:]]) + " |")
     notes = ("\nMeasured rows: deterministic policy, one episode per scenario (per start offset for the larger "
              "protocol); rates with 95% Clopper-Pearson intervals; metrics as defined in sharedspace_env.metrics. "
              "Collision = pedestrian collision; vehicle collisions and leaving the plaza are counted apart.\n")

@@ -13,10 +13,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from splice_tables import first_table
+
 CURRENT = "closest-approach columns, no forecast-collision reward, random start frames"  # the README's recipe
 PCG = "trained with pcg_cached, tested with pcg"
 
-#: README label -> (source, key). Sources: "published" (agents.evaluate.PUBLISHED), "seeds" (a row label of
+#: README label -> (source, key). Sources: "published" (a name of agents.evaluate.PUBLISHED), "seeds" (a row label of
 #: driving_tables_test.md; "{seeds}" in the README label is its seed count), "result" (a result JSON).
 HEADLINE = [
     ("published: DRL + PCG forecasts (40 M steps)", "published", "DRL + PCG forecasts"),
@@ -76,24 +78,11 @@ HEADLINE_HEADER = "| policy | success | collision | timeout | nav time s | path 
 LARGER_HEADER = "| current recipe, trained and tested with | success | collision | timeout |"
 
 
-def _cells(line: str) -> list[str]:
-    return [c.strip() for c in line.strip().strip("|").split("|")]
-
-
 def read_rows(path: Path, header_start: str) -> dict[str, list[str]]:
     """Row label -> cells of the first table in ``path`` whose header starts with ``header_start``."""
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise SystemExit(f"{path}: cannot be read ({exc}); run scripts/driving_tables.sh first") from None
-    start = next((i for i, line in enumerate(lines) if line.startswith(header_start)), None)
-    if start is None:
-        raise SystemExit(f"{path}: no table whose header starts with {header_start!r}")
     rows = {}
-    for line in lines[start + 2:]:
-        if not line.startswith("|"):
-            break
-        cells = _cells(line)
+    for line in first_table(path, header_start)[2:]:  # after the header and its rule
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
         rows[cells[0]] = cells
     return rows
 
@@ -110,23 +99,20 @@ def _drop_range(cell: str) -> str:
 
 def headline_table(results: Path, spec=HEADLINE) -> list[str]:
     """The headline table's lines: one row per ``(README label, source, key)`` of ``spec``."""
-    from agents.evaluate import PUBLISHED, _load_result, _ms_cell, _rate_cell
+    from agents.evaluate import _load_result, headline_cells, published_cells
 
     seeds_path = results / "driving_tables_test.md"
     seeds = read_rows(seeds_path, "| policy | seeds |")
     lines = [HEADLINE_HEADER, "|---|---|---|---|---|---|---|"]
     for label, source, key in spec:
         if source == "published":
-            succ, coll, tout, nav, path, intr = PUBLISHED[key]
-            cells = [f"{succ:.2f}", f"{coll:.2f}", f"{tout:.2f}"] + [f"{m:.2f} ± {s:.2f}" for m, s in (nav, path, intr)]
+            cells = published_cells(key)
         elif source == "seeds":
             row = _row(seeds, key, seeds_path)  # policy, seeds, episodes / seed, success ... intrusion %
             label = label.format(seeds=row[1])
             cells = [_drop_range(c) for c in row[3:9]]
         elif source == "result":
-            t = _load_result(results / key)["table"]
-            cells = [_rate_cell(t["success"]), _rate_cell(t["collision"]), _rate_cell(t["timeout"]),
-                     _ms_cell(t["nav_time"]), _ms_cell(t["path_length"]), _ms_cell(t["intrusion_ratio"])]
+            cells = headline_cells(_load_result(results / key)["table"])
         else:
             raise ValueError(f"row {label!r}: unknown source {source!r}; expected 'published', 'seeds' or 'result'")
         lines.append("| " + " | ".join([label, *cells]) + " |")

@@ -31,7 +31,11 @@ def _table_end(lines: list[str], start: int) -> int:
 
 
 def first_table(path: Path, header: str) -> list[str]:
-    lines = path.read_text().splitlines()
+    """The lines of the first table in ``path`` whose header row starts with ``header``; errors name the file."""
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise SystemExit(f"{path}: cannot be read ({exc}); run the script that writes it first") from None
     for i, line in enumerate(lines):
         if line.startswith(header):
             return lines[i:_table_end(lines, i)]

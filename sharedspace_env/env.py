@@ -38,6 +38,7 @@ from .replay import ReplayWindow
 from .reward import DEFAULT_REWARD_CONFIG, forecast_hit_step, reward_terms
 from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline
 
+
 def _is_real(value) -> bool:
     """A real number (Python or numpy), not a bool or a string."""
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)

@@ -72,7 +72,7 @@ def reward_terms(
     steering: float,
     reversing: bool,
     hit_step: int,
-    off_path: float = 0.0,
+    off_path: float,
 ) -> dict[str, float]:
     """The reward's terms for one step (sum them for the reward)."""
     event = 0.0
