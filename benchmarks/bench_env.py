@@ -20,21 +20,10 @@ import sys
 import time
 from pathlib import Path
 
+from agents.machine import cpu_model
+
 REFERENCE = {"none": "315", "pcg": "27-29", "pcg_cached": "27-29", "constant_velocity": "-", "ground_truth": "-"}
 TARGET = {"none": ">= 2000", "pcg": ">= 500"}
-
-
-def cpu_model() -> str:
-    """The CPU's model name (Linux ``/proc/cpuinfo``), else what ``platform`` knows: throughput
-    figures differ several-fold between machines of the same kind, so results name the CPU."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def measure(config: dict, steps: int, seed: int = 0, passes: int = 1, safety_filter: dict | None = None) -> tuple[float, float]:

@@ -47,7 +47,7 @@ def main(argv=None) -> dict:
 
     from agents.config import TrainConfig
     from agents.train import train
-    from bench_env import cpu_model
+    from agents.machine import cpu_model
 
     torch.set_num_threads(1)
     marks: list[tuple[int, float, float]] = []  # (env steps, wall s, CPU s) at every rollout end

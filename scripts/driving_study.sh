@@ -36,6 +36,8 @@ for job in $JOBS; do
         --env-config "{\"forecaster\":\"$fc\"${ENV_EXTRA:+,$ENV_EXTRA}}" --total-timesteps "$STEPS" --seed "$seed"
     fi
   fi
+  # the run's config, validation history and training time, committed (runs/ is not)
+  if [ -d "runs/$name/final" ]; then $PY scripts/training_record.py "runs/$name"; fi
   # pcg_cached (ego-independent, memoised) is for training speed; the headline test uses the online
   # PCG forecaster, which sees the ego as a vehicle; the same policies with pcg_cached show the shift
   eval_fcs=$fc; [ "$fc" = pcg_cached ] && eval_fcs="pcg pcg_cached"

@@ -26,6 +26,7 @@ recipes=(
   "ppo2gm_|closest-approach columns, no forecast-collision reward, random start frames, 0.5 m goal margin"
   "ppo2gm25_|closest-approach columns, no forecast-collision reward, random start frames, 0.25 m goal margin"
   "ppo2rs_|$current"
+  "ppo2rs_retrained_|$current, seed 2 retrained (session 13, another CPU; not one of the 5 seeds)"
   "ppo2cpa_|closest-approach columns"
   "ppo2cpa_nofcpen_|closest-approach columns, no forecast-collision reward"
   "ppo2_|no closest-approach columns"

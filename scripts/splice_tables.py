@@ -16,6 +16,7 @@ SOURCES = {
     "| policy | seeds | episodes / seed |": "results/agents/driving_tables_test.md",
     "| policy | episodes | success | collision | timeout | collisions while reversing": "results/agents/driving_tables_test_offsets.md",
     "| run group | seeds | selected at |": "results/agents/validation_summary.md",
+    "| run group | seeds (ids) | selected at |": "results/agents/validation_records.md",
     "| scenario | start frame |": "results/agents/failed_scenarios_test.md",
     "| group (runs) | episodes per run |": "results/agents/recipe_differences_test_offsets.md",
     "| policy | success | collision | timeout | nav time s |": "results/agents/readme_tables_test.md",

@@ -9,6 +9,7 @@ import pytest
 
 from agents import evaluate as ev
 from agents.config import TrainConfig
+from agents.machine import cpu_model
 from agents.train import main as train_main
 from test_agents_standin_env import ENV_ID
 
@@ -54,6 +55,7 @@ def test_resume_continues_the_step_count(tmp_path):
     timing = json.loads((run / "training_time.json").read_text())
     assert [s["steps"] for s in timing["sessions"]] == [512, 512] and timing["num_timesteps"] == 1024
     assert timing["total_wall_time_s"] == pytest.approx(sum(s["wall_time_s"] for s in timing["sessions"]))
+    assert all(s["cpu_model"] == cpu_model() and s["cpu_model"] for s in timing["sessions"])
     with pytest.raises(SystemExit, match="already holds a run"):
         train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "512", "--vec-env", "dummy"])
     with pytest.raises(SystemExit, match="cannot change"):
@@ -185,3 +187,22 @@ def test_evaluation_envs_start_at_the_published_frame_even_if_training_draws_sta
     env = ev.make_eval_env("sharedspace_env:SharedSpace-v0", {"recording": b.build(), "scenario_protocol": "all", "split": "all",
                                                             "forecaster": "none", "random_start_frames": 10})
     assert {env.reset(seed=s)[1]["start_frame"] for s in range(20)} == {5}
+
+
+def test_cpu_model_falls_back_to_platform_without_proc_cpuinfo(monkeypatch):
+    import builtins
+    import platform
+
+    from agents import machine
+
+    real_open = builtins.open
+
+    def no_cpuinfo(path, *args, **kwargs):
+        if str(path) == "/proc/cpuinfo":
+            raise FileNotFoundError(path)
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", no_cpuinfo)
+    monkeypatch.setattr(platform, "processor", lambda: "")
+    monkeypatch.setattr(platform, "machine", lambda: "testarch")
+    assert machine.cpu_model() == "testarch"

@@ -50,8 +50,48 @@ def test_table_by_hand(vs, tmp_path, capsys):
     # selected: s0 at 200k (0.9 / 0.1 / 0.0), s1 at 100k (0.8 / 0.2 / 0.0) -> means 0.85 / 0.15 / 0.0
     # last 2: s0 (0.9 + 0.7) / 2 = 0.8, s1 (0.6 + 0.7) / 2 = 0.65 -> 0.725 ± 0.075;
     # collision (0.15 + 0.2) / 2 = 0.175; timeout (0.05 + 0.15) / 2 = 0.1
-    assert rows == ["| rec_pcg | 2 | 200k, 100k | 0.850 | 0.150 | 0.000 | 0.725 ± 0.075 | 0.175 | 0.100 | 3 |"]
+    assert rows == ["| rec_pcg | 2 (0, 1) | 200k, 100k | 0.850 | 0.150 | 0.000 | 0.725 ± 0.075 | 0.175 | 0.100 | 3 |"]
     assert capsys.readouterr().out == out.read_text()
+
+
+def test_training_records_stand_in_for_lost_run_directories(vs, tmp_path, capsys):
+    tr = _load("training_record")
+    runs, records = tmp_path / "runs", tmp_path / "records"
+    _write_run(runs, "rec_pcg_s0", [_entry(100_000, 0.5, 0.25, 0.25), _entry(200_000, 0.9, 0.1, 0.0)])
+    _write_run(runs, "rec_pcg_s3", [_entry(100_000, 0.8, 0.2, 0.0), _entry(200_000, 0.6, 0.3, 0.1)])
+    with pytest.raises(SystemExit, match="rec_pcg_s0: no final/ policy"):
+        tr.main([str(runs / "rec_pcg_s0"), "--out", str(records)])
+    for name in ("rec_pcg_s0", "rec_pcg_s3"):
+        (runs / name / "final").mkdir()
+        (runs / name / "config.json").write_text(json.dumps({"seed": int(name[-1])}))
+    with pytest.raises(SystemExit, match="rec_pcg_s0/training_time.json: cannot be read"):
+        tr.main([str(runs / "rec_pcg_s0"), "--out", str(records)])
+    assert not records.exists()  # all or nothing
+    for name in ("rec_pcg_s0", "rec_pcg_s3"):
+        (runs / name / "training_time.json").write_text(json.dumps({"total_wall_time_s": 60.0}))
+    tr.main([str(runs / "rec_pcg_s0"), str(runs / "rec_pcg_s3"), "--out", str(records)])
+    record = json.loads((records / "rec_pcg_s3.json").read_text())
+    assert record["run"] == "rec_pcg_s3" and record["config"] == {"seed": 3}
+    assert record["training_time"] == {"total_wall_time_s": 60.0}
+    assert record["selection"] == json.loads((runs / "rec_pcg_s3" / "selection.json").read_text())
+
+    capsys.readouterr()
+    vs.main(["--runs", str(runs), "--last", "1"])
+    from_runs = capsys.readouterr().out
+    vs.main(["--records", str(records), "--last", "1"])
+    from_records = capsys.readouterr().out
+    assert f"from the run directories in {runs}." in from_runs and f"from the training records in {records}." in from_records
+    assert from_records.split("\n", 1)[1] == from_runs.split("\n", 1)[1]  # the same table
+    assert "| rec_pcg | 2 (0, 3) | 200k, 100k | 0.850 |" in from_runs
+    # a run directory replaces its record: a longer history in runs/ wins
+    _write_run(runs, "rec_pcg_s4", [_entry(100_000, 1.0, 0.0, 0.0)])
+    (records / "rec_pcg_s3.json").write_text(json.dumps({**record, "selection": {
+        "best": _entry(100_000, 0.0, 1.0, 0.0), "history": [_entry(100_000, 0.0, 1.0, 0.0)]}}))
+    vs.main(["--runs", str(runs), "--records", str(records), "--last", "1"])
+    assert "| rec_pcg | 3 (0, 3, 4) | 200k, 100k, 100k |" in capsys.readouterr().out
+    (records / "rec_pcg_s0.json").write_text(json.dumps({"run": "rec_pcg_s0"}))
+    with pytest.raises(SystemExit, match="rec_pcg_s0.json: not a validation history"):
+        vs.main(["--records", str(records)])
 
 
 def test_bad_history_names_the_file(vs, tmp_path):
@@ -333,3 +373,12 @@ def test_committed_documents_carry_the_generated_tables(document):
     spliced, replaced = st.splice(lines, root)
     assert replaced >= 2
     assert spliced == lines
+
+
+def test_committed_validation_records_table_regenerates(vs, tmp_path, monkeypatch):
+    # results/agents/validation_records.md is the table of the committed training records, nothing else
+    root = SCRIPTS.parent
+    monkeypatch.chdir(root)  # the table names the records directory as given
+    out = tmp_path / "validation_records.md"
+    vs.main(["--records", "results/agents/training", "--out", str(out)])
+    assert out.read_text() == (root / "results/agents/validation_records.md").read_text()

@@ -1,0 +1,56 @@
+"""Copy finished training runs' config, validation history and training time into committed records.
+
+    python scripts/training_record.py runs/<name> [runs/<name> ...]    # -> results/agents/training/<name>.json
+
+A run directory (``runs/``, not committed) holds the policy, checkpoints and TensorBoard logs, and is lost
+with the checkout. Its small text files are what the study's validation tables and training times are
+computed from, so each is copied into one committed JSON file, ``results/agents/training/<name>.json``:
+
+    {"run": "<name>", "config": config.json, "selection": selection.json, "training_time": training_time.json}
+
+``scripts/validation_summary.py --records results/agents/training`` reads these instead of run directories.
+``scripts/driving_study.sh`` writes the record after each training run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+#: record key -> the run directory's file it copies
+FILES = {"config": "config.json", "selection": "selection.json", "training_time": "training_time.json"}
+
+
+def training_record(run_dir: Path) -> dict:
+    """The record of the finished run in ``run_dir``; a missing or unreadable file is a named error."""
+    if not (run_dir / "final").is_dir():
+        raise SystemExit(f"{run_dir}: no final/ policy; the run has not finished (resume it with "
+                         f"`python -m agents.train --resume {run_dir}`)")
+    record = {"run": run_dir.name}
+    for key, name in FILES.items():
+        path = run_dir / name
+        try:
+            record[key] = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as error:
+            raise SystemExit(f"{path}: cannot be read as the JSON agents.train writes ({error})") from None
+    return record
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dirs", nargs="+", type=Path, help="finished run directories (runs/<name>)")
+    parser.add_argument("--out", type=Path, default=Path("results/agents/training"), help="directory of the records")
+    args = parser.parse_args(argv)
+    from predictor.data.atomic import atomic_write_text
+
+    records = [training_record(run_dir) for run_dir in args.run_dirs]  # all or nothing
+    args.out.mkdir(parents=True, exist_ok=True)
+    for record in records:
+        path = args.out / f"{record['run']}.json"
+        atomic_write_text(path, json.dumps(record, indent=1) + "\n")
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
