@@ -17,6 +17,7 @@ from splice_tables import first_table
 
 CURRENT = "closest-approach columns, no forecast-collision reward, random start frames"  # the README's recipe
 PCG = "trained with pcg_cached, tested with pcg"
+PATHSR = "off-path penalty (0.5 per m beyond 2 m of the recorded path), reversing at most 5 km/h, 0.25 m goal margin in training"
 
 #: README label -> (source, key). Sources: "published" (a name of agents.evaluate.PUBLISHED), "seeds" (a row label of
 #: driving_tables_test.md; "{seeds}" in the README label is its seed count), "result" (a result JSON).
@@ -35,6 +36,9 @@ HEADLINE = [
      f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG}"),
     ("ours: the same {seeds} policies behind the forecast safety filter", "seeds",
      f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG} behind the safety filter"),
+    ("ours: PPO + PCG, off-path penalty, reversing at most 5 km/h and a 0.25 m goal margin in training ({seeds} seeds)", "seeds",
+     f"{CURRENT}, {PATHSR}: {PCG}"),
+    ("ours: the same {seeds} policies behind the forecast safety filter", "seeds", f"{CURRENT}, {PATHSR}: {PCG} behind the safety filter"),
     ("ours: PPO + PCG, current recipe with plaza-position ego entries ({seeds} seeds)", "seeds",
      f"{CURRENT}, plaza-position ego entries: {PCG}"),
     ("ours: the same {seeds} policies behind the forecast safety filter", "seeds",
@@ -64,6 +68,8 @@ LARGER = [
      f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG}"),
     ("PCG, off-path penalty behind the forecast safety filter",
      f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG} behind the safety filter"),
+    ("PCG, off-path penalty, reversing at most 5 km/h, 0.25 m goal margin ({seeds} seeds)", f"{CURRENT}, {PATHSR}: {PCG}"),
+    ("PCG, the same behind the forecast safety filter", f"{CURRENT}, {PATHSR}: {PCG} behind the safety filter"),
     ("PCG, plaza-position ego entries ({seeds} seeds)", f"{CURRENT}, plaza-position ego entries: {PCG}"),
     ("PCG, plaza-position ego entries behind the forecast safety filter", f"{CURRENT}, plaza-position ego entries: {PCG} behind the safety filter"),
     ("ground truth", f"{CURRENT}: trained with ground_truth, tested with ground_truth"),

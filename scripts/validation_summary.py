@@ -26,10 +26,10 @@ import numpy as np
 RUN_NAME = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
 
 
-def _selection(path: Path, text_of) -> dict:
-    """The validation history in ``path``: ``text_of(json)`` picks it out of the file's JSON."""
+def _selection(path: Path, pick) -> dict:
+    """The validation history in ``path``: ``pick(json)`` takes it out of the file's JSON."""
     try:
-        selection = text_of(json.loads(path.read_text()))
+        selection = pick(json.loads(path.read_text()))
         _ = selection["history"], selection["best"]["num_timesteps"]
     except (json.JSONDecodeError, KeyError, TypeError) as error:
         raise SystemExit(f"{path}: not a validation history written by agents.train ({error})") from None
