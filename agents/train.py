@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from agents.config import TrainConfig
-from agents.machine import cpu_model
+from agents.machine import cpu_model, package_versions
 from predictor.data.atomic import atomic_directory, atomic_write_bytes, atomic_write_text
 
 
@@ -234,12 +234,12 @@ def record_training_time(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
     """Append one training session (env steps, wall seconds) to ``path`` and update the run's totals.
 
     A resumed run adds a session, so ``total_wall_time_s`` is the whole run's training time (without
-    the time between sessions). Each session names its CPU (:func:`agents.machine.cpu_model`): training is
-    bit-identical on one kind of CPU only. Written atomically; returns the file's content."""
+    the time between sessions). Each session names its CPU and package versions (:mod:`agents.machine`): a
+    seeded run is bit-identical on one machine, not always across machines. Written atomically; returns the file's content."""
     record = json.loads(path.read_text()) if path.exists() else {"sessions": []}
     record["sessions"].append({"steps": summary["steps_this_session"], "wall_time_s": round(summary["wall_time_s"], 1),
                                "until_timesteps": summary["num_timesteps"], "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                               "cpu_model": cpu_model()})
+                               "cpu_model": cpu_model(), "packages": package_versions()})
     record["num_timesteps"] = summary["num_timesteps"]
     record["total_wall_time_s"] = round(sum(s["wall_time_s"] for s in record["sessions"]), 1)
     record["env_steps_per_s"] = round(sum(s["steps"] for s in record["sessions"]) / max(record["total_wall_time_s"], 1e-9), 1)

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from agents import evaluate as ev
 from agents.config import TrainConfig
@@ -56,6 +57,7 @@ def test_resume_continues_the_step_count(tmp_path):
     assert [s["steps"] for s in timing["sessions"]] == [512, 512] and timing["num_timesteps"] == 1024
     assert timing["total_wall_time_s"] == pytest.approx(sum(s["wall_time_s"] for s in timing["sessions"]))
     assert all(s["cpu_model"] == cpu_model() and s["cpu_model"] for s in timing["sessions"])
+    assert all(s["packages"]["torch"] == torch.__version__ and s["packages"]["numpy"] for s in timing["sessions"])
     with pytest.raises(SystemExit, match="already holds a run"):
         train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "512", "--vec-env", "dummy"])
     with pytest.raises(SystemExit, match="cannot change"):
@@ -206,3 +208,10 @@ def test_cpu_model_falls_back_to_platform_without_proc_cpuinfo(monkeypatch):
     monkeypatch.setattr(platform, "processor", lambda: "")
     monkeypatch.setattr(platform, "machine", lambda: "testarch")
     assert machine.cpu_model() == "testarch"
+
+
+def test_package_versions_name_missing_packages():
+    from agents.machine import package_versions
+
+    versions = package_versions(("numpy", "no-such-distribution-xyz"))
+    assert versions["numpy"] == __import__("numpy").__version__ and versions["no-such-distribution-xyz"] is None
