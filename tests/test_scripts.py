@@ -83,7 +83,7 @@ def test_training_records_stand_in_for_lost_run_directories(vs, tmp_path, capsys
     assert f"from the run directories in {runs}." in from_runs and f"from the training records in {records}." in from_records
     assert from_records.split("\n", 1)[1] == from_runs.split("\n", 1)[1]  # the same table
     assert "| rec_pcg | 2 (0, 3) | 200k, 100k | 0.850 |" in from_runs
-    # a run directory replaces its record: a longer history in runs/ wins
+    # a run directory replaces its record: s3 keeps its runs/ history, not the record changed below
     _write_run(runs, "rec_pcg_s4", [_entry(100_000, 1.0, 0.0, 0.0)])
     (records / "rec_pcg_s3.json").write_text(json.dumps({**record, "selection": {
         "best": _entry(100_000, 0.0, 1.0, 0.0), "history": [_entry(100_000, 0.0, 1.0, 0.0)]}}))
