@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from agents.machine import cpu_model
+from agents.machine import cpu_model, package_versions
 
 REFERENCE = {"none": "315", "pcg": "27-29", "pcg_cached": "27-29", "constant_velocity": "-", "ground_truth": "-"}
 TARGET = {"none": ">= 2000", "pcg": ">= 500"}
@@ -185,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
             "machine": platform.machine(),
             "cpu_model": cpu_model(),
             "cpu_count": os.cpu_count(),
+            "packages": package_versions(),
             "load_average_at_end": [round(x, 2) for x in os.getloadavg()],  # shared machine: other jobs slow these numbers
             "results": rows,
         }

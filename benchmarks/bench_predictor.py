@@ -35,9 +35,11 @@ def main(argv=None) -> int:
     from predictor.models import ModelConfig, TrajectoryLSTM
     from predictor.train import Tensors, TrainConfig, load_splits, training_loss
 
-    out = {}
+    from agents.machine import cpu_model, package_versions
+
+    out = {"cpu_model": cpu_model(), "cpu_count": os.cpu_count(), "packages": package_versions()}
     load0 = os.getloadavg()[0]
-    print(f"machine: {os.cpu_count()} cores, 1 torch thread; 1-min load average {load0:.2f} at start (other jobs share the machine, e.g. RL training on the other core)")
+    print(f"machine: {out['cpu_model']}, {os.cpu_count()} cores, 1 torch thread; 1-min load average {load0:.2f} at start (other jobs share the machine, e.g. RL training on the other core)")
     out["load_average_start"] = load0
     rec = load_hbs()
     ws = build_windows(rec)

@@ -47,7 +47,7 @@ def main(argv=None) -> dict:
 
     from agents.config import TrainConfig
     from agents.train import train
-    from agents.machine import cpu_model
+    from agents.machine import cpu_model, package_versions
 
     torch.set_num_threads(1)
     marks: list[tuple[int, float, float]] = []  # (env steps, wall s, CPU s) at every rollout end
@@ -80,7 +80,7 @@ def main(argv=None) -> dict:
     print(f"  a {RUN_STEPS / 1e6:.1f} M-step run at the second half's rate: {projected_min:.0f} min "
           "(without validation evaluations; target: within 2 h)")
     out = {"command": "python benchmarks/bench_train.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "cpu_model": cpu, "cpu_count": os.cpu_count(), "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
+           "cpu_model": cpu, "cpu_count": os.cpu_count(), "packages": package_versions(), "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
            "forecaster": args.forecaster, "env_config": cfg.env_config, "ppo": STUDY_PPO, "rates": rates,
            "projected_run_minutes": round(projected_min, 1), "run_steps": RUN_STEPS}
     if args.json:

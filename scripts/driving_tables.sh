@@ -107,3 +107,10 @@ done
 # the README's headline and larger-protocol tables, from the tables above and the single-policy results
 # (scripts/splice_tables.py README.md copies them in)
 $PY scripts/readme_tables.py --results $r
+
+# the validation table of the committed training records, and how validation ranks the recipes
+# against test (the older validation_summary.md holds the runs whose directories are gone)
+$PY scripts/validation_summary.py --records results/agents/training --out $r/validation_records.md > /dev/null
+$PY scripts/val_test_agreement.py --validation $r/validation_summary.md $r/validation_records.md \
+  --results $r --out $r/val_test_agreement.md > /dev/null
+echo "wrote $r/validation_records.md and $r/val_test_agreement.md"

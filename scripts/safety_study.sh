@@ -4,8 +4,10 @@
 #    of the 48 validation cars, online PCG forecasts) -> results/agents/safety_validation/;
 # 2. choose the setting on validation only (scripts/select_safety_filter.py: highest pooled success,
 #    ties fewer collisions, then PREFER, then fewer changed actions) -> results/agents/safety_filter_validation.{md,json};
-# 3. test: every run with the chosen setting, both protocols -> results/agents/<run>_eval-pcg-filtered_test{,_offsets}.*
-#    (the same policies without the filter are the <run>_eval-pcg_* files of scripts/driving_study.sh).
+# 3. test: every run with the chosen setting, both protocols -> results/agents/<run>_eval-<fc>-filtered_test{,_offsets}.*
+#    where <fc> is the forecaster the run is tested with (pcg for runs trained with pcg_cached; a run
+#    trained with none, constant_velocity or ground_truth keeps it, and the filter checks those forecasts)
+#    (the same policies without the filter are the <run>_eval-<fc>_* files of scripts/driving_study.sh).
 # Trains nothing; needs the runs of scripts/driving_study.sh in runs/.
 #
 #   bash scripts/safety_study.sh                                   # every ppo2rs_ PCG run found
@@ -21,28 +23,36 @@ STAGES=${STAGES:-"validation select test"}
 val=results/agents/safety_validation
 [ -n "$RUNS" ] || { echo "no runs/ppo2rs_pcg_cached_s* run directories (train them with scripts/driving_study.sh)" >&2; exit 1; }
 
-evaluate() {  # run split name [extra args]
-  $PY -m agents.evaluate --policy "runs/$1" --split "$2" --name "$3" --env-config '{"forecaster":"pcg"}' \
-    --start-offsets 5,10,15 --no-progress "${@:4}" > /dev/null
-  echo "evaluated $3 ($2)"
+evaluate() {  # run split name forecaster [extra args]
+  $PY -m agents.evaluate --policy "runs/$1" --split "$2" --name "$3" --env-config "{\"forecaster\":\"$4\"}" \
+    --start-offsets 5,10,15 --no-progress "${@:5}" > /dev/null
+  echo "evaluated $3 ($2, $4 forecasts)"
+}
+
+test_forecaster() {  # run -> the forecaster it is tested with: its training one, online pcg for pcg_cached
+  $PY -c 'import json, sys; fc = json.load(open(sys.argv[1]))["env_config"].get("forecaster", "pcg")
+print("pcg" if fc == "pcg_cached" else fc)' "runs/$1/config.json"
 }
 
 for stage in $STAGES; do
   case $stage in
     validation)
       for run in $RUNS; do
-        [ -f "$val/${run}_nofilter_validation_offsets.json" ] || evaluate "$run" validation "${run}_nofilter" --out-dir "$val"
+        [ -f "$val/${run}_nofilter_validation_offsets.json" ] || evaluate "$run" validation "${run}_nofilter" pcg --out-dir "$val"
         for hm in $GRID; do
           h=${hm%%:*}; m=${hm##*:}; name=${run}_filter-h${h}-m${m}
           [ -f "$val/${name}_validation_offsets.json" ] || \
-            evaluate "$run" validation "$name" --out-dir "$val" --safety-filter "{\"margin\": $m, \"horizon\": $h}"
+            evaluate "$run" validation "$name" pcg --out-dir "$val" --safety-filter "{\"margin\": $m, \"horizon\": $h}"
         done
       done ;;
     select)
       $PY scripts/select_safety_filter.py "$val" --prefer "$PREFER" --out results/agents/safety_filter_validation.md ;;
     test)
       chosen=$($PY -c 'import json; print(json.dumps(json.load(open("results/agents/safety_filter_validation.json"))["chosen"]))')
-      for run in $RUNS; do evaluate "$run" test "${run}_eval-pcg-filtered" --safety-filter "$chosen"; done ;;
+      # a run trained with another forecaster is tested with it, and the filter checks its forecasts
+      for run in $RUNS; do
+        fc=$(test_forecaster "$run"); evaluate "$run" test "${run}_eval-${fc}-filtered" "$fc" --safety-filter "$chosen"
+      done ;;
     *) echo "unknown stage $stage (validation, select, test)" >&2; exit 1 ;;
   esac
 done

@@ -2,7 +2,7 @@
 
 Every table in the document whose header row starts like one of ``SOURCES`` is replaced by the first
 table with that header in the source file (written by ``scripts/driving_tables.sh``,
-``scripts/validation_summary.py``, ``scripts/failed_scenarios.py``, ``scripts/recipe_differences.py`` or
+``scripts/validation_summary.py``, ``scripts/val_test_agreement.py``, ``scripts/failed_scenarios.py``, ``scripts/recipe_differences.py`` or
 ``scripts/readme_tables.py``), so a document never carries numbers typed by hand.
 """
 
@@ -17,6 +17,8 @@ SOURCES = {
     "| policy | episodes | success | collision | timeout | collisions while reversing": "results/agents/driving_tables_test_offsets.md",
     "| run group | seeds | selected at |": "results/agents/validation_summary.md",
     "| run group | seeds (ids) | selected at |": "results/agents/validation_records.md",
+    "| run group | seeds | validation last 5 success |": "results/agents/val_test_agreement.md",
+    "| agreement of the rankings |": "results/agents/val_test_agreement.md",
     "| scenario | start frame |": "results/agents/failed_scenarios_test.md",
     "| group (runs) | episodes per run |": "results/agents/recipe_differences_test_offsets.md",
     "| policy | success | collision | timeout | nav time s |": "results/agents/readme_tables_test.md",

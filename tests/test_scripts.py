@@ -382,3 +382,71 @@ def test_committed_validation_records_table_regenerates(vs, tmp_path, monkeypatc
     out = tmp_path / "validation_records.md"
     vs.main(["--records", "results/agents/training", "--out", str(out)])
     assert out.read_text() == (root / "results/agents/validation_records.md").read_text()
+
+
+def _result(path: Path, success: float) -> None:
+    path.write_text(json.dumps({"table": {"success": {"rate": success}}}))
+
+
+def test_val_test_agreement_pairs_seeds_and_ranks_by_hand(tmp_path, capsys):
+    va = _load("val_test_agreement")
+    old = tmp_path / "old.md"  # seeds without ids: 0..n-1
+    old.write_text("| run group | seeds | selected at | last 5 success | evaluations |\n|---|---|---|---|---|\n"
+                   "| a_pcg_cached | 2 | 1k, 2k | 0.990 ± 0.001 | 15 |\n"
+                   "| b_none | 1 | 1k | 0.950 ± 0.000 | 15 |\n"
+                   "| c_pcg_cached | 1 | 1k | 0.900 ± 0.000 | 15 |\n")
+    new = tmp_path / "new.md"  # explicit ids; a later table wins for a group in both
+    new.write_text("| run group | seeds (ids) | last 5 success |\n|---|---|---|\n"
+                   "| c_pcg_cached | 1 (7) | 0.970 ± 0.000 |\n| d_ground_truth | 1 (0) | 0.800 |\n")
+    res = tmp_path / "res"
+    res.mkdir()
+    for name, rate in [("a_pcg_cached_s0_eval-pcg_cached", 0.90), ("a_pcg_cached_s1_eval-pcg_cached", 0.92),
+                       ("a_pcg_cached_s0_eval-pcg", 0.80), ("a_pcg_cached_s1_eval-pcg", 0.84),
+                       ("b_none_s0_eval-none", 0.93), ("c_pcg_cached_s7_eval-pcg_cached", 0.95),
+                       ("c_pcg_cached_s0_eval-pcg_cached", 0.10),  # seed 0 of c is not in the winning table
+                       ("c_pcg_cached_s7_eval-pcg", 0.94)]:
+        _result(res / f"{name}_test_offsets.json", rate)
+    out = tmp_path / "agreement.md"
+    va.main(["--validation", str(old), str(new), "--results", str(res), "--out", str(out)])
+    text = out.read_text()
+    assert text == capsys.readouterr().out
+    rows = [line for line in text.splitlines() if line.startswith("| ")][1:4]
+    assert rows == ["| a_pcg_cached | 0, 1 | 0.990 | 0.910 | 0.820 |",  # sorted by validation
+                    "| c_pcg_cached | 7 | 0.970 | 0.950 | 0.940 |",
+                    "| b_none | 0 | 0.950 | 0.930 | - |"]
+    # validation order a > c > b, test order c > b > a: ranks (3, 2, 1) vs (1, 3, 2) -> rho = -0.5
+    assert "| validation vs test, training forecaster | 3 | -0.50 |" in text
+    assert "top half" not in text and "online PCG, PCG groups" not in text  # fewer than 3 groups each
+    assert "a_pcg_cached (0.990), is test rank 3 of 3 (0.910)" in text
+    assert "Not compared (no test result for every seed with the training forecaster): d_ground_truth." in text
+
+
+def test_val_test_agreement_spearman_and_errors(tmp_path):
+    va = _load("val_test_agreement")
+    assert list(va.ranks(np.array([0.3, 0.1, 0.3, 0.2]))) == [3.5, 1.0, 3.5, 2.0]
+    x = np.arange(8.0)
+    rho, p = va.spearman(x, x ** 3)  # monotone: rho 1, and no permutation of 8 does as well but a few
+    assert rho == pytest.approx(1.0) and p < 0.01
+    assert va.spearman(x, -x)[0] == pytest.approx(-1.0)
+    bad = tmp_path / "bad.md"
+    bad.write_text("| run group | seeds | last 5 success |\n|---|---|---|\n| a_none | three | 0.9 |\n")
+    with pytest.raises(SystemExit, match=r"bad.md: table row 3 \('a_none'\).*seeds cell"):
+        va.read_validation(bad)
+    bad.write_text("| run group | seeds | success |\n|---|---|---|\n| a_none | 3 | 0.9 |\n")
+    with pytest.raises(SystemExit, match="bad.md: the table has no 'last N success' column"):
+        va.read_validation(bad)
+    (tmp_path / "a_none_s0_eval-none_test_offsets.json").write_text("{}")
+    with pytest.raises(SystemExit, match="a_none_s0_eval-none_test_offsets.json: not a result file"):
+        va.test_success(tmp_path, "a_none", [0], "none")
+    with pytest.raises(SystemExit, match="test results for only 0 of the validation groups"):
+        va.agreement_markdown({"x_none": ([0], 0.9)}, tmp_path / "empty", [bad])
+
+
+def test_committed_val_test_agreement_regenerates(tmp_path, monkeypatch):
+    # results/agents/val_test_agreement.md comes from the committed validation tables and result files
+    root = SCRIPTS.parent
+    monkeypatch.chdir(root)  # the text names its inputs as given
+    out = tmp_path / "val_test_agreement.md"
+    _load("val_test_agreement").main(["--validation", "results/agents/validation_summary.md",
+                                      "results/agents/validation_records.md", "--out", str(out)])
+    assert out.read_text() == (root / "results/agents/val_test_agreement.md").read_text()
