@@ -3,7 +3,8 @@
 # one row per (recipe, training forecaster, test forecaster), for both protocols:
 # results/agents/driving_tables_test.md (58 scenarios) and driving_tables_test_offsets.md (174); and
 # results/agents/failed_scenarios_test.md (which test scenarios the runs fail); and
-# results/agents/recipe_differences_test{,_offsets}.md (recipe differences with bootstrap intervals); and
+# results/agents/recipe_differences_test{,_offsets}.md (recipe differences with bootstrap intervals) and
+# recipe_differences_forecasters_test{,_offsets}.md (the off-path recipe's forecasters against its PCG + filter); and
 # results/agents/readme_tables_test.md (the README's two tables).
 # Reads the result files that scripts/driving_study.sh writes; trains nothing.
 set -euo pipefail
@@ -102,6 +103,19 @@ for suffix in _test _test_offsets; do
     "current, none=$r/ppo2rs_none_s*_eval-none${suffix}.csv" \
     --out $r/recipe_differences${suffix}.md > /dev/null
   echo "wrote $r/recipe_differences${suffix}.md"
+  # what the forecasts are worth in the off-path recipe, alone and behind the filter (which checks them)
+  p=$r/ppo2path_
+  $PY scripts/recipe_differences.py \
+    "off-path, PCG + safety filter=${p}pcg_cached_s*_eval-pcg-filtered${suffix}.csv" \
+    "off-path, ground truth + safety filter=${p}ground_truth_s*_eval-ground_truth-filtered${suffix}.csv" \
+    "off-path, constant velocity + safety filter=${p}constant_velocity_s*_eval-constant_velocity-filtered${suffix}.csv" \
+    "off-path, none + safety filter=${p}none_s*_eval-none-filtered${suffix}.csv" \
+    "off-path, PCG=${p}pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "off-path, ground truth=${p}ground_truth_s*_eval-ground_truth${suffix}.csv" \
+    "off-path, constant velocity=${p}constant_velocity_s*_eval-constant_velocity${suffix}.csv" \
+    "off-path, none=${p}none_s*_eval-none${suffix}.csv" \
+    --out $r/recipe_differences_forecasters${suffix}.md > /dev/null
+  echo "wrote $r/recipe_differences_forecasters${suffix}.md"
 done
 
 # the README's headline and larger-protocol tables, from the tables above and the single-policy results

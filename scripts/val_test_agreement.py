@@ -138,7 +138,8 @@ def agreement_markdown(validation: dict[str, tuple[list[int], float]], results: 
     best = rows[0]
     test_rank = int(np.sum(same > best[3]) + 1)  # 1 + groups with a strictly higher test success
     lines.append(f"- Validation's first, {best[0]} ({best[2]:.3f}), is test rank {test_rank} of {len(rows)} "
-                 f"({best[3]:.3f}); the gap validation - test, mean over groups: {np.mean(val - same):+.3f}.")
+                 f"({best[3]:.3f}); the gap validation - test, mean over groups: {np.mean(val - same):+.3f} "
+                 f"(test below validation in {int(np.sum(same < val))} of {len(rows)}).")
     if skipped:
         lines.append(f"- Not compared (no test result for every seed with the training forecaster): {', '.join(skipped)}.")
     return "\n".join(lines) + "\n"

@@ -417,7 +417,7 @@ def test_val_test_agreement_pairs_seeds_and_ranks_by_hand(tmp_path, capsys):
     # validation order a > c > b, test order c > b > a: ranks (3, 2, 1) vs (1, 3, 2) -> rho = -0.5
     assert "| validation vs test, training forecaster | 3 | -0.50 |" in text
     assert "top half" not in text and "online PCG, PCG groups" not in text  # fewer than 3 groups each
-    assert "a_pcg_cached (0.990), is test rank 3 of 3 (0.910)" in text
+    assert "a_pcg_cached (0.990), is test rank 3 of 3 (0.910)" in text and "(test below validation in 3 of 3)" in text
     assert "Not compared (no test result for every seed with the training forecaster): d_ground_truth." in text
 
 
