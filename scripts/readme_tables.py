@@ -18,7 +18,16 @@ from splice_tables import first_table
 CURRENT = "closest-approach columns, no forecast-collision reward, random start frames"  # the README's recipe
 PCG = "trained with pcg_cached, tested with pcg"
 PATH = "off-path penalty (0.5 per m beyond 2 m of the recorded path) in training"
+#: the off-path recipe's runs with the other forecasters: (forecaster, headline label, larger-protocol label)
+PATH_FORECASTERS = (("ground_truth", "ground-truth forecasts", "ground truth"),
+                    ("constant_velocity", "constant-velocity forecasts", "constant velocity"), ("none", "no forecasts", "none"))
 PATHSR = "off-path penalty (0.5 per m beyond 2 m of the recorded path), reversing at most 5 km/h, 0.25 m goal margin in training"
+
+
+def _path_key(fc: str, filtered: bool = False) -> str:
+    """The ``driving_tables_test.md`` row label of the off-path recipe trained and tested with ``fc``."""
+    return f"{CURRENT}, {PATH}: trained with {fc}, tested with {fc}" + (" behind the safety filter" if filtered else "")
+
 
 #: README label -> (source, key). Sources: "published" (a name of agents.evaluate.PUBLISHED), "seeds" (a row label of
 #: driving_tables_test.md; "{seeds}" in the README label is its seed count), "result" (a result JSON).
@@ -37,12 +46,10 @@ HEADLINE = [
      f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG}"),
     ("ours: the same {seeds} policies behind the forecast safety filter", "seeds",
      f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG} behind the safety filter"),
-    *[row for fc, label in (("ground_truth", "ground-truth forecasts"), ("constant_velocity", "constant-velocity forecasts"),
-                            ("none", "no forecasts"))
-      for row in ((f"ours: PPO + {label}, the off-path recipe ({{seeds}} seeds)", "seeds",
-                   f"{CURRENT}, {PATH}: trained with {fc}, tested with {fc}"),
-                  ("ours: the same {seeds} policies behind the forecast safety filter (checking their own forecasts)", "seeds",
-                   f"{CURRENT}, {PATH}: trained with {fc}, tested with {fc} behind the safety filter"))],
+    *[row for fc, label, _ in PATH_FORECASTERS for row in (
+        (f"ours: PPO + {label}, the off-path recipe ({{seeds}} seeds)", "seeds", _path_key(fc)),
+        ("ours: the same {seeds} policies behind the forecast safety filter (checking their own forecasts)", "seeds",
+         _path_key(fc, filtered=True)))],
     ("ours: PPO + PCG, off-path penalty, reversing at most 5 km/h and a 0.25 m goal margin in training ({seeds} seeds)", "seeds",
      f"{CURRENT}, {PATHSR}: {PCG}"),
     ("ours: the same {seeds} policies behind the forecast safety filter", "seeds", f"{CURRENT}, {PATHSR}: {PCG} behind the safety filter"),
@@ -75,10 +82,9 @@ LARGER = [
      f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG}"),
     ("PCG, off-path penalty behind the forecast safety filter",
      f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG} behind the safety filter"),
-    *[row for fc, label in (("ground_truth", "ground truth"), ("constant_velocity", "constant velocity"), ("none", "none"))
-      for row in ((f"{label}, off-path penalty ({{seeds}} seeds)", f"{CURRENT}, {PATH}: trained with {fc}, tested with {fc}"),
-                  (f"{label}, off-path penalty behind the forecast safety filter",
-                   f"{CURRENT}, {PATH}: trained with {fc}, tested with {fc} behind the safety filter"))],
+    *[row for fc, _, label in PATH_FORECASTERS for row in (
+        (f"{label}, off-path penalty ({{seeds}} seeds)", _path_key(fc)),
+        (f"{label}, off-path penalty behind the forecast safety filter", _path_key(fc, filtered=True)))],
     ("PCG, off-path penalty, reversing at most 5 km/h, 0.25 m goal margin ({seeds} seeds)", f"{CURRENT}, {PATHSR}: {PCG}"),
     ("PCG, the same behind the forecast safety filter", f"{CURRENT}, {PATHSR}: {PCG} behind the safety filter"),
     ("PCG, plaza-position ego entries ({seeds} seeds)", f"{CURRENT}, plaza-position ego entries: {PCG}"),

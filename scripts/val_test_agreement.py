@@ -47,7 +47,8 @@ def read_validation(path: Path) -> dict[str, tuple[list[int], float]]:
     out = {}
     for row_number, line in enumerate(lines[2:], start=3):
         cells = [c.strip() for c in line.strip("|").split("|")]
-        seeds, value = SEEDS_CELL.match(cells[1]), VALUE_CELL.match(cells[column]) if len(cells) > column else None
+        seeds = SEEDS_CELL.match(cells[1]) if len(cells) > column else None
+        value = VALUE_CELL.match(cells[column]) if len(cells) > column else None
         if seeds is None or value is None:
             raise SystemExit(f"{path}: table row {row_number} ({cells[0]!r}): expected a seeds cell like '3' or "
                              f"'2 (3, 4)' and a '{header[column]}' cell like '0.959 ± 0.006'")
@@ -60,7 +61,7 @@ def forecaster_of(group: str) -> str | None:
     return next((fc for fc in FORECASTERS if group.endswith("_" + fc)), None)
 
 
-def test_success(results: Path, group: str, seeds: list[int], eval_forecaster: str) -> float | None:
+def mean_test_success(results: Path, group: str, seeds: list[int], eval_forecaster: str) -> float | None:
     """Mean over ``seeds`` of the larger-protocol test success rate, or None if a seed has no result."""
     rates = []
     for seed in seeds:
@@ -97,14 +98,18 @@ def spearman(x: np.ndarray, y: np.ndarray, permutations: int = 10000, seed: int 
 
 
 def agreement_markdown(validation: dict[str, tuple[list[int], float]], results: Path, sources: list[Path]) -> str:
+    """The markdown report: one row per group with test results for all its seeds, then the rank agreements.
+
+    ``validation``: ``{group: (seed ids, last-5 validation success)}``; ``sources``: where it was read (named in
+    the text). Groups without a test result for every seed with their training forecaster are listed apart."""
     rows, skipped = [], []
     for group, (seeds, val) in sorted(validation.items(), key=lambda item: -item[1][1]):
         fc = forecaster_of(group)
-        same = test_success(results, group, seeds, fc) if fc else None
+        same = mean_test_success(results, group, seeds, fc) if fc else None
         if same is None:
             skipped.append(group)
             continue
-        online = test_success(results, group, seeds, "pcg") if fc == "pcg_cached" else None
+        online = mean_test_success(results, group, seeds, "pcg") if fc == "pcg_cached" else None
         rows.append((group, seeds, val, same, online))
     if len(rows) < 3:
         raise SystemExit(f"{results}: test results for only {len(rows)} of the validation groups; need at least 3")

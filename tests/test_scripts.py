@@ -432,12 +432,15 @@ def test_val_test_agreement_spearman_and_errors(tmp_path):
     bad.write_text("| run group | seeds | last 5 success |\n|---|---|---|\n| a_none | three | 0.9 |\n")
     with pytest.raises(SystemExit, match=r"bad.md: table row 3 \('a_none'\).*seeds cell"):
         va.read_validation(bad)
+    bad.write_text("| run group | seeds | last 5 success |\n|---|---|---|\n| a_none |\n")  # a short row
+    with pytest.raises(SystemExit, match=r"bad.md: table row 3 \('a_none'\)"):
+        va.read_validation(bad)
     bad.write_text("| run group | seeds | success |\n|---|---|---|\n| a_none | 3 | 0.9 |\n")
     with pytest.raises(SystemExit, match="bad.md: the table has no 'last N success' column"):
         va.read_validation(bad)
     (tmp_path / "a_none_s0_eval-none_test_offsets.json").write_text("{}")
     with pytest.raises(SystemExit, match="a_none_s0_eval-none_test_offsets.json: not a result file"):
-        va.test_success(tmp_path, "a_none", [0], "none")
+        va.mean_test_success(tmp_path, "a_none", [0], "none")
     with pytest.raises(SystemExit, match="test results for only 0 of the validation groups"):
         va.agreement_markdown({"x_none": ([0], 0.9)}, tmp_path / "empty", [bad])
 
