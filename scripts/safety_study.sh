@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The forecast safety filter (sharedspace_env.safety.ForecastSafetyFilter) behind trained PCG policies:
 # 1. validation: every run without the filter and with each setting of GRID (start frames 5, 10, 15
-#    of the 48 validation cars, online PCG forecasts) -> results/agents/safety_validation/;
+#    of the 48 validation cars; online PCG forecasts for PCG runs, as in step 3) -> results/agents/safety_validation/;
 # 2. choose the setting on validation only (scripts/select_safety_filter.py: highest pooled success,
 #    ties fewer collisions, then PREFER, then fewer changed actions) -> results/agents/safety_filter_validation.{md,json};
 # 3. test: every run with the chosen setting, both protocols -> results/agents/<run>_eval-<fc>-filtered_test{,_offsets}.*
@@ -29,7 +29,7 @@ evaluate() {  # run split name forecaster [extra args]
   echo "evaluated $3 ($2, $4 forecasts)"
 }
 
-test_forecaster() {  # run -> the forecaster it is tested with: its training one, online pcg for pcg_cached
+eval_forecaster() {  # run -> the forecaster it is evaluated with: its training one, online pcg for pcg_cached
   $PY -c 'import json, sys; fc = json.load(open(sys.argv[1]))["env_config"].get("forecaster", "pcg")
 print("pcg" if fc == "pcg_cached" else fc)' "runs/$1/config.json"
 }
@@ -38,11 +38,12 @@ for stage in $STAGES; do
   case $stage in
     validation)
       for run in $RUNS; do
-        [ -f "$val/${run}_nofilter_validation_offsets.json" ] || evaluate "$run" validation "${run}_nofilter" pcg --out-dir "$val"
+        fc=$(eval_forecaster "$run")
+        [ -f "$val/${run}_nofilter_validation_offsets.json" ] || evaluate "$run" validation "${run}_nofilter" "$fc" --out-dir "$val"
         for hm in $GRID; do
           h=${hm%%:*}; m=${hm##*:}; name=${run}_filter-h${h}-m${m}
           [ -f "$val/${name}_validation_offsets.json" ] || \
-            evaluate "$run" validation "$name" pcg --out-dir "$val" --safety-filter "{\"margin\": $m, \"horizon\": $h}"
+            evaluate "$run" validation "$name" "$fc" --out-dir "$val" --safety-filter "{\"margin\": $m, \"horizon\": $h}"
         done
       done ;;
     select)
@@ -51,7 +52,7 @@ for stage in $STAGES; do
       chosen=$($PY -c 'import json; print(json.dumps(json.load(open("results/agents/safety_filter_validation.json"))["chosen"]))')
       # a run trained with another forecaster is tested with it, and the filter checks its forecasts
       for run in $RUNS; do
-        fc=$(test_forecaster "$run"); evaluate "$run" test "${run}_eval-${fc}-filtered" "$fc" --safety-filter "$chosen"
+        fc=$(eval_forecaster "$run"); evaluate "$run" test "${run}_eval-${fc}-filtered" "$fc" --safety-filter "$chosen"
       done ;;
     *) echo "unknown stage $stage (validation, select, test)" >&2; exit 1 ;;
   esac
