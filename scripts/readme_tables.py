@@ -43,9 +43,9 @@ HEADLINE = [
     ("ours: the same {seeds} policies behind the forecast safety filter (setting chosen on validation)", "seeds",
      f"{CURRENT}: {PCG} behind the safety filter"),
     ("ours: PPO + PCG, current recipe with an off-path penalty in training ({seeds} seeds)", "seeds",
-     f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG}"),
+     f"{CURRENT}, {PATH}: {PCG}"),
     ("ours: the same {seeds} policies behind the forecast safety filter", "seeds",
-     f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG} behind the safety filter"),
+     f"{CURRENT}, {PATH}: {PCG} behind the safety filter"),
     *[row for fc, label, _ in PATH_FORECASTERS for row in (
         (f"ours: PPO + {label}, the off-path recipe ({{seeds}} seeds)", "seeds", _path_key(fc)),
         ("ours: the same {seeds} policies behind the forecast safety filter (checking their own forecasts)", "seeds",
@@ -79,9 +79,9 @@ LARGER = [
     ("PCG, seeds 0, 1, 3, 4 only", f"{CURRENT}: {PCG}, seeds 0, 1, 3, 4 (those of the safety filter)"),
     ("PCG, the same 4 seeds behind the forecast safety filter", f"{CURRENT}: {PCG} behind the safety filter"),
     ("PCG, off-path penalty in training ({seeds} seeds)",
-     f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG}"),
+     f"{CURRENT}, {PATH}: {PCG}"),
     ("PCG, off-path penalty behind the forecast safety filter",
-     f"{CURRENT}, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training: {PCG} behind the safety filter"),
+     f"{CURRENT}, {PATH}: {PCG} behind the safety filter"),
     *[row for fc, _, label in PATH_FORECASTERS for row in (
         (f"{label}, off-path penalty ({{seeds}} seeds)", _path_key(fc)),
         (f"{label}, off-path penalty behind the forecast safety filter", _path_key(fc, filtered=True)))],
