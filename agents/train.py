@@ -2,6 +2,7 @@
 
     python -m agents.train --run-dir runs/ppo_pcg --env-config '{"forecaster": "pcg"}'
     python -m agents.train --resume runs/ppo_pcg            # continue where the last checkpoint stopped
+    python -m agents.train --run-dir runs/short --total-timesteps 1500000 --stop-at 500000   # resumable prefix
 
 Reading order: config -> vectorised envs (SubprocVecEnv workers, MaskedVecNormalize) -> PPO with
 the set extractor -> callbacks (progress bar, atomic checkpoints, validation-based model
@@ -253,7 +254,8 @@ def record_training_time(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
     seeded run is bit-identical on one machine, not always across machines. Written atomically; returns the file's content."""
     return _append_session(path, {"steps": summary["steps_this_session"], "wall_time_s": round(summary["wall_time_s"], 1),
                                   "until_timesteps": summary["num_timesteps"], "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                                  "cpu_model": cpu_model(), "packages": package_versions()})
+                                  "cpu_model": cpu_model(), "packages": package_versions(),
+                                  **({"stopped": True} if summary.get("stopped") else {})})
 
 
 def record_interrupted_session(path: Path, session: dict[str, Any]) -> dict[str, Any]:
@@ -267,13 +269,20 @@ def record_interrupted_session(path: Path, session: dict[str, Any]) -> dict[str,
                                   "cpu_model": session["cpu_model"], "packages": session["packages"]})
 
 
-def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = ()) -> dict[str, Any]:
+def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (), stop_at: int | None = None) -> dict[str, Any]:
     """Train according to ``cfg``; with ``resume`` continue from ``cfg.run_dir``'s latest checkpoint.
 
-    ``callbacks``: more SB3 callbacks, run after the run's own (progress, validation, checkpoints)."""
+    ``callbacks``: more SB3 callbacks, run after the run's own (progress, validation, checkpoints).
+    ``stop_at``: end this session once the run reaches this many env steps, with a checkpoint and no
+    ``final/``; the learning-rate schedule still runs to ``cfg.total_timesteps``, so a later ``resume``
+    continues the same run (a short-budget sweep whose runs can be finished later). The rollout in
+    progress at the stop (fewer than ``n_steps * n_envs`` env steps) is counted but not trained on."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+    if stop_at is not None and not 0 < stop_at < cfg.total_timesteps:
+        raise ValueError(f"stop_at must be in (0, total_timesteps={cfg.total_timesteps}), got {stop_at}")
 
     torch.set_num_threads(1)
     run_dir = Path(cfg.run_dir)
@@ -300,8 +309,8 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = ())
                 disk_best = json.loads(on_disk.read_text())["selection"]
                 if state.get("best") is None or _selection_key(disk_best) > _selection_key(state["best"]):
                     state["best"] = disk_best
-            if model.num_timesteps >= cfg.total_timesteps:
-                print(f"{run_dir}: already at {model.num_timesteps} >= total_timesteps {cfg.total_timesteps}; nothing to do")
+            if model.num_timesteps >= (stop_at or cfg.total_timesteps):
+                print(f"{run_dir}: already at {model.num_timesteps} >= {stop_at or cfg.total_timesteps} steps; nothing to do")
                 return {"num_timesteps": model.num_timesteps, "best": state.get("best")}
         else:
             if (run_dir / "checkpoints" / "latest.json").exists():
@@ -315,14 +324,25 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = ())
         start, start_steps = time.time(), model.num_timesteps
         state["session"] = {"start_steps": int(start_steps), "started": start, "cpu_model": cpu_model(),
                             "packages": package_versions()}
-        model.learn(total_timesteps=remaining, callback=CallbackList([*make_callbacks(cfg, state), *callbacks]),
+
+        class StopAt(BaseCallback):  # SB3 ends learn() when a callback returns False (then saves the checkpoint)
+            def _on_step(self) -> bool:
+                return stop_at is None or self.num_timesteps < stop_at
+
+        # total_timesteps stays the whole run's, so SB3's progress (the lr schedule) is the same with or without stop_at
+        model.learn(total_timesteps=remaining, callback=CallbackList([*make_callbacks(cfg, state), StopAt(), *callbacks]),
                     reset_num_timesteps=not resume, tb_log_name="PPO")
         wall = time.time() - start
-        save_policy_dir(run_dir / "final", model, venv, cfg, extra={"num_timesteps": int(model.num_timesteps)})
+        stopped = model.num_timesteps < cfg.total_timesteps
+        if not stopped:
+            save_policy_dir(run_dir / "final", model, venv, cfg, extra={"num_timesteps": int(model.num_timesteps)})
         summary = {"num_timesteps": int(model.num_timesteps), "steps_this_session": int(model.num_timesteps - start_steps),
                    "wall_time_s": wall, "env_steps_per_s": (model.num_timesteps - start_steps) / max(wall, 1e-9),
-                   "best": state.get("best")}
+                   "best": state.get("best"), "stopped": stopped}
         record_training_time(run_dir / "training_time.json", summary)
+        if stopped:
+            print(f"{run_dir}: stopped at {model.num_timesteps} of {cfg.total_timesteps} steps; continue with "
+                  f"`python -m agents.train --resume {run_dir}`")
         print(json.dumps(summary, indent=1))
         return summary
     finally:
@@ -338,6 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="JSON file of TrainConfig fields (flags override it)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its latest checkpoint "
                    "(uses RUN_DIR/config.json; only --total-timesteps may be changed)")
+    p.add_argument("--stop-at", type=int, metavar="STEPS", help="end this session at STEPS env steps (checkpoint, "
+                   "no final/); the lr schedule still runs to --total-timesteps and --resume finishes the run")
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
@@ -376,7 +398,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         cfg, resume = config_from_args(args)
     except ValueError as exc:
         raise SystemExit(str(exc)) from None
-    return train(cfg, resume=resume)
+    if args.stop_at is not None and not 0 < args.stop_at < cfg.total_timesteps:
+        raise SystemExit(f"--stop-at {args.stop_at}: expected a step count between 0 and --total-timesteps ({cfg.total_timesteps})")
+    return train(cfg, resume=resume, stop_at=args.stop_at)
 
 
 def cli() -> int:

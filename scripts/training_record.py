@@ -22,11 +22,21 @@ from pathlib import Path
 FILES = {"config": "config.json", "selection": "selection.json", "training_time": "training_time.json"}
 
 
+def _stopped(run_dir: Path) -> bool:
+    """Whether the last session in ``run_dir`` ended at ``agents.train --stop-at`` (False if unreadable)."""
+    try:
+        return bool(json.loads((run_dir / "training_time.json").read_text())["sessions"][-1].get("stopped"))
+    except (OSError, json.JSONDecodeError, KeyError, IndexError, TypeError, AttributeError):
+        return False
+
+
 def training_record(run_dir: Path) -> dict:
-    """The record of the finished run in ``run_dir``; a missing or unreadable file is a named error."""
-    if not (run_dir / "final").is_dir():
-        raise SystemExit(f"{run_dir}: no final/ policy; the run has not finished (resume it with "
-                         f"`python -m agents.train --resume {run_dir}`)")
+    """The record of the finished run in ``run_dir``, or of one stopped on purpose (``agents.train
+    --stop-at``; then ``"finished": false``); a missing or unreadable file is a named error."""
+    finished = (run_dir / "final").is_dir()
+    if not finished and not _stopped(run_dir):
+        raise SystemExit(f"{run_dir}: no final/ policy and not stopped with --stop-at; the run has not finished "
+                         f"(resume it with `python -m agents.train --resume {run_dir}`)")
     record = {"run": run_dir.name}
     for key, name in FILES.items():
         path = run_dir / name
@@ -34,12 +44,13 @@ def training_record(run_dir: Path) -> dict:
             record[key] = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as error:
             raise SystemExit(f"{path}: cannot be read as the JSON agents.train writes ({error})") from None
+    record["finished"] = finished
     return record
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run_dirs", nargs="+", type=Path, help="finished run directories (runs/<name>)")
+    parser.add_argument("run_dirs", nargs="+", type=Path, help="finished (or --stop-at stopped) run directories (runs/<name>)")
     parser.add_argument("--out", type=Path, default=Path("results/agents/training"), help="directory of the records")
     args = parser.parse_args(argv)
     from predictor.data.atomic import atomic_write_text

@@ -252,3 +252,28 @@ def test_package_versions_name_missing_packages():
 
     versions = package_versions(("numpy", "no-such-distribution-xyz"))
     assert versions["numpy"] == __import__("numpy").__version__ and versions["no-such-distribution-xyz"] is None
+
+
+def test_stop_at_ends_the_session_resumably_with_the_whole_runs_schedule(tmp_path):
+    from stable_baselines3 import PPO
+
+    run = tmp_path / "run"
+    with pytest.raises(SystemExit, match="--stop-at 1024: expected"):
+        train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "1024", "--stop-at", "1024"])
+    summary = train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "1024", "--eval-freq", "256", "--stop-at", "512"])
+    assert summary["num_timesteps"] == 512 and summary["stopped"] is True
+    assert not (run / "final").exists()  # not finished: driving_study.sh and training_record.py see it as unfinished
+    assert json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"] == 512
+    assert [h["num_timesteps"] for h in json.loads((run / "selection.json").read_text())["history"]] == [256, 512]
+    # the schedule is the 1024-step run's: the learning rate at the stop is half the initial one, not 0
+    model = PPO.load(run / "checkpoints" / "step_512" / "model.zip", device="cpu")
+    assert model._total_timesteps == 1024
+    assert model.lr_schedule(model._current_progress_remaining) == pytest.approx(3e-4 * (1 - 256 / 1024))
+    timing = json.loads((run / "training_time.json").read_text())
+    assert timing["sessions"][0]["stopped"] is True and timing["num_timesteps"] == 512
+    summary = train_main(["--resume", str(run)])
+    assert summary["num_timesteps"] == 1024 and summary["stopped"] is False and (run / "final").is_dir()
+    timing = json.loads((run / "training_time.json").read_text())
+    assert [s.get("stopped", False) for s in timing["sessions"]] == [True, False]
+    assert not any(s.get("interrupted") for s in timing["sessions"])  # a stop is not a kill
+    assert [h["num_timesteps"] for h in json.loads((run / "selection.json").read_text())["history"]] == [256, 512, 768, 1024]

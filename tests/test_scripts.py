@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -74,6 +75,18 @@ def test_training_records_stand_in_for_lost_run_directories(vs, tmp_path, capsys
     assert record["run"] == "rec_pcg_s3" and record["config"] == {"seed": 3}
     assert record["training_time"] == {"total_wall_time_s": 60.0}
     assert record["selection"] == json.loads((runs / "rec_pcg_s3" / "selection.json").read_text())
+    assert record["finished"] is True
+    # a run stopped with agents.train --stop-at is recorded as unfinished; one killed (no final/, not stopped) is not
+    _write_run(runs, "rec_pcg_s5", [_entry(100_000, 0.7, 0.2, 0.1)])
+    (runs / "rec_pcg_s5" / "config.json").write_text(json.dumps({"seed": 5}))
+    timing = {"sessions": [{"steps": 100_000, "until_timesteps": 100_000, "stopped": True}]}
+    (runs / "rec_pcg_s5" / "training_time.json").write_text(json.dumps(timing))
+    tr.main([str(runs / "rec_pcg_s5"), "--out", str(tmp_path / "stopped")])
+    assert json.loads((tmp_path / "stopped" / "rec_pcg_s5.json").read_text())["finished"] is False
+    (runs / "rec_pcg_s5" / "training_time.json").write_text(json.dumps({"sessions": [{**timing["sessions"][0], "stopped": False}]}))
+    with pytest.raises(SystemExit, match="rec_pcg_s5: no final/ policy and not stopped"):
+        tr.main([str(runs / "rec_pcg_s5"), "--out", str(tmp_path / "stopped")])
+    shutil.rmtree(runs / "rec_pcg_s5")
 
     capsys.readouterr()
     vs.main(["--runs", str(runs), "--last", "1"])
@@ -473,3 +486,50 @@ def test_committed_val_test_agreement_regenerates(tmp_path, monkeypatch):
     _load("val_test_agreement").main(["--validation", "results/agents/validation_summary.md",
                                       "results/agents/validation_records.md", "--out", str(out)])
     assert out.read_text() == (root / "results/agents/val_test_agreement.md").read_text()
+
+
+def test_ppo_sweep_ranks_settings_on_validation_by_hand(tmp_path, capsys):
+    sw = _load("ppo_sweep")
+    sweep = sw.load_sweep()
+    assert sweep["settings"]["base"] == {} and sweep["metric_from"] <= sweep["stop_at"] < sweep["total_timesteps"]
+    # every setting is a valid TrainConfig that differs from the study's settings only where it says
+    base = sw.train_config(sweep, "base", 0, tmp_path)
+    for setting, change in sweep["settings"].items():
+        cfg = sw.train_config(sweep, setting, 0, tmp_path)
+        assert {k: getattr(cfg, k) for k in change} == change
+        assert cfg.replace(**{k: getattr(base, k) for k in change}, run_dir=base.run_dir) == base
+    with pytest.raises(SystemExit, match="unknown setting 'nope'"):
+        sw.train_config(sweep, "nope", 0, tmp_path)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({**sweep, "settings": {**sweep["settings"], "base": {"ent_coef": 0.1}}}))
+    with pytest.raises(SystemExit, match="must hold \"base\": {}"):
+        sw.load_sweep(bad)
+
+    small = {**sweep, "metric_from": 200_000, "stop_at": 300_000,
+             "settings": {"base": {}, "ent01": {"ent_coef": 0.01}, "lr5e4": {"learning_rate": 5e-4}}}
+    records = tmp_path / "records"
+    records.mkdir()
+
+    def record(name, successes, collisions, reached=300_000):
+        history = [_entry(100_000 * (i + 1), s, c, round(1 - s - c, 3)) for i, (s, c) in enumerate(zip(successes, collisions))]
+        (records / f"{name}.json").write_text(json.dumps({"run": name, "selection": {"history": history},
+                                                          "training_time": {"num_timesteps": reached}}))
+
+    # the metric averages the evaluations at 200k and 300k only (100k is before metric_from)
+    record("sweep_base_s0", [0.1, 0.90, 0.94], [0.5, 0.08, 0.04])    # 0.92, collision 0.06
+    record("sweep_base_s1", [0.1, 0.94, 0.96], [0.5, 0.04, 0.02])    # 0.95 -> base 0.935 ± 0.015
+    record("sweep_ent01_s0", [1.0, 0.96, 0.98], [0.0, 0.02, 0.02])   # 0.97
+    record("sweep_lr5e4_s0", [0.9, 0.95], [0.05, 0.05], reached=200_000)  # not at the stop yet: left out
+    sw.main(["table", "--sweep", str(_write(tmp_path / "small.json", small)), "--records", str(records),
+             "--out", str(tmp_path / "t.md")])
+    rows = [line for line in (tmp_path / "t.md").read_text().splitlines() if line.startswith("| 1 ") or line.startswith("| 2 ")]
+    assert rows == [
+        f"| 1 | ent01 | {sweep['descriptions']['ent01']} | 0 | 288 | 0.970 | 0.020 | 0.010 | +0.035 | 1.000, 0.960, 0.980 |",
+        f"| 2 | base | {sweep['descriptions']['base']} | 0, 1 | 576 | 0.935 ± 0.015 | 0.045 | 0.020 | - | 0.100, 0.920, 0.950 |",
+    ]
+    assert "Not yet at 300,000 steps: lr5e4." in capsys.readouterr().out
+
+
+def _write(path: Path, data: dict) -> Path:
+    path.write_text(json.dumps(data))
+    return path
