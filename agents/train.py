@@ -134,8 +134,9 @@ def _selection_key(entry: dict[str, Any]) -> tuple[float, float, float]:
 # ---------------------------------------------------------------------------------------------
 # 4. Callbacks
 # ---------------------------------------------------------------------------------------------
-def make_callbacks(cfg: TrainConfig, state: dict[str, Any]):
-    """Progress bar, validation-based selection and checkpoints, sharing the resumable ``state``."""
+def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None = None):
+    """Progress bar (to ``stop_at`` if given), validation-based selection and checkpoints, sharing the
+    resumable ``state``."""
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
@@ -147,7 +148,7 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any]):
     class TqdmCallback(BaseCallback):
         def _on_training_start(self) -> None:
             interactive = sys.stderr.isatty()  # in a log file: one line every 30 s, not every refresh
-            self.pbar = tqdm(total=cfg.total_timesteps, initial=self.model.num_timesteps, unit="step", desc="PPO",
+            self.pbar = tqdm(total=stop_at or cfg.total_timesteps, initial=self.model.num_timesteps, unit="step", desc="PPO",
                              dynamic_ncols=True, smoothing=0.05, mininterval=0.5 if interactive else 30.0)
 
         def _on_step(self) -> bool:
@@ -330,7 +331,7 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
                 return stop_at is None or self.num_timesteps < stop_at
 
         # total_timesteps stays the whole run's, so SB3's progress (the lr schedule) is the same with or without stop_at
-        model.learn(total_timesteps=remaining, callback=CallbackList([*make_callbacks(cfg, state), StopAt(), *callbacks]),
+        model.learn(total_timesteps=remaining, callback=CallbackList([*make_callbacks(cfg, state, stop_at), StopAt(), *callbacks]),
                     reset_num_timesteps=not resume, tb_log_name="PPO")
         wall = time.time() - start
         stopped = model.num_timesteps < cfg.total_timesteps

@@ -6,7 +6,8 @@
 # results/agents/recipe_differences_test{,_offsets}.md (recipe differences with bootstrap intervals) and
 # recipe_differences_forecasters_test{,_offsets}.md (the off-path recipe's forecasters against its PCG + filter); and
 # results/agents/readme_tables_test.md (the README's two tables); and
-# results/agents/recipe_validation.md (recipes and forecasters on validation, alone and behind the filter).
+# results/agents/recipe_validation.md (recipes and forecasters on validation, alone and behind the filter); and
+# results/agents/ppo_sweep_validation.md (the PPO settings sweep, validation only).
 # Reads the result files that scripts/driving_study.sh writes; trains nothing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -155,3 +156,7 @@ $PY scripts/recipe_differences.py \
   "off-path, none=${w}ppo2path_none_s*_nofilter_${cell}" \
   --out $r/recipe_validation.md > /dev/null
 echo "wrote $r/recipe_validation.md"
+
+# the validation-only PPO sweep (scripts/ppo_sweep.py run; its records are in results/agents/sweep)
+$PY scripts/ppo_sweep.py table --records $r/sweep --out $r/ppo_sweep_validation.md > /dev/null
+echo "wrote $r/ppo_sweep_validation.md"

@@ -2,7 +2,7 @@
 
 Every table in the document whose header row starts like one of ``SOURCES`` is replaced by the first
 table with that header in the source file (written by ``scripts/driving_tables.sh``,
-``scripts/validation_summary.py``, ``scripts/val_test_agreement.py``, ``scripts/failed_scenarios.py``, ``scripts/recipe_differences.py`` or
+``scripts/validation_summary.py``, ``scripts/val_test_agreement.py``, ``scripts/ppo_sweep.py``, ``scripts/failed_scenarios.py``, ``scripts/recipe_differences.py`` or
 ``scripts/readme_tables.py``), so a document never carries numbers typed by hand.
 """
 
@@ -23,6 +23,7 @@ SOURCES = {
     "| group (runs) | episodes per run |": "results/agents/recipe_differences_test_offsets.md",
     "| policy | success | collision | timeout | nav time s |": "results/agents/readme_tables_test.md",
     "| current recipe, trained and tested with |": "results/agents/readme_tables_test.md",
+    "| rank | setting | change |": "results/agents/ppo_sweep_validation.md",
 }
 
 
