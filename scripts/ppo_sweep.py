@@ -2,6 +2,7 @@
 
     python scripts/ppo_sweep.py run                                   # every setting of scripts/ppo_sweep.json, seed 0
     python scripts/ppo_sweep.py run --settings base,ent01 --seeds 0   # a subset (two instances use both cores)
+    python scripts/ppo_sweep.py run --settings ent01 --seeds 0,1,2 --full   # stage 2: to total_timesteps
     python scripts/ppo_sweep.py table --out results/agents/ppo_sweep_validation.md
 
 ``run`` trains ``runs/sweep_<setting>_s<seed>`` with ``scripts/driving_study_ppo.json`` plus the setting's
@@ -70,8 +71,9 @@ def train_config(sweep: dict[str, Any], setting: str, seed: int, runs: Path):
         raise SystemExit(f"{SWEEP.name}: setting {setting!r}: {error}") from None
 
 
-def run(sweep: dict[str, Any], settings: list[str], seeds: list[int], runs: Path, records: Path) -> None:
-    """Train (or resume) each run to the sweep's stop, then write its training record."""
+def run(sweep: dict[str, Any], settings: list[str], seeds: list[int], runs: Path, records: Path, full: bool = False) -> None:
+    """Train (or resume) each run to the sweep's stop (``full``: to ``total_timesteps``), then write its
+    training record."""
     from agents.config import TrainConfig
     from agents.train import train
     from predictor.data.atomic import atomic_write_text
@@ -86,7 +88,7 @@ def run(sweep: dict[str, Any], settings: list[str], seeds: list[int], runs: Path
                 raise SystemExit(f"{run_dir}: its config.json is not the sweep's {setting!r} seed {seed}; "
                                  "move the run away or restore scripts/ppo_sweep.json")
             print(f"== {run_dir.name}: {sweep['descriptions'][setting]}", flush=True)
-            train(cfg, resume=resume, stop_at=sweep["stop_at"])
+            train(cfg, resume=resume, stop_at=None if full else sweep["stop_at"])
             records.mkdir(parents=True, exist_ok=True)
             atomic_write_text(records / f"{run_dir.name}.json", json.dumps(training_record(run_dir), indent=1) + "\n")
 
@@ -108,7 +110,7 @@ def table(sweep: dict[str, Any], records: Path) -> str:
     rows, histories = [], {}
     for setting in sweep["settings"]:
         per_seed = {}
-        for path in sorted(records.glob(f"{run_name(setting, 0)[:-1]}*.json")):
+        for path in sorted(records.glob(f"sweep_{setting}_s*.json")):
             seed = int(path.stem.rsplit("_s", 1)[1])
             try:
                 record = json.loads(path.read_text())
@@ -128,7 +130,7 @@ def table(sweep: dict[str, Any], records: Path) -> str:
                          "episodes": sum(m["episodes"] for m in per_seed.values())})
     if not rows:
         raise SystemExit(f"{records}: no sweep run has reached {hi} steps (scripts/ppo_sweep.py run)")
-    rows.sort(key=lambda r: (-r["success"], r["collision"]))
+    rows.sort(key=lambda r: (-round(r["success"], 9), round(r["collision"], 9)))  # ties: float means of equal rates
     base = next((r for r in rows if r["setting"] == "base"), None)
     steps = sorted({h["num_timesteps"] for hs in histories.values() for h in hs if h["num_timesteps"] <= hi})
     lines = [
@@ -157,7 +159,29 @@ def table(sweep: dict[str, Any], records: Path) -> str:
     missing = [s for s in sweep["settings"] if s not in {r["setting"] for r in rows}]
     if missing:
         lines += ["", f"Not yet at {hi:,} steps: {', '.join(missing)}."]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + finished_rows(sweep, records)) + "\n"
+
+
+def finished_rows(sweep: dict[str, Any], records: Path, last: int = 5) -> list[str]:
+    """Stage 2: per setting, the runs trained to ``total_timesteps``, by their last ``last`` validation evaluations."""
+    lines = []
+    for setting in sweep["settings"]:
+        tails = {}
+        for path in sorted(records.glob(f"sweep_{setting}_s*.json")):
+            record = json.loads(path.read_text())
+            if record.get("finished"):
+                tails[int(path.stem.rsplit("_s", 1)[1])] = record["selection"]["history"][-last:]
+        if not tails:
+            continue
+        success = [np.mean([h["success_rate"] for h in t]) for t in tails.values()]
+        rate = {k: np.mean([np.mean([h[f"{k}_rate"] for h in t]) for t in tails.values()]) for k in ("collision", "timeout")}
+        lines.append(f"| {setting} | {', '.join(map(str, sorted(tails)))} | {np.mean(success):.3f} ± {np.std(success):.3f} "
+                     f"| {rate['collision']:.3f} | {rate['timeout']:.3f} |")
+    if not lines:
+        return []
+    return ["", f"Stage 2, runs trained to {sweep['total_timesteps']:,} steps (validation, mean over each run's last {last} "
+                "evaluations, then mean ± std over seeds):", "",
+            f"| setting | seeds | last {last} success | last {last} collision | last {last} timeout |", "|---|---|---|---|---|", *lines]
 
 
 def _csv(text: str, kind):
@@ -171,6 +195,7 @@ def main(argv=None) -> None:
     parser.add_argument("--sweep", type=Path, default=SWEEP, help="the sweep file (default scripts/ppo_sweep.json)")
     parser.add_argument("--settings", type=lambda s: _csv(s, str), default=None, help="comma-separated (default: all)")
     parser.add_argument("--seeds", type=lambda s: _csv(s, int), default=[0], help="comma-separated (default 0)")
+    parser.add_argument("--full", action="store_true", help="run: train to total_timesteps (stage 2), not to stop_at")
     parser.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go")
     parser.add_argument("--records", type=Path, default=Path("results/agents/sweep"), help="training records")
     parser.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
@@ -180,7 +205,7 @@ def main(argv=None) -> None:
         import torch
 
         torch.set_num_threads(1)
-        run(sweep, args.settings or list(sweep["settings"]), args.seeds, args.runs, args.records)
+        run(sweep, args.settings or list(sweep["settings"]), args.seeds, args.runs, args.records, full=args.full)
         return
     text = table(sweep, args.records)
     print(text, end="")

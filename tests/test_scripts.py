@@ -510,9 +510,9 @@ def test_ppo_sweep_ranks_settings_on_validation_by_hand(tmp_path, capsys):
     records = tmp_path / "records"
     records.mkdir()
 
-    def record(name, successes, collisions, reached=300_000):
+    def record(name, successes, collisions, reached=300_000, finished=False):
         history = [_entry(100_000 * (i + 1), s, c, round(1 - s - c, 3)) for i, (s, c) in enumerate(zip(successes, collisions))]
-        (records / f"{name}.json").write_text(json.dumps({"run": name, "selection": {"history": history},
+        (records / f"{name}.json").write_text(json.dumps({"run": name, "selection": {"history": history}, "finished": finished,
                                                           "training_time": {"num_timesteps": reached}}))
 
     # the metric averages the evaluations at 200k and 300k only (100k is before metric_from)
@@ -520,14 +520,21 @@ def test_ppo_sweep_ranks_settings_on_validation_by_hand(tmp_path, capsys):
     record("sweep_base_s1", [0.1, 0.94, 0.96], [0.5, 0.04, 0.02])    # 0.95 -> base 0.935 ± 0.015
     record("sweep_ent01_s0", [1.0, 0.96, 0.98], [0.0, 0.02, 0.02])   # 0.97
     record("sweep_lr5e4_s0", [0.9, 0.95], [0.05, 0.05], reached=200_000)  # not at the stop yet: left out
+    # stage 2: a run trained to the end; its stage-1 metric is still its 200k-300k evaluations
+    record("sweep_ent01_s1", [0.5, 0.90, 0.90, 0.92, 0.94, 0.96, 0.98], [0.5, 0.1, 0.1, 0.08, 0.06, 0.04, 0.02],
+           reached=700_000, finished=True)
     sw.main(["table", "--sweep", str(_write(tmp_path / "small.json", small)), "--records", str(records),
              "--out", str(tmp_path / "t.md")])
     rows = [line for line in (tmp_path / "t.md").read_text().splitlines() if line.startswith("| 1 ") or line.startswith("| 2 ")]
+    # ent01: s0 0.97, s1 (0.90 + 0.90) / 2 = 0.90 -> 0.935 ± 0.035, collision (0.02 + 0.1) / 2 = 0.06, timeout (0.01 + 0) / 2
     assert rows == [
-        f"| 1 | ent01 | {sweep['descriptions']['ent01']} | 0 | 288 | 0.970 | 0.020 | 0.010 | +0.035 | 1.000, 0.960, 0.980 |",
-        f"| 2 | base | {sweep['descriptions']['base']} | 0, 1 | 576 | 0.935 ± 0.015 | 0.045 | 0.020 | - | 0.100, 0.920, 0.950 |",
+        f"| 1 | base | {sweep['descriptions']['base']} | 0, 1 | 576 | 0.935 ± 0.015 | 0.045 | 0.020 | - | 0.100, 0.920, 0.950 |",
+        f"| 2 | ent01 | {sweep['descriptions']['ent01']} | 0, 1 | 576 | 0.935 ± 0.035 | 0.060 | 0.005 | +0.000 | 0.750, 0.930, 0.940 |",
     ]
-    assert "Not yet at 300,000 steps: lr5e4." in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "Not yet at 300,000 steps: lr5e4." in out
+    # last 5 of sweep_ent01_s1: 0.90, 0.92, 0.94, 0.96, 0.98 -> 0.940; collision 0.06; timeout 0
+    assert "| ent01 | 1 | 0.940 ± 0.000 | 0.060 | 0.000 |" in out.splitlines()
 
 
 def _write(path: Path, data: dict) -> Path:
