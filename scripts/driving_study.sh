@@ -10,6 +10,8 @@
 #   PREFIX=ppo3m_ STEPS=3000000 JOBS="pcg_cached:0" bash scripts/driving_study.sh  # another study
 #   PREFIX=ppo2cpa_ ENV_EXTRA='"observation":{"closest_approach":true}' bash scripts/driving_study.sh
 #                                     # ENV_EXTRA: more env-config entries for training (JSON members)
+#   PREFIX=ppo2ent_ PPO_FLAGS="--ent-coef 0.01" bash scripts/driving_study.sh
+#                                     # PPO_FLAGS: agents.train flags over the study's PPO settings
 #
 # One run = one process with 8 in-process envs and 1 torch thread (about 1,000 env steps/s on one
 # core of the 2-core CI machine, ~25 min for 1.5 M steps). Run two studies side by side with
@@ -33,7 +35,7 @@ for job in $JOBS; do
     else
       # the study's PPO settings (identical for every recipe) are in scripts/driving_study_ppo.json
       $PY -m agents.train --config scripts/driving_study_ppo.json --run-dir "runs/$name" --rules "$RULES" \
-        --env-config "{\"forecaster\":\"$fc\"${ENV_EXTRA:+,$ENV_EXTRA}}" --total-timesteps "$STEPS" --seed "$seed"
+        --env-config "{\"forecaster\":\"$fc\"${ENV_EXTRA:+,$ENV_EXTRA}}" --total-timesteps "$STEPS" --seed "$seed" ${PPO_FLAGS:-}
     fi
   fi
   # the run's config, validation history and training time, committed (runs/ is not)

@@ -19,6 +19,7 @@ recipes=(
   "ppo2pathsrgm25_|$current, off-path penalty (0.5 per m beyond 2 m of the recorded path), reversing at most 5 km/h, 0.25 m goal margin in training"
   "ppo2path_|$current, off-path penalty (0.5 per m beyond 2 m of the recorded path) in training"
   "ppo2cov_|$current, forecast covariance in the observation"
+  "ppo2ent_|$current, entropy coefficient 0.01 (the PPO sweep's setting)"
   "ppo2pos_|$current, plaza-position ego entries"
   "ppo2g30ga_|closest-approach columns, no forecast-collision reward, random start frames, goal-arc ego entries, goal reward 30"
   "ppo2ga_|closest-approach columns, no forecast-collision reward, random start frames, goal-arc ego entries"
@@ -64,6 +65,7 @@ $PY scripts/failed_scenarios.py \
   "current=$r/ppo2rs_pcg_cached_s*_eval-pcg_test.csv" \
   "off-path penalty=$r/ppo2path_pcg_cached_s*_eval-pcg_test.csv" \
   "forecast covariance=$r/ppo2cov_pcg_cached_s*_eval-pcg_test.csv" \
+  "entropy 0.01=$r/ppo2ent_pcg_cached_s*_eval-pcg_test.csv" \
   "off-path + 5 km/h reverse + 0.25 m margin=$r/ppo2pathsrgm25_pcg_cached_s*_eval-pcg_test.csv" \
   "plaza position=$r/ppo2pos_pcg_cached_s*_eval-pcg_test.csv" \
   "goal arc=$r/ppo2ga_pcg_cached_s*_eval-pcg_test.csv" \
@@ -84,6 +86,8 @@ for suffix in _test _test_offsets; do
     "current=$r/ppo2rs_pcg_cached_s*_eval-pcg${suffix}.csv" \
     "current + safety filter=$r/ppo2rs_pcg_cached_s*_eval-pcg-filtered${suffix}.csv" \
     "forecast covariance=$r/ppo2cov_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "entropy 0.01=$r/ppo2ent_pcg_cached_s*_eval-pcg${suffix}.csv" \
+    "entropy 0.01 + safety filter=$r/ppo2ent_pcg_cached_s*_eval-pcg-filtered${suffix}.csv" \
     "off-path penalty=$r/ppo2path_pcg_cached_s*_eval-pcg${suffix}.csv" \
     "off-path penalty + safety filter=$r/ppo2path_pcg_cached_s*_eval-pcg-filtered${suffix}.csv" \
     "off-path + 5 km/h reverse + 0.25 m margin=$r/ppo2pathsrgm25_pcg_cached_s*_eval-pcg${suffix}.csv" \
@@ -158,5 +162,5 @@ $PY scripts/recipe_differences.py \
 echo "wrote $r/recipe_validation.md"
 
 # the validation-only PPO sweep (scripts/ppo_sweep.py run; its records are in results/agents/sweep)
-$PY scripts/ppo_sweep.py table --records $r/sweep --out $r/ppo_sweep_validation.md > /dev/null
+$PY scripts/ppo_sweep.py table --records $r/sweep --seeds 0 --out $r/ppo_sweep_validation.md > /dev/null
 echo "wrote $r/ppo_sweep_validation.md"

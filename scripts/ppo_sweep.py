@@ -3,7 +3,7 @@
     python scripts/ppo_sweep.py run                                   # every setting of scripts/ppo_sweep.json, seed 0
     python scripts/ppo_sweep.py run --settings base,ent01 --seeds 0   # a subset (two instances use both cores)
     python scripts/ppo_sweep.py run --settings ent01 --seeds 0,1,2 --full   # stage 2: to total_timesteps
-    python scripts/ppo_sweep.py table --out results/agents/ppo_sweep_validation.md
+    python scripts/ppo_sweep.py table --seeds 0 --out results/agents/ppo_sweep_validation.md   # stage 1's ranking
 
 ``run`` trains ``runs/sweep_<setting>_s<seed>`` with ``scripts/driving_study_ppo.json`` plus the setting's
 change, for the sweep's first ``stop_at`` env steps of a ``total_timesteps`` run (``agents.train
@@ -104,14 +104,17 @@ def run_metric(history: list[dict], lo: int, hi: int) -> dict[str, Any]:
             "evaluations": len(used), "episodes": int(sum(h["episodes"] for h in used))}
 
 
-def table(sweep: dict[str, Any], records: Path) -> str:
-    """The sweep's markdown table: one row per setting with records, ranked by the sweep's rule."""
+def table(sweep: dict[str, Any], records: Path, seeds: list[int] | None = None) -> str:
+    """The sweep's markdown table: one row per setting with records, ranked by the sweep's rule; ``seeds``:
+    rank only these seeds' runs (``[0]``: stage 1's ranking, without the stage-2 seeds), default all."""
     lo, hi = sweep["metric_from"], sweep["stop_at"]
     rows, histories = [], {}
     for setting in sweep["settings"]:
         per_seed = {}
         for path in sorted(records.glob(f"sweep_{setting}_s*.json")):
             seed = int(path.stem.rsplit("_s", 1)[1])
+            if seeds is not None and seed not in seeds:
+                continue
             try:
                 record = json.loads(path.read_text())
                 history, reached = record["selection"]["history"], record["training_time"]["num_timesteps"]
@@ -194,7 +197,8 @@ def main(argv=None) -> None:
     parser.add_argument("command", choices=("run", "table"))
     parser.add_argument("--sweep", type=Path, default=SWEEP, help="the sweep file (default scripts/ppo_sweep.json)")
     parser.add_argument("--settings", type=lambda s: _csv(s, str), default=None, help="comma-separated (default: all)")
-    parser.add_argument("--seeds", type=lambda s: _csv(s, int), default=[0], help="comma-separated (default 0)")
+    parser.add_argument("--seeds", type=lambda s: _csv(s, int), default=None,
+                        help="comma-separated; run: the seeds to train (default 0); table: the seeds ranked (default all)")
     parser.add_argument("--full", action="store_true", help="run: train to total_timesteps (stage 2), not to stop_at")
     parser.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go")
     parser.add_argument("--records", type=Path, default=Path("results/agents/sweep"), help="training records")
@@ -205,9 +209,9 @@ def main(argv=None) -> None:
         import torch
 
         torch.set_num_threads(1)
-        run(sweep, args.settings or list(sweep["settings"]), args.seeds, args.runs, args.records, full=args.full)
+        run(sweep, args.settings or list(sweep["settings"]), args.seeds or [0], args.runs, args.records, full=args.full)
         return
-    text = table(sweep, args.records)
+    text = table(sweep, args.records, args.seeds)
     print(text, end="")
     if args.out:
         from predictor.data.atomic import atomic_write_text

@@ -22,6 +22,7 @@ PATH = "off-path penalty (0.5 per m beyond 2 m of the recorded path) in training
 PATH_FORECASTERS = (("ground_truth", "ground-truth forecasts", "ground truth"),
                     ("constant_velocity", "constant-velocity forecasts", "constant velocity"), ("none", "no forecasts", "none"))
 COV = "forecast covariance in the observation"
+ENT = "entropy coefficient 0.01 (the PPO sweep's setting)"
 PATHSR = "off-path penalty (0.5 per m beyond 2 m of the recorded path), reversing at most 5 km/h, 0.25 m goal margin in training"
 
 
@@ -43,6 +44,9 @@ HEADLINE = [
      f"{CURRENT}: {PCG}, seeds 0, 1, 3, 4 (those of the safety filter)"),
     ("ours: the same {seeds} policies behind the forecast safety filter (setting chosen on validation)", "seeds",
      f"{CURRENT}: {PCG} behind the safety filter"),
+    ("ours: PPO + PCG, current recipe with entropy coefficient 0.01 (the PPO sweep's setting, adopted on validation; "
+     "{seeds} seeds)", "seeds", f"{CURRENT}, {ENT}: {PCG}"),
+    ("ours: the same {seeds} policies behind the forecast safety filter", "seeds", f"{CURRENT}, {ENT}: {PCG} behind the safety filter"),
     ("ours: PPO + PCG, current recipe with the forecasts' covariance in the observation ({seeds} seeds; the published "
      "uncertainty-aware agent's observation, not its reward)", "seeds", f"{CURRENT}, {COV}: {PCG}"),
     ("ours: PPO + PCG, current recipe with an off-path penalty in training ({seeds} seeds)", "seeds",
@@ -81,6 +85,8 @@ LARGER = [
     ("PCG (tested with online `pcg`; {seeds} seeds)", f"{CURRENT}: {PCG}"),
     ("PCG, seeds 0, 1, 3, 4 only", f"{CURRENT}: {PCG}, seeds 0, 1, 3, 4 (those of the safety filter)"),
     ("PCG, the same 4 seeds behind the forecast safety filter", f"{CURRENT}: {PCG} behind the safety filter"),
+    ("PCG, entropy coefficient 0.01 (the PPO sweep's setting; {seeds} seeds)", f"{CURRENT}, {ENT}: {PCG}"),
+    ("PCG, entropy 0.01 behind the forecast safety filter", f"{CURRENT}, {ENT}: {PCG} behind the safety filter"),
     ("PCG, forecast covariance in the observation ({seeds} seeds)", f"{CURRENT}, {COV}: {PCG}"),
     ("PCG, off-path penalty in training ({seeds} seeds)",
      f"{CURRENT}, {PATH}: {PCG}"),

@@ -535,6 +535,13 @@ def test_ppo_sweep_ranks_settings_on_validation_by_hand(tmp_path, capsys):
     assert "Not yet at 300,000 steps: lr5e4." in out
     # last 5 of sweep_ent01_s1: 0.90, 0.92, 0.94, 0.96, 0.98 -> 0.940; collision 0.06; timeout 0
     assert "| ent01 | 1 | 0.940 ± 0.000 | 0.060 | 0.000 |" in out.splitlines()
+    # --seeds 0: stage 1's ranking, seed 0 alone (ent01 0.97 above base 0.92); the stage-2 table keeps every finished run
+    sw.main(["table", "--sweep", str(_write(tmp_path / "small.json", small)), "--records", str(records), "--seeds", "0"])
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(" | ")[:6] for line in lines if line.startswith("| 1 ") or line.startswith("| 2 ")] == [
+        ["| 1", "ent01", sweep["descriptions"]["ent01"], "0", "288", "0.970"],
+        ["| 2", "base", sweep["descriptions"]["base"], "0", "288", "0.920"]]
+    assert "| ent01 | 1 | 0.940 ± 0.000 | 0.060 | 0.000 |" in lines
 
 
 def _write(path: Path, data: dict) -> Path:
