@@ -104,22 +104,31 @@ def run_metric(history: list[dict], lo: int, hi: int) -> dict[str, Any]:
             "evaluations": len(used), "episodes": int(sum(h["episodes"] for h in used))}
 
 
+def sweep_records(records: Path, setting: str) -> dict[int, dict[str, Any]]:
+    """Seed -> training record of ``setting``'s runs in ``records``; a file that is not such a record is a named error."""
+    runs = {}
+    for path in sorted(records.glob(f"sweep_{setting}_s*.json")):
+        try:
+            record = json.loads(path.read_text())
+            record["selection"]["history"], record["training_time"]["num_timesteps"]  # the keys the tables read
+        except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
+            raise SystemExit(f"{path}: not a training record written by scripts/ppo_sweep.py ({error})") from None
+        runs[int(path.stem.rsplit("_s", 1)[1])] = record
+    return runs
+
+
 def table(sweep: dict[str, Any], records: Path, seeds: list[int] | None = None) -> str:
     """The sweep's markdown table: one row per setting with records, ranked by the sweep's rule; ``seeds``:
     rank only these seeds' runs (``[0]``: stage 1's ranking, without the stage-2 seeds), default all."""
     lo, hi = sweep["metric_from"], sweep["stop_at"]
     rows, histories = [], {}
+    runs = {setting: sweep_records(records, setting) for setting in sweep["settings"]}
     for setting in sweep["settings"]:
         per_seed = {}
-        for path in sorted(records.glob(f"sweep_{setting}_s*.json")):
-            seed = int(path.stem.rsplit("_s", 1)[1])
+        for seed, record in runs[setting].items():
             if seeds is not None and seed not in seeds:
                 continue
-            try:
-                record = json.loads(path.read_text())
-                history, reached = record["selection"]["history"], record["training_time"]["num_timesteps"]
-            except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
-                raise SystemExit(f"{path}: not a training record written by scripts/ppo_sweep.py ({error})") from None
+            history, reached = record["selection"]["history"], record["training_time"]["num_timesteps"]
             if reached < hi:
                 continue  # not yet at the sweep's stop
             metric = run_metric(history, lo, hi)
@@ -162,18 +171,15 @@ def table(sweep: dict[str, Any], records: Path, seeds: list[int] | None = None) 
     missing = [s for s in sweep["settings"] if s not in {r["setting"] for r in rows}]
     if missing:
         lines += ["", f"Not yet at {hi:,} steps: {', '.join(missing)}."]
-    return "\n".join(lines + finished_rows(sweep, records)) + "\n"
+    return "\n".join(lines + finished_rows(sweep, runs)) + "\n"
 
 
-def finished_rows(sweep: dict[str, Any], records: Path, last: int = 5) -> list[str]:
-    """Stage 2: per setting, the runs trained to ``total_timesteps``, by their last ``last`` validation evaluations."""
+def finished_rows(sweep: dict[str, Any], runs: dict[str, dict[int, dict[str, Any]]], last: int = 5) -> list[str]:
+    """Stage 2: per setting, the runs trained to ``total_timesteps`` (``runs``: setting -> seed -> record, as
+    ``sweep_records`` reads them), by their last ``last`` validation evaluations."""
     lines = []
     for setting in sweep["settings"]:
-        tails = {}
-        for path in sorted(records.glob(f"sweep_{setting}_s*.json")):
-            record = json.loads(path.read_text())
-            if record.get("finished"):
-                tails[int(path.stem.rsplit("_s", 1)[1])] = record["selection"]["history"][-last:]
+        tails = {seed: record["selection"]["history"][-last:] for seed, record in runs[setting].items() if record.get("finished")}
         if not tails:
             continue
         success = [np.mean([h["success_rate"] for h in t]) for t in tails.values()]
