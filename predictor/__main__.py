@@ -13,7 +13,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train one model (paper defaults: RMSprop, lr 1e-3, 200 epochs, emb 64, hidden 128, grad clip)")
-    t.add_argument("--model", required=True, choices=ALL_MODELS, help="'pcg' is PV-CollisionGrid")
+    t.add_argument("--model", required=True, choices=ALL_MODELS, help="'pcg' is PV-CollisionGrid; 'least-squares' is the diagnostic linear map")
     t.add_argument("--out", required=True, help="run directory (last.pt every epoch, best.pt, history.json)")
     t.add_argument("--epochs", type=int, default=200)
     t.add_argument("--batch-size", type=int, default=16, help="windows per batch (default 16)")
@@ -22,6 +22,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--holdout", choices=("none", "env-test"), default="none", help="env-test: drop train/val windows overlapping the env's test scenarios")
     t.add_argument("--loss", choices=("rollout", "teacher-forcing"), default="rollout", help="rollout (default): NLL of the own mean rollout's positions plus teacher-forced NLL on observed frames; teacher-forcing: the paper's")
+    t.add_argument("--noise-max", type=float, default=0.0, metavar="M",
+                   help="noise augmentation: largest per-window sigma of Gaussian tracking noise on the observed positions, metres (0 = off)")
+    t.add_argument("--noise-min", type=float, default=0.0, metavar="M", help="smallest per-window sigma, metres (log-uniform needs > 0)")
+    t.add_argument("--noise-zero-fraction", type=float, default=0.0, metavar="P", help="share of training windows left clean")
+    t.add_argument("--noise-distribution", choices=("uniform", "log-uniform"), default="uniform", help="how a window's sigma is drawn")
+    t.add_argument("--device", default="cpu", help="torch device for training (default cpu, one thread); e.g. cuda")
     t.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     t.add_argument("--data", help="HBS file or directory (else SHAREDSPACE_DATA / cache / download)")
     t.add_argument("--no-progress", action="store_true")
@@ -48,6 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--sampling", choices=("coherent", "independent"), default="coherent", help="how learned models draw sampled rollouts (see predictor/rollout.py); 'independent' is the paper's")
     e.add_argument("--data", help="HBS file or directory")
     e.add_argument("--max-windows", type=int, default=0, help="evaluate only the first N windows (0 = all)")
+    e.add_argument("--noise", default="0", metavar="SIGMAS",
+                   help="comma-separated tracking-noise levels in metres added to every agent's observed positions, e.g. "
+                   "0,0.01,0.02,0.05: one evaluation per level and a robustness table (default 0: clean)")
+    e.add_argument("--noise-model", choices=("gaussian", "random-walk"), default="gaussian",
+                   help="gaussian: i.i.d. per frame; random-walk: a drifting error, Gaussian increments per frame")
+    e.add_argument("--noise-seed", type=int, default=0, help="seed of the noise draw (the same for every model)")
 
     f = sub.add_parser("figure", help="a test window in the style of the paper's Fig. 2")
     f.add_argument("--runs", nargs="+", required=True, metavar="MODEL=CKPT")
@@ -73,9 +85,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     if args.command == "train":
-        from .train import TrainConfig, train
+        from .train import PredictorTrainConfig, train
 
-        cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, grad_clip=args.grad_clip, seed=args.seed, holdout=args.holdout, loss=args.loss)
+        cfg = PredictorTrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, grad_clip=args.grad_clip, seed=args.seed,
+                                   holdout=args.holdout, loss=args.loss, noise_max=args.noise_max, noise_min=args.noise_min,
+                                   noise_zero_fraction=args.noise_zero_fraction, noise_distribution=args.noise_distribution,
+                                   device=args.device)
+        cfg.augmentation()  # validates the noise settings before any data is loaded
         path = train(args.model, args.out, cfg, resume=args.resume, progress=not args.no_progress, data=args.data)
         print(f"wrote {path}")
         return 0

@@ -100,3 +100,59 @@ def constant_velocity(
     cov = var_a[..., None, None] * u.unsqueeze(-1) * u.unsqueeze(-2) + var_c[..., None, None] * n.unsqueeze(-1) * n.unsqueeze(-2)
     cov = torch.where(rolled.view(1, B, M, 1, 1, 1), cov, torch.zeros_like(cov)).expand(S, B, M, pred_len, 2, 2)
     return mean, cov, rolled
+
+
+# ---------------------------------------------------------------------- least-squares map
+def displacement_features(velocities: torch.Tensor, dt: float) -> torch.Tensor:
+    """The observed displacements of every agent as one feature row: (B, O, M, 2) m/s -> (B, M, 2 (O-1)) metres.
+
+    Frames 1..O-1 of the history (frame 0 has no known velocity); unknown displacements are 0."""
+    d = velocities[:, 1:] * dt  # (B, O-1, M, 2)
+    return d.transpose(1, 2).reshape(d.shape[0], d.shape[2], -1)
+
+
+def least_squares_map(
+    positions: torch.Tensor,
+    velocities: torch.Tensor,
+    present: torch.Tensor,
+    agent_class: torch.Tensor,
+    weights: torch.Tensor,
+    bias: torch.Tensor,
+    *,
+    pred_len: int,
+    dt: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A linear map from an agent's observed displacements to its future ones (a diagnostic baseline).
+
+    The future displacement vector (2 pred_len) is ``features @ weights + bias`` with
+    :func:`displacement_features`; positions are the last observed position plus their running sum.
+
+    Args:
+        positions, velocities: (B, O, M, 2); present: (B, O, M); agent_class: (B, M).
+        weights: (2 (O-1), 2 pred_len); bias: (2 pred_len,).
+
+    Returns:
+        (mean (1, B, M, P, 2), rolled (B, M)).
+    """
+    x = displacement_features(velocities, dt)
+    d = (x @ weights.to(x.dtype) + bias.to(x.dtype)).view(*x.shape[:2], pred_len, 2)
+    mean = positions[:, -1].unsqueeze(2) + d.cumsum(2)
+    rolled = present[:, -1] & (agent_class.long() == 0)
+    mean = torch.where(rolled.view(*rolled.shape, 1, 1), mean, torch.zeros_like(mean))
+    return mean.unsqueeze(0), rolled
+
+
+def fit_least_squares_map(features: torch.Tensor, targets: torch.Tensor, ridge: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ordinary least squares with an intercept (a tiny ridge term only for numerical safety).
+
+    Args:
+        features: (N, F) observed displacements (metres); targets: (N, 2 P) future displacements (metres).
+
+    Returns:
+        (weights (F, 2 P), bias (2 P,)), float32.
+    """
+    x = torch.cat([features.double(), torch.ones(features.shape[0], 1, dtype=torch.float64)], 1)
+    y = targets.double()
+    gram = x.T @ x + ridge * torch.eye(x.shape[1], dtype=torch.float64) * x.shape[0]
+    coef = torch.linalg.solve(gram, x.T @ y)
+    return coef[:-1].float(), coef[-1].float()

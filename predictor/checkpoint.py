@@ -3,7 +3,7 @@
 A checkpoint is a dict of plain types and tensors::
 
     {"format": "sharedspace-predictor", "format_version": 1,
-     "kind": "learned" | "constant-velocity" | "linear",
+     "kind": "learned" | "constant-velocity" | "linear" | "least-squares",
      "config": {...}, "state_dict": {...}, "meta": {...}, "training": {...} (optional)}
 
 Writing is atomic (temporary file + ``os.replace``). Loading never executes code.
@@ -21,7 +21,7 @@ from .data.atomic import atomic_path
 
 FORMAT = "sharedspace-predictor"
 FORMAT_VERSION = 1
-KINDS = ("learned", "constant-velocity", "linear")
+KINDS = ("learned", "constant-velocity", "linear", "least-squares")
 
 
 class CheckpointError(ValueError):

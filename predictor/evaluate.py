@@ -26,7 +26,7 @@ import torch
 
 from .data.atomic import atomic_write_text
 from .data.recording import is_vehicle
-from .baselines import ConstantVelocityConfig, constant_velocity, linear_regression
+from .baselines import ConstantVelocityConfig, constant_velocity, least_squares_map, linear_regression
 from .checkpoint import build_model, load_checkpoint
 from .metrics import agent_errors, collision_rates, gaussian_metrics, select, trajectory_metrics
 from .models import MODEL_LABELS, ModelConfig
@@ -40,7 +40,7 @@ METRICS = ("ade", "fde", "mhd", "mhd_std", "se", "he", "nll", "cal1", "cal2", "c
     f"{k}_{g}" for g in GRID_GROUPS for k in ("ade", "fde", "n")
 )
 RULES = ("deterministic", "joint", "per-agent")
-TABLE_I = ("linear", "constant-velocity", "vanilla-lstm", "social-lstm", "p-cg", "v-cg", "pcg")
+TABLE_I = ("linear", "constant-velocity", "least-squares", "vanilla-lstm", "social-lstm", "p-cg", "v-cg", "pcg")
 TABLE_II = ("social-lstm", "social-lstm-ttc", "pcg")
 #: the paper's Table I / II (HBS, best-of-20, reference-code protocol): ADE, FDE, MHD, SE, HE.
 PAPER = {
@@ -72,6 +72,10 @@ def forecast(ckpt: dict, data: Tensors, idx: torch.Tensor, n_samples: int, gener
     if kind == "linear":
         mean, _ = linear_regression(obs[0], obs[2], obs[3], pred_len=data.pred_len)
         return mean, None, b
+    if kind == "least-squares":
+        sd = ckpt["state_dict"]
+        mean, _ = least_squares_map(*obs, sd["weights"], sd["bias"], pred_len=data.pred_len, dt=data.dt)
+        return mean, None, b
     cfg = ConstantVelocityConfig(float(ckpt["config"].get("heading_std", 0.0)), float(ckpt["config"].get("speed_std", 0.0)))
     mean, cov, _ = constant_velocity(*obs, pred_len=data.pred_len, dt=data.dt, n_samples=n_samples, config=cfg, generator=generator)
     return mean, (cov if n_samples == 0 and (cfg.heading_std > 0 or cfg.speed_std > 0) else None), b
@@ -82,7 +86,7 @@ def evaluate_checkpoint(
 ) -> dict[str, dict[str, float]]:
     """Metrics of one checkpoint under every selection rule: {rule: {metric: value}}."""
     model = build_model(ckpt) if ckpt["kind"] == "learned" else None
-    sampled = ckpt["kind"] != "linear"
+    sampled = ckpt["kind"] not in ("linear", "least-squares")
     gen = torch.Generator().manual_seed(seed)
     sums: dict[str, dict[str, float]] = {r: {} for r in RULES}
     # per-target sums by grid occupancy: {rule: {group: [ade sum, fde sum, targets]}}
@@ -339,19 +343,114 @@ def write_results(results: dict, out_dir: str | Path, name: str) -> list[Path]:
     return paths
 
 
+def parse_noise_levels(text: str) -> list[float]:
+    """'0,0.01,0.02' -> [0.0, 0.01, 0.02] (metres); a clear error otherwise."""
+    try:
+        levels = [float(t) for t in str(text).split(",") if t.strip()]
+    except ValueError:
+        raise ValueError(f"--noise: expected comma-separated noise levels in metres, e.g. 0,0.01,0.02, got {text!r}") from None
+    if not levels or any(not math.isfinite(v) or v < 0 for v in levels):
+        raise ValueError(f"--noise: noise levels must be finite numbers >= 0 (metres), got {text!r}")
+    return levels
+
+
+def robustness_table(results_by_level: dict[float, dict], noise_model: str) -> dict:
+    """{model: {level: {"det_ade", "det_fde", "joint_ade", "joint_fde", each {"mean","std","n"}}}} plus the
+    constant-velocity reference at each level."""
+    out: dict = {"noise_model": noise_model, "levels": sorted(results_by_level), "models": {}}
+    for lv, res in sorted(results_by_level.items()):
+        for name, d in res["models"].items():
+            m = d["metrics"]
+            row = out["models"].setdefault(name, {"label": d["label"], "seeds": len(d["checkpoints"]), "levels": {}})
+            row["levels"][f"{lv:g}"] = {
+                "det_ade": m["deterministic"].get("ade"), "det_fde": m["deterministic"].get("fde"),
+                "joint_ade": m["joint"].get("ade"), "joint_fde": m["joint"].get("fde"),
+            }
+    return out
+
+
+def render_robustness(rob: dict, header: dict) -> str:
+    levels = [f"{lv:g}" for lv in rob["levels"]]
+    cv = rob["models"].get("constant-velocity")
+    lines = [
+        f"# Robustness to tracking noise: {header['split']} split",
+        "",
+        f"- data: {header['data']}",
+        f"- windows: {header['windows']}; noise: {rob['noise_model']} on every agent's observed positions (targets and neighbours), "
+        f"levels {', '.join(f'{float(v) * 100:g} cm' for v in levels)}; velocities re-derived from the noisy positions; the future (scored) is as "
+        f"recorded; noise seed {header.get('noise_seed', 0)} (the same noisy tracks for every model)",
+        f"- rollout protocol: {header['protocol']}; best-of-{header['samples']} joint = the paper's rule",
+        f"- command: `{header['command']}`",
+        "",
+        "## Deterministic ADE / FDE (m) by noise level" + (" (in brackets: ADE relative to constant velocity at the same level)" if cv else ""),
+        "",
+        "| model | seeds | " + " | ".join(f"{float(v) * 100:g} cm" for v in levels) + " |",
+        "|" + "---|" * (2 + len(levels)),
+    ]
+
+    def cell(row, lv, a, f, rel=False):
+        c = row["levels"].get(lv)
+        if not c or not c.get(a):
+            return "n/a"
+        txt = f"{_fmt(c[a])} / {_fmt(c[f])}"
+        if rel and cv and cv["levels"].get(lv, {}).get(a) and c is not cv["levels"].get(lv):
+            txt += f" ({c[a]['mean'] / cv['levels'][lv][a]['mean'] - 1:+.0%})"
+        return txt
+
+    order = [m for m in TABLE_I + ("social-lstm-ttc",) if m in rob["models"]] + [m for m in rob["models"] if m not in TABLE_I + ("social-lstm-ttc",)]
+    for m in order:
+        row = rob["models"][m]
+        lines.append(f"| {row['label']} | {row['seeds']} | " + " | ".join(cell(row, lv, "det_ade", "det_fde", rel=True) for lv in levels) + " |")
+    lines += ["", f"## Best-of-{header['samples']} joint ADE / FDE (m) by noise level", "",
+              "| model | seeds | " + " | ".join(f"{float(v) * 100:g} cm" for v in levels) + " |", "|" + "---|" * (2 + len(levels))]
+    for m in order:
+        row = rob["models"][m]
+        lines.append(f"| {row['label']} | {row['seeds']} | " + " | ".join(cell(row, lv, "joint_ade", "joint_fde") for lv in levels) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def resolve_checkpoint_path(spec: str) -> str:
+    """A checkpoint file, or the name of a bundled checkpoint (``pv-cg``, ``pv-cg-env-holdout``)."""
+    from .inference import BUNDLED, bundled_checkpoint
+
+    if not Path(spec).exists() and spec in BUNDLED:
+        return str(bundled_checkpoint(spec))
+    return spec
+
+
 def main_evaluate(args) -> int:
+    from .history import noisy_windows
     from .train import load_splits
 
     torch.set_num_threads(1)
-    runs = parse_runs(args.runs)
+    runs = {name: [resolve_checkpoint_path(p) for p in paths] for name, paths in parse_runs(args.runs).items()}
     protocol = Protocol.parse(args.protocol)
+    levels = parse_noise_levels(args.noise)
     _, _, val_ws, test_ws, note = load_splits("none", args.data)
     ws = test_ws if args.split == "test" else val_ws
     if args.max_windows:
         ws = ws.subset(np.arange(min(args.max_windows, len(ws))))
     command = "python -m predictor " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("__main__.py") else "python -m predictor evaluate " + " ".join(f"--runs {r}" for r in args.runs)
-    res = run_evaluation(runs, ws, note=note, split=args.split, samples=args.samples, seed=args.seed, protocol=protocol, command=command, log=lambda s: print(s, file=sys.stderr), sampling=args.sampling)
-    paths = write_results(res, args.out, args.name)
-    print(render_markdown(res))
-    print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
+    by_level = {}
+    for lv in levels:
+        noisy = noisy_windows(ws, lv, model=args.noise_model, seed=args.noise_seed)
+        res = run_evaluation(runs, noisy, note=note, split=args.split, samples=args.samples, seed=args.seed, protocol=protocol, command=command,
+                             log=lambda s: print(s, file=sys.stderr), sampling=args.sampling)
+        res["header"]["noise"] = {"sigma_m": lv, "model": args.noise_model, "seed": args.noise_seed}
+        name = args.name if lv == 0 else f"{args.name}_{args.noise_model}{lv * 100:g}cm"
+        paths = write_results(res, args.out, name)
+        by_level[lv] = res
+        if len(levels) == 1:
+            print(render_markdown(res))
+        print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
+    if len(levels) > 1:
+        rob = robustness_table(by_level, args.noise_model)
+        header = {**by_level[levels[0]]["header"], "noise_seed": args.noise_seed}
+        rob["header"] = header
+        text = render_robustness(rob, header)
+        stem = Path(args.out) / f"{args.name}_robustness_{args.noise_model}"
+        _atomic_write(stem.with_suffix(".md"), text)
+        _atomic_write(stem.with_suffix(".json"), json.dumps(rob, indent=1))
+        print(text)
+        print(f"wrote {stem}.md, {stem}.json", file=sys.stderr)
     return 0

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from .data.recording import is_vehicle
+from .history import velocity_known
 
 
 def _mm(a: np.ndarray, w: torch.Tensor) -> np.ndarray:
@@ -157,7 +158,7 @@ class NumpyRollout:
         else:
             gp_r = gv_r = None
         disp_r = velocities[bi, :, mi] * dt  # (R, O, 2)
-        act = present[bi, :, mi]  # (R, O)
+        act = velocity_known(present)[bi, :, mi]  # (R, O): the LSTM advances where the velocity is known
         h = np.zeros((R, self.H), np.float32)
         c = np.zeros((R, self.H), np.float32)
         x_obs = self._embed(disp_r, gp_r, gv_r)  # (R, O, E): all observed frames in one matmul

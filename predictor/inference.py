@@ -14,9 +14,9 @@ import numpy as np
 import torch
 
 from .baselines import ConstantVelocityConfig, constant_velocity
-from .data.recording import backward_velocities as backward_velocities_np
 from .checkpoint import CheckpointError, build_model, load_checkpoint
-from .rollout import backward_velocities, rollout
+from .history import history_velocities
+from .rollout import rollout
 
 #: bundled checkpoints, by name, inside ``predictor/checkpoints``.
 BUNDLED = {"pv-cg": "pv-cg.pt", "pv-cg-env-holdout": "pv-cg-env-holdout.pt"}
@@ -65,7 +65,7 @@ class _Base:
         pos = torch.from_numpy(np.where(present[..., None], positions, 0.0).astype(np.float32))
         pres = torch.from_numpy(present)
         cls = torch.from_numpy(agent_class.astype(np.int64))
-        vel = backward_velocities(pos, pres, self.dt)
+        vel = history_velocities(pos, pres, self.dt)
         return pos, vel, pres, cls, torch.from_numpy(targets)
 
     @staticmethod
@@ -115,7 +115,7 @@ class Predictor(_Base):
         if self._fast is not None:
             positions, present, agent_class, targets = _check_inputs(positions, present, agent_class, targets, self.obs_len)
             pos = np.where(present[..., None], positions, 0.0).astype(np.float32)
-            vel = backward_velocities_np(pos, present, self.dt)  # (B, O, M, 2)
+            vel = history_velocities(pos, present, self.dt)  # (B, O, M, 2), the one history definition
             mean, cov, _ = self._fast(pos, vel, present, agent_class.astype(np.int64), self.pred_len, self.dt)
             mean[~targets] = 0.0
             cov[~targets] = 0.0

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from .data.recording import is_vehicle
@@ -286,20 +287,25 @@ def collision_grids(
     return _class_grids(geo, _scene_pairs(present), agent_class.unsqueeze(-2), ped_spec, veh_spec, which)
 
 
-def window_grids(windows, ped_spec: GridSpec = PED_GRID, veh_spec: GridSpec = VEH_GRID, chunk: int = 256) -> tuple[torch.Tensor, torch.Tensor]:
+def window_grids(
+    windows, ped_spec: GridSpec = PED_GRID, veh_spec: GridSpec = VEH_GRID, chunk: int = 256, *, velocities=None
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Teacher-forcing grids of every frame of every window, from the recorded states.
 
     Args:
         windows: a :class:`predictor.data.WindowSet` (W windows, L frames, M slots).
+        velocities: (W, L, M, 2) m/s to use instead of ``windows.velocities`` (the predictor passes
+            the window-local history velocities of :mod:`predictor.history`).
 
     Returns:
         (ped_grid, veh_grid), each (W, L, M, n_sectors) float32.
     """
     W = len(windows)
+    vels = windows.velocities if velocities is None else velocities
     out_p, out_v = [], []
     for s in range(0, max(W, 1), chunk):
         pos = torch.from_numpy(windows.positions[s : s + chunk])
-        vel = torch.from_numpy(windows.velocities[s : s + chunk])
+        vel = torch.from_numpy(np.ascontiguousarray(vels[s : s + chunk]))
         pres = torch.from_numpy(windows.present[s : s + chunk])
         cls = torch.from_numpy(windows.agent_class[s : s + chunk].astype("int64")).unsqueeze(1)
         gp, gv = collision_grids(pos, vel, pres, cls, ped_spec, veh_spec)

@@ -25,6 +25,7 @@ LEARNED_MODELS = ("vanilla-lstm", "social-lstm", "social-lstm-ttc", "p-cg", "v-c
 MODEL_LABELS = {
     "linear": "Linear regression",
     "constant-velocity": "Constant velocity",
+    "least-squares": "Least-squares map (diagnostic)",
     "vanilla-lstm": "Vanilla LSTM",
     "social-lstm": "Social LSTM",
     "social-lstm-ttc": "Social LSTM + TTC filter",

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import torch
 
 from .data.recording import is_vehicle
+from .history import history_velocities, velocity_known
 from .interaction import collision_grids, row_grids
 from .models import TrajectoryLSTM, gaussian_cov, sample_gaussian
 
@@ -59,22 +60,8 @@ class Protocol:
 
 
 def backward_velocities(positions: torch.Tensor, present: torch.Tensor, dt: float) -> torch.Tensor:
-    """Backward-difference velocities of observed tracks, as the data layer computes them.
-
-    Args:
-        positions: (B, T, M, 2) metres; present: (B, T, M) bool.
-
-    Returns:
-        (B, T, M, 2) m/s: (p[t] - p[t-1]) / dt where both frames are present; the first frame
-        of a presence run copies the next frame's value (0 if the agent is present for one frame).
-    """
-    v = torch.zeros_like(positions)
-    both = present[:, 1:] & present[:, :-1]
-    v[:, 1:] = torch.where(both.unsqueeze(-1), (positions[:, 1:] - positions[:, :-1]) / dt, v[:, 1:])
-    first = present & ~torch.cat([torch.zeros_like(present[:, :1]), present[:, :-1]], 1)
-    nxt = torch.cat([v[:, 1:], torch.zeros_like(v[:, :1])], 1)
-    nxt_ok = torch.cat([both, torch.zeros_like(both[:, :1])], 1)
-    return torch.where((first & nxt_ok).unsqueeze(-1), nxt, v)
+    """The history's causal velocities, (B, T, M, 2) m/s (see :func:`predictor.history.history_velocities`)."""
+    return history_velocities(positions, present, dt)
 
 
 def _chol2(cov: torch.Tensor, scale: torch.Tensor | float = 1.0) -> torch.Tensor:
@@ -111,7 +98,8 @@ def rollout(
     Args:
         model: a :class:`TrajectoryLSTM` (call under ``torch.inference_mode()`` and ``.eval()``).
         positions: (B, O, M, 2) observed metres, 0 where absent.
-        velocities: (B, O, M, 2) observed m/s (backward differences).
+        velocities: (B, O, M, 2) observed m/s, the history's causal backward differences
+            (:func:`predictor.history.history_velocities`: 0 where unknown).
         present: (B, O, M) bool.
         agent_class: (B, M) int (0 ped, 1 vehicle, 2 cyclist, -1 pad).
         pred_len: future frames; dt: seconds per frame.
@@ -155,8 +143,9 @@ def rollout(
     # observation phase
     state = model.initial_state((B, M), positions.device)
     raw = None
+    known = velocity_known(present)  # an agent's LSTM advances only on frames whose velocity is known
     for t in range(O):
-        act = present[:, t] & is_ped
+        act = present[:, t] & known[:, t] & is_ped
         raw, state = model.step(
             state,
             velocities[:, t] * dt,

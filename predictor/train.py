@@ -20,12 +20,15 @@ import torch
 from .baselines import ConstantVelocityConfig, constant_velocity
 from .checkpoint import build_model, load_checkpoint, save_checkpoint
 from .data.atomic import atomic_write_text
-from .interaction import window_grids
+from .history import add_observation_noise, history_velocities, velocity_known
+from .interaction import collision_grids, window_grids
 from .metrics import SIGMA_MASS, mahalanobis_sq, select, trajectory_metrics
 from .models import LEARNED_MODELS, ModelConfig, TrajectoryLSTM, bivariate_nll, position_nll
 from .rollout import Protocol, rollout
 
-ALL_MODELS = ("linear", "constant-velocity") + LEARNED_MODELS
+#: "least-squares": a linear map from the 5 observed displacements to the 6 future ones (a diagnostic
+#: baseline: on smoothed tracks it beats the learned models, and it shows how much they rely on that)
+ALL_MODELS = ("linear", "constant-velocity", "least-squares") + LEARNED_MODELS
 
 #: the env's test scenarios (issue 4): cars ordered by agent id, last 20 dropped, these excluded.
 ENV_EXCLUDED_CARS = (23, 145, 193, 194, 220, 250, 251, 272, 273, 309)
@@ -34,9 +37,23 @@ ENV_TEST_CARS = (248, 310)  # inclusive index range
 ENV_TAIL_FRAMES = 25
 
 
+#: validation noise levels (metres, Gaussian) whose mean deterministic ADE selects the epoch of a
+#: noise-augmented run; fixed before any robust run was trained
+SELECTION_NOISE_LEVELS = (0.0, 0.01, 0.02, 0.05)
+SELECTION_NOISE_SEED = 12345
+
+
 @dataclass
-class TrainConfig:
-    """Optimisation settings (paper defaults: RMSprop, lr 1e-3, 200 epochs; gradient clipping)."""
+class PredictorTrainConfig:
+    """Optimisation settings (paper defaults: RMSprop, lr 1e-3, 200 epochs; gradient clipping).
+
+    Noise augmentation (off by default): each training window's observed positions get Gaussian
+    tracking noise of a per-window level (:class:`predictor.history.NoiseAugmentation`: with
+    probability ``noise_zero_fraction`` none, otherwise ``noise_distribution`` on
+    [``noise_min``, ``noise_max``] metres); velocities and grids are re-derived from the noisy
+    positions. An augmented run selects its epoch on the mean validation ADE over
+    :data:`SELECTION_NOISE_LEVELS` instead of the clean validation ADE.
+    """
 
     epochs: int = 200
     batch_size: int = 16
@@ -45,24 +62,45 @@ class TrainConfig:
     seed: int = 0
     holdout: str = "none"  # "none" or "env-test": drop train/val windows overlapping env test scenarios
     loss: str = "rollout"  # "rollout" (default, see rollout_loss) or "teacher-forcing" (the paper's)
+    noise_max: float = 0.0  # metres; 0 = no augmentation
+    noise_min: float = 0.0  # metres
+    noise_zero_fraction: float = 0.0
+    noise_distribution: str = "uniform"  # "uniform" | "log-uniform"
+    device: str = "cpu"
+
+    def augmentation(self):
+        from .history import NoiseAugmentation
+
+        return NoiseAugmentation(self.noise_max, self.noise_zero_fraction, self.noise_distribution, self.noise_min)
+
 
 
 # ---------------------------------------------------------------------- data
 class Tensors:
-    """A WindowSet as torch tensors plus teacher-forcing grids (computed once per dataset)."""
+    """A WindowSet as torch tensors plus teacher-forcing grids (computed once per dataset).
+
+    Velocities are not taken from the recording: they are re-derived from each window's own positions
+    by :func:`predictor.history.history_velocities` (causal, 0 at a window's first frame and at an
+    agent's first frame in it), so training and evaluation read exactly the history that
+    :meth:`predictor.inference.Predictor.predict` reads online.
+    """
 
     def __init__(self, windows, model_config: ModelConfig | None = None):
         cfg = model_config or ModelConfig()
         self.windows = windows
+        self.model_config = cfg
         self.dt = float(windows.dt)
         self.obs_len, self.pred_len = windows.obs_len, windows.pred_len
-        self.positions = torch.from_numpy(np.ascontiguousarray(windows.positions))
-        self.velocities = torch.from_numpy(np.ascontiguousarray(windows.velocities))
-        self.present = torch.from_numpy(np.ascontiguousarray(windows.present))
+        pos = np.ascontiguousarray(windows.positions)
+        pres = np.ascontiguousarray(windows.present)
+        vel = history_velocities(pos, pres, self.dt).astype(np.float32)
+        self.positions = torch.from_numpy(pos)
+        self.velocities = torch.from_numpy(vel)
+        self.present = torch.from_numpy(pres)
         self.agent_class = torch.from_numpy(windows.agent_class.astype(np.int64))
         self.is_target = torch.from_numpy(windows.is_target)
         self.slots = torch.from_numpy((windows.agent_index >= 0).sum(1))
-        self.ped_grid, self.veh_grid = window_grids(windows, cfg.ped_spec(), cfg.veh_spec())
+        self.ped_grid, self.veh_grid = window_grids(windows, cfg.ped_spec(), cfg.veh_spec(), velocities=vel)
 
     def __len__(self) -> int:
         return self.positions.shape[0]
@@ -78,6 +116,31 @@ class Tensors:
             "ped_grid": self.ped_grid[idx, :, :m],
             "veh_grid": self.veh_grid[idx, :, :m],
         }
+
+    def noisy_batch(self, idx: torch.Tensor, sigma: np.ndarray, rng: np.random.Generator, model: str = "gaussian") -> dict[str, torch.Tensor]:
+        """:meth:`batch` with observation noise on the observed frames of every agent (training
+        augmentation): ``sigma`` (B,) metres per window; velocities and the observed frames' grids are
+        re-derived from the noisy positions (the future, i.e. the targets, stays clean)."""
+        b = self.batch(idx)
+        O = self.obs_len
+        if not np.any(sigma > 0):
+            return b
+        pos = b["positions"].numpy().copy()
+        pres = b["present"].numpy()
+        pos[:, :O] = add_observation_noise(pos[:, :O], pres[:, :O], sigma, rng, model=model)
+        vel = history_velocities(pos, pres, self.dt)
+        b["positions"], b["velocities"] = torch.from_numpy(pos), torch.from_numpy(vel)
+        cfg = self.model_config
+        if cfg.uses_ped_grid or cfg.uses_veh_grid:
+            gp, gv = collision_grids(b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O], b["agent_class"].unsqueeze(1),
+                                     cfg.ped_spec(), cfg.veh_spec(), which=(cfg.uses_ped_grid, cfg.uses_veh_grid))
+            # only the observed frames' grids are read by the rollout loss; the future ones are recomputed
+            # from the model's own rollout
+            if gp is not None:
+                b["ped_grid"] = torch.cat([gp, b["ped_grid"][:, O:]], 1)
+            if gv is not None:
+                b["veh_grid"] = torch.cat([gv, b["veh_grid"][:, O:]], 1)
+        return b
 
 
 def env_holdout_windows(recording, windows) -> np.ndarray:
@@ -146,7 +209,7 @@ def teacher_forced_loss(model: TrajectoryLSTM, b: dict[str, torch.Tensor], dt: f
     """Mean NLL of the next displacement of every pedestrian present in two consecutive frames."""
     pres = b["present"]
     is_ped = (b["agent_class"] == 0).unsqueeze(1)
-    active = pres & is_ped
+    active = pres & is_ped & velocity_known(pres)
     disp = b["velocities"] * dt
     raw = model(disp[:, :-1], b["ped_grid"][:, :-1], b["veh_grid"][:, :-1], b["positions"][:, :-1], b["velocities"][:, :-1], active[:, :-1])
     mask = active[:, :-1] & pres[:, 1:]
@@ -185,7 +248,7 @@ def rollout_loss(model: TrajectoryLSTM, b: dict[str, torch.Tensor], dt: float, o
     # teacher-forced next-displacement NLL of the observed frames (same pass)
     raw = torch.stack(raws[:-1], 1)  # (B, O-1, M, 5)
     pres = b["present"][:, :O]
-    act = pres & (b["agent_class"] == 0).unsqueeze(1)
+    act = pres & (b["agent_class"] == 0).unsqueeze(1) & velocity_known(pres)
     mask = act[:, :-1] & pres[:, 1:]
     tf = (bivariate_nll(raw, b["velocities"][:, 1:O] * dt) * mask).sum() / mask.sum().clamp(min=1)
     return nll[b["is_target"]].mean() + tf
@@ -231,6 +294,13 @@ def predict_tensors(
         sampling=sampling,
     )
     return mean, cov, b
+
+
+def noisy_validation_sets(val_ws, model_config: ModelConfig, levels=SELECTION_NOISE_LEVELS, seed: int = SELECTION_NOISE_SEED) -> dict[float, "Tensors"]:
+    """The validation windows at each noise level of the robust selection rule (fixed seed)."""
+    from .history import noisy_windows
+
+    return {lv: Tensors(noisy_windows(val_ws, lv, seed=seed), model_config) for lv in levels}
 
 
 def validate(model, data: Tensors, batch_size: int = 128) -> dict[str, float]:
@@ -404,7 +474,7 @@ def train_learned(
     *,
     train_ws,
     val_ws,
-    config: TrainConfig,
+    config: PredictorTrainConfig,
     model_config: ModelConfig | None = None,
     resume: bool = False,
     progress: bool = True,
@@ -423,6 +493,8 @@ def train_learned(
     t0 = time.perf_counter()
     train = Tensors(train_ws, mcfg)
     val = Tensors(val_ws, mcfg)
+    aug = config.augmentation()
+    noisy_val = noisy_validation_sets(val_ws, mcfg) if aug.active else None
     feat_s = time.perf_counter() - t0
     torch.manual_seed(config.seed)
     model = TrajectoryLSTM(mcfg)
@@ -454,8 +526,13 @@ def train_learned(
         g = torch.Generator().manual_seed(config.seed * 100003 + epoch)
         order = torch.randperm(n, generator=g)
         tot, cnt = 0.0, 0
+        noise_rng = np.random.default_rng([config.seed, epoch, 7])
         for s in range(0, n, config.batch_size):
-            b = train.batch(order[s : s + config.batch_size])
+            idx = order[s : s + config.batch_size]
+            if aug.active:
+                b = train.noisy_batch(idx, aug.sample(len(idx), noise_rng), noise_rng, aug.model)
+            else:
+                b = train.batch(idx)
             loss = training_loss(model, b, train.dt, train.obs_len, config.loss)
             opt.zero_grad()
             loss.backward()
@@ -464,11 +541,18 @@ def train_learned(
             tot += float(loss.detach())
             cnt += 1
         v = validate(model, val)
+        if noisy_val is not None:
+            # the robust selection rule: mean deterministic validation ADE over the noise levels
+            per_level = {lv: (v if lv == 0 else validate(model, d)) for lv, d in noisy_val.items()}
+            v["val_ade_noise"] = {f"{lv:g}": round(r["val_ade"], 6) for lv, r in per_level.items()}
+            v["val_selection"] = float(np.mean([r["val_ade"] for r in per_level.values()]))
+        else:
+            v["val_selection"] = v["val_ade"]
         rec = {"epoch": epoch, "train_nll": tot / max(cnt, 1), **v, "epoch_s": time.perf_counter() - te}
         history.append(rec)
-        improved = v["val_ade"] < best
+        improved = v["val_selection"] < best
         if improved:
-            best = v["val_ade"]
+            best = v["val_selection"]
             save_checkpoint(best_path, kind="learned", config=mcfg.to_dict(), state_dict=model.state_dict(), meta={**base_meta, "epoch": epoch, **v})
         save_checkpoint(
             last_path,
@@ -478,7 +562,7 @@ def train_learned(
             meta={**base_meta, "epoch": epoch},
             training={"optimizer": opt.state_dict(), "epoch": epoch, "best": best, "history": json.dumps(history)},
         )
-        bar.set_postfix(train=f"{rec['train_nll']:.3f}", val_ade=f"{v['val_ade']:.3f}", best=f"{best:.3f}")
+        bar.set_postfix(train=f"{rec['train_nll']:.3f}", val_ade=f"{v['val_ade']:.3f}", select=f"{v['val_selection']:.3f}", best=f"{best:.3f}")
         log(json.dumps(rec))
     # calibration on validation
     ck = load_checkpoint(best_path)
@@ -529,6 +613,35 @@ def fit_constant_velocity(val_ws, n_samples: int = 20, seed: int = 0) -> tuple[C
     return best[1], best[0]
 
 
+def fit_least_squares(train_ws, augmentation=None, *, draws: int = 8, seed: int = 0):
+    """Fit the least-squares map (:func:`predictor.baselines.least_squares_map`) on the training
+    windows' targets: observed displacements -> future displacements. With an active
+    ``augmentation`` the inputs are ``draws`` noisy copies of every window (the same noise scheme as
+    the learned models' augmentation), which is the map a tracker's noise allows."""
+    from .baselines import displacement_features, fit_least_squares_map
+
+    O = train_ws.obs_len
+    rng = np.random.default_rng([seed, 11])
+    active = augmentation is not None and augmentation.active
+    xs, ys = [], []
+    for _ in range(draws if active else 1):
+        pos = np.array(train_ws.positions, copy=True)
+        if active:
+            sig = augmentation.sample(len(train_ws), rng)
+            pos[:, :O] = add_observation_noise(pos[:, :O], train_ws.present[:, :O], sig, rng, model=augmentation.model)
+        vel = torch.from_numpy(history_velocities(pos, train_ws.present, train_ws.dt))
+        tg = torch.from_numpy(train_ws.is_target)
+        x = displacement_features(vel[:, :O], train_ws.dt)[tg]  # (N, 2 (O-1))
+        fut = torch.from_numpy(train_ws.positions[:, O - 1 :]).transpose(1, 2)  # (W, M, P + 1, 2), clean
+        # the future displacements start from the (possibly noisy) last observed position
+        fut = fut.clone()
+        fut[:, :, 0] = torch.from_numpy(pos[:, O - 1])
+        y = (fut[:, :, 1:] - fut[:, :, :-1])[tg].reshape(int(tg.sum()), -1)
+        xs.append(x)
+        ys.append(y)
+    return fit_least_squares_map(torch.cat(xs), torch.cat(ys))
+
+
 def _git_commit() -> str:
     import subprocess
 
@@ -539,7 +652,7 @@ def _git_commit() -> str:
         return ""
 
 
-def train(model_name: str, out_dir: str | Path, config: TrainConfig, *, resume: bool = False, progress: bool = True, data: str | None = None, log=print, windows=None) -> Path:
+def train(model_name: str, out_dir: str | Path, config: PredictorTrainConfig, *, resume: bool = False, progress: bool = True, data: str | None = None, log=print, windows=None) -> Path:
     """Train ``model_name`` (any of :data:`ALL_MODELS`) on HBS (or on ``windows`` = (train, val, note))."""
     torch.set_num_threads(1)
     if model_name not in ALL_MODELS:
@@ -551,10 +664,20 @@ def train(model_name: str, out_dir: str | Path, config: TrainConfig, *, resume: 
     log(f"data: {note}")
     if len(train_ws) == 0 or len(val_ws) == 0:
         raise ValueError(f"need training and validation windows, got {len(train_ws)} and {len(val_ws)} ({note})")
-    meta = {"split": note, "holdout": config.holdout, "code_commit": _git_commit(), "obs_len": train_ws.obs_len, "pred_len": train_ws.pred_len, "dt": float(train_ws.dt)}
+    meta = {"split": note, "holdout": config.holdout, "code_commit": _git_commit(), "obs_len": train_ws.obs_len, "pred_len": train_ws.pred_len,
+            "dt": float(train_ws.dt), "history": "obs_len frames; causal backward-difference velocities, 0 where unknown (predictor.history)",
+            "augmentation": config.augmentation().describe()}
     out = Path(out_dir)
     if model_name == "linear":
         return save_checkpoint(out / "best.pt", kind="linear", config={"model": "linear"}, meta={**meta, "model": "linear", "seed": config.seed})
+    if model_name == "least-squares":
+        aug = config.augmentation()
+        w, bias = fit_least_squares(train_ws, aug, seed=config.seed)
+        log(f"least-squares map fitted on {len(train_ws)} training windows (augmentation: {aug.describe()})")
+        return save_checkpoint(out / "best.pt", kind="least-squares", config={"model": "least-squares"},
+                               state_dict={"weights": w, "bias": bias},
+                               meta={**meta, "model": "least-squares", "seed": config.seed, "train_config": json.dumps(config.__dict__),
+                                     "augmentation": aug.describe()})
     if model_name == "constant-velocity":
         cv, ade = fit_constant_velocity(val_ws, seed=config.seed)
         log(f"constant velocity noise fitted on validation: {cv} (val best-of-20 joint ADE {ade:.4f})")

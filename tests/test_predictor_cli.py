@@ -10,7 +10,7 @@ import pytest
 from predictor.__main__ import main
 from predictor.data import build_windows
 from predictor.data.synthetic import random_plaza
-from predictor.train import TrainConfig, train
+from predictor.train import PredictorTrainConfig, train
 
 
 def _synthetic_splits():
@@ -26,7 +26,7 @@ def tiny_runs(tmp_path_factory):
     logs: list[str] = []
     paths = {}
     for name in ("pcg", "linear", "constant-velocity"):
-        paths[name] = train(name, d / name, TrainConfig(epochs=2, batch_size=8), progress=False, windows=windows, log=logs.append)
+        paths[name] = train(name, d / name, PredictorTrainConfig(epochs=2, batch_size=8), progress=False, windows=windows, log=logs.append)
     return d, paths, logs
 
 
@@ -38,7 +38,7 @@ def test_train_writes_checkpoints_history_and_resumes(tiny_runs):
     assert [h["epoch"] for h in hist] == [0, 1] and all("val_ade" in h for h in hist)
     # resume to 3 epochs: continues at epoch 2, does not restart
     out: list[str] = []
-    train("pcg", run, TrainConfig(epochs=3, batch_size=8), resume=True, progress=False, windows=_synthetic_splits(), log=out.append)
+    train("pcg", run, PredictorTrainConfig(epochs=3, batch_size=8), resume=True, progress=False, windows=_synthetic_splits(), log=out.append)
     assert any("resumed" in s and "epoch 2" in s for s in out)
     assert [h["epoch"] for h in json.loads((run / "history.json").read_text())] == [0, 1, 2]
 
@@ -48,9 +48,9 @@ def test_a_resumed_run_is_the_same_as_an_uninterrupted_one(tmp_path):
     from predictor.checkpoint import load_checkpoint
 
     windows = _synthetic_splits()
-    train("vanilla-lstm", tmp_path / "straight", TrainConfig(epochs=3, batch_size=8), progress=False, windows=windows, log=lambda _: None)
-    train("vanilla-lstm", tmp_path / "resumed", TrainConfig(epochs=2, batch_size=8), progress=False, windows=windows, log=lambda _: None)
-    train("vanilla-lstm", tmp_path / "resumed", TrainConfig(epochs=3, batch_size=8), resume=True, progress=False, windows=windows, log=lambda _: None)
+    train("vanilla-lstm", tmp_path / "straight", PredictorTrainConfig(epochs=3, batch_size=8), progress=False, windows=windows, log=lambda _: None)
+    train("vanilla-lstm", tmp_path / "resumed", PredictorTrainConfig(epochs=2, batch_size=8), progress=False, windows=windows, log=lambda _: None)
+    train("vanilla-lstm", tmp_path / "resumed", PredictorTrainConfig(epochs=3, batch_size=8), resume=True, progress=False, windows=windows, log=lambda _: None)
     a = load_checkpoint(tmp_path / "straight" / "last.pt")["state_dict"]
     b = load_checkpoint(tmp_path / "resumed" / "last.pt")["state_dict"]
     assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)

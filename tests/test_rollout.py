@@ -11,6 +11,7 @@ import torch
 from predictor.data import build_windows
 from predictor.data.synthetic import entering_and_leaving, random_plaza
 from predictor.models import ModelConfig, TrajectoryLSTM
+from predictor.history import velocity_known
 from predictor.rollout import Protocol, backward_velocities, rollout
 from predictor.train import Tensors, predict_tensors
 
@@ -113,16 +114,22 @@ def test_rollout_covariance_grows_and_only_pedestrians_present_at_t0():
     assert torch.all(var[:, 1:] >= var[:, :-1])
 
 
-def test_backward_velocities_match_the_data_layer():
+def test_history_velocities_are_causal_and_match_the_data_layer_where_known():
     ws = build_windows(entering_and_leaving())
     pos, pres = torch.from_numpy(ws.positions), torch.from_numpy(ws.present)
     v = backward_velocities(pos, pres, ws.dt)
     ref = torch.from_numpy(ws.velocities)
-    # wherever the previous frame is in the window (or a run starts inside it) the values agree
-    inside = pres.clone()
-    inside[:, 0] = False
-    assert torch.allclose(v[inside], ref[inside], atol=1e-4)
-    assert torch.all(v[~pres] == 0)
+    known = velocity_known(pres)
+    # where the previous frame is in the window the values are the recording's backward differences
+    assert torch.allclose(v[known], ref[known], atol=1e-4)
+    # unknown: the window's first frame and an agent's first frame inside it; never a forward difference
+    assert torch.all(v[~known] == 0)
+    assert not known[:, 0].any()
+    # corrupting every frame after t leaves the velocities at <= t unchanged
+    for t in range(1, ws.seq_len - 1):
+        bad = pos.clone()
+        bad[:, t + 1 :] += 1000.0
+        assert torch.equal(backward_velocities(bad, pres, ws.dt)[:, : t + 1], v[:, : t + 1])
 
 
 def test_sample_scale_scales_only_the_coherent_noise(scene):
