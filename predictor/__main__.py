@@ -1,4 +1,4 @@
-"""``python -m predictor {train,calibrate,evaluate,figure}``: train, recalibrate, evaluate and draw the PCG predictor and baselines."""
+"""``python -m predictor {train,calibrate,evaluate,noise-gain,figure}``: train, recalibrate, evaluate and draw the PCG predictor and baselines."""
 
 from __future__ import annotations
 
@@ -60,6 +60,18 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--noise-model", choices=("gaussian", "random-walk"), default="gaussian",
                    help="gaussian: i.i.d. per frame; random-walk: a drifting error, Gaussian increments per frame")
     e.add_argument("--noise-seed", type=int, default=0, help="seed of the noise draw (the same for every model)")
+    e.add_argument("--noise-agents", choices=("all", "targets", "neighbours"), default="all",
+                   help="whose observed positions get the noise (default all; targets / neighbours tell the two effects apart)")
+
+    g = sub.add_parser("noise-gain", help="how strongly each model's forecast amplifies tracking noise on the target's own track",
+                       description="For each checkpoint: the Frobenius norm of the Jacobian of the mean forecast at every horizon step with "
+                       "respect to the target's own observed positions (grids held clean), median and 90th percentile over test targets; "
+                       "small i.i.d. noise of std s moves the forecast by about gain * s. Constant velocity's gain is printed beside.")
+    g.add_argument("--runs", nargs="+", required=True, metavar="MODEL=CKPT", help="learned or least-squares checkpoints (files or bundled names)")
+    g.add_argument("--split", choices=("test", "val"), default="test")
+    g.add_argument("--max-targets", type=int, default=400)
+    g.add_argument("--out", default=None, help="markdown file to write (atomically)")
+    g.add_argument("--data", help="HBS file or directory")
 
     f = sub.add_parser("figure", help="a test window in the style of the paper's Fig. 2")
     f.add_argument("--runs", nargs="+", required=True, metavar="MODEL=CKPT")
@@ -78,9 +90,15 @@ def main(argv: list[str] | None = None) -> int:
 
     from .data.errors import user_errors
 
+    from .checkpoint import CheckpointError
+    from .errors import UsageError
+
     torch.set_num_threads(1)
     with user_errors():
-        return _run(args)
+        try:
+            return _run(args)
+        except (CheckpointError, UsageError) as exc:
+            raise SystemExit(f"error: {exc}") from None
 
 
 def _run(args) -> int:
@@ -105,6 +123,10 @@ def _run(args) -> int:
         from .evaluate import main_evaluate
 
         return main_evaluate(args)
+    if args.command == "noise-gain":
+        from .robustness import main_noise_gain
+
+        return main_noise_gain(args)
     if args.command == "figure":
         from .figures import main_figure
 

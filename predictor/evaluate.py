@@ -27,7 +27,8 @@ import torch
 from .data.atomic import atomic_write_text
 from .data.recording import is_vehicle
 from .baselines import ConstantVelocityConfig, constant_velocity, least_squares_map, linear_regression
-from .checkpoint import build_model, load_checkpoint
+from .checkpoint import CheckpointError, build_model, load_checkpoint
+from .errors import UsageError
 from .metrics import agent_errors, collision_rates, gaussian_metrics, select, trajectory_metrics
 from .models import MODEL_LABELS, ModelConfig
 from .rollout import Protocol
@@ -276,7 +277,7 @@ def parse_runs(specs: list[str]) -> dict[str, list[str]]:
     out: dict[str, list[str]] = {}
     for s in specs:
         if "=" not in s:
-            raise ValueError(f"--runs entry {s!r} must look like MODEL=CKPT[,CKPT...]")
+            raise UsageError(f"--runs entry {s!r} must look like MODEL=CKPT[,CKPT...] (a checkpoint file or a bundled name: pv-cg, pv-cg-env-holdout)")
         name, paths = s.split("=", 1)
         out.setdefault(name.strip(), []).extend(p for p in paths.split(",") if p)
     return out
@@ -315,7 +316,7 @@ def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str
         for p in paths:
             ck = load_checkpoint(p)
             if ck["meta"].get("model", name) != name:
-                raise ValueError(f"{p} holds model {ck['meta'].get('model')!r}, listed under {name!r}")
+                raise CheckpointError(f"{p} holds model {ck['meta'].get('model')!r}, listed under {name!r} in --runs")
             t0 = time.perf_counter()
             per_seed.append(evaluate_checkpoint(ck, data, n_samples=samples, seed=seed, protocol=protocol, sampling=sampling))
             secs.append(time.perf_counter() - t0)
@@ -348,9 +349,9 @@ def parse_noise_levels(text: str) -> list[float]:
     try:
         levels = [float(t) for t in str(text).split(",") if t.strip()]
     except ValueError:
-        raise ValueError(f"--noise: expected comma-separated noise levels in metres, e.g. 0,0.01,0.02, got {text!r}") from None
+        raise UsageError(f"--noise: expected comma-separated noise levels in metres, e.g. 0,0.01,0.02, got {text!r}") from None
     if not levels or any(not math.isfinite(v) or v < 0 for v in levels):
-        raise ValueError(f"--noise: noise levels must be finite numbers >= 0 (metres), got {text!r}")
+        raise UsageError(f"--noise: noise levels must be finite numbers >= 0 (metres), got {text!r}")
     return levels
 
 
@@ -376,7 +377,8 @@ def render_robustness(rob: dict, header: dict) -> str:
         f"# Robustness to tracking noise: {header['split']} split",
         "",
         f"- data: {header['data']}",
-        f"- windows: {header['windows']}; noise: {rob['noise_model']} on every agent's observed positions (targets and neighbours), "
+        f"- windows: {header['windows']}; noise: {rob['noise_model']} on the observed positions of "
+        f"{ {'all': 'every agent (targets and neighbours)', 'targets': 'the targets only', 'neighbours': 'the neighbours only'}[header['noise']['agents']] }, "
         f"levels {', '.join(f'{float(v) * 100:g} cm' for v in levels)}; velocities re-derived from the noisy positions; the future (scored) is as "
         f"recorded; noise seed {header.get('noise_seed', 0)} (the same noisy tracks for every model)",
         f"- rollout protocol: {header['protocol']}; best-of-{header['samples']} joint = the paper's rule",
@@ -433,11 +435,12 @@ def main_evaluate(args) -> int:
     command = "python -m predictor " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("__main__.py") else "python -m predictor evaluate " + " ".join(f"--runs {r}" for r in args.runs)
     by_level = {}
     for lv in levels:
-        noisy = noisy_windows(ws, lv, model=args.noise_model, seed=args.noise_seed)
+        noisy = noisy_windows(ws, lv, model=args.noise_model, seed=args.noise_seed, agents=args.noise_agents)
         res = run_evaluation(runs, noisy, note=note, split=args.split, samples=args.samples, seed=args.seed, protocol=protocol, command=command,
                              log=lambda s: print(s, file=sys.stderr), sampling=args.sampling)
-        res["header"]["noise"] = {"sigma_m": lv, "model": args.noise_model, "seed": args.noise_seed}
-        name = args.name if lv == 0 else f"{args.name}_{args.noise_model}{lv * 100:g}cm"
+        res["header"]["noise"] = {"sigma_m": lv, "model": args.noise_model, "seed": args.noise_seed, "agents": args.noise_agents}
+        tag = "" if args.noise_agents == "all" else f"_{args.noise_agents}"
+        name = args.name if lv == 0 else f"{args.name}_{args.noise_model}{lv * 100:g}cm{tag}"
         paths = write_results(res, args.out, name)
         by_level[lv] = res
         if len(levels) == 1:
@@ -448,7 +451,7 @@ def main_evaluate(args) -> int:
         header = {**by_level[levels[0]]["header"], "noise_seed": args.noise_seed}
         rob["header"] = header
         text = render_robustness(rob, header)
-        stem = Path(args.out) / f"{args.name}_robustness_{args.noise_model}"
+        stem = Path(args.out) / (f"{args.name}_robustness_{args.noise_model}" + ("" if args.noise_agents == "all" else f"_{args.noise_agents}"))
         _atomic_write(stem.with_suffix(".md"), text)
         _atomic_write(stem.with_suffix(".json"), json.dumps(rob, indent=1))
         print(text)

@@ -103,24 +103,38 @@ def add_observation_noise(
     return np.where(np.asarray(present)[..., None], positions + eps, positions).astype(positions.dtype)
 
 
-def noisy_windows(windows, sigma: float, *, model: str = "gaussian", seed: int = 0):
+#: which agents of a window :func:`noisy_windows` perturbs
+NOISE_AGENTS = ("all", "targets", "neighbours")
+
+
+def noisy_windows(windows, sigma: float, *, model: str = "gaussian", seed: int = 0, agents: str = "all"):
     """A copy of a :class:`predictor.data.WindowSet` whose observed frames carry tracking noise.
 
-    Every agent of every window (targets and neighbours alike) gets noise on its observed positions;
-    the future (what is scored) stays as recorded. Velocities are re-derived from positions by every
-    consumer (:func:`history_velocities`), so they carry the noise. The draw depends only on ``seed``
-    and the windows' shapes: every model evaluated with the same seed sees the same noisy tracks.
+    By default every agent of every window (targets and neighbours alike) gets noise on its observed
+    positions (``agents="targets"`` / ``"neighbours"`` perturb only those, to tell the two effects
+    apart); the future (what is scored) stays as recorded. Velocities are re-derived from positions by
+    every consumer (:func:`history_velocities`), so they carry the noise. The draw depends only on
+    ``seed`` and the windows' shapes: every model evaluated with the same seed sees the same noisy
+    tracks, and the ``agents`` variants share one draw.
     """
     import dataclasses
 
     if sigma < 0:
         raise ValueError(f"noise sigma must be >= 0 metres, got {sigma}")
+    if agents not in NOISE_AGENTS:
+        raise ValueError(f"unknown noise agents {agents!r}; expected one of {', '.join(NOISE_AGENTS)}")
     if sigma == 0:
         return windows
     O = windows.obs_len
     pos = np.array(windows.positions, copy=True)
     rng = np.random.default_rng(seed)
-    pos[:, :O] = add_observation_noise(pos[:, :O], windows.present[:, :O], sigma, rng, model=model)
+    pres = np.array(windows.present[:, :O], copy=True)
+    noisy = add_observation_noise(pos[:, :O], pres, sigma, rng, model=model)
+    if agents != "all":
+        tg = windows.is_target[:, None, :]
+        keep = tg if agents == "targets" else ~tg
+        noisy = np.where(keep[..., None], noisy, pos[:, :O])
+    pos[:, :O] = noisy
     return dataclasses.replace(windows, positions=pos)
 
 

@@ -295,8 +295,8 @@ def bivariate_nll(raw: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 def sample_gaussian(raw: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
     """One sample (..., 2) from raw parameters (..., 5)."""
     mx, my, sx, sy, rho = gaussian_params(raw)
-    e1 = torch.randn(mx.shape, generator=generator, dtype=mx.dtype)
-    e2 = torch.randn(mx.shape, generator=generator, dtype=mx.dtype)
+    e1 = torch.randn(mx.shape, generator=generator, dtype=mx.dtype).to(mx.device)  # drawn on the CPU: device-independent
+    e2 = torch.randn(mx.shape, generator=generator, dtype=mx.dtype).to(mx.device)
     x = mx + sx * e1
     y = my + sy * (rho * e1 + torch.sqrt(1.0 - rho * rho) * e2)
     return torch.stack([x, y], -1)

@@ -174,11 +174,12 @@ def rollout(
     cls_r = rep(cls)
     if future is not None:
         f_pos, f_vel, f_pres = (rep(x) for x in future)
-    scale = torch.as_tensor(cfg.variance_scale, dtype=positions.dtype)
+    dev = positions.device
+    scale = torch.as_tensor(cfg.variance_scale, dtype=positions.dtype, device=dev)
     out_pos, out_cov = [], []
     if sampling not in ("independent", "coherent"):
         raise ValueError(f"unknown sampling {sampling!r}; expected 'independent' or 'coherent'")
-    cov_acc = torch.zeros(S * B, M, 2, 2, dtype=positions.dtype)
+    cov_acc = torch.zeros(S * B, M, 2, 2, dtype=positions.dtype, device=dev)
     zero = torch.zeros_like(pos)
     zero_cov = torch.zeros_like(cov_acc)
     scale_k = [scale[min(k, len(scale) - 1)] for k in range(pred_len)]
@@ -187,13 +188,13 @@ def rollout(
     r4 = r3.unsqueeze(-1)
     roll_idx = roll.reshape(-1).nonzero().squeeze(1)
     roll_b = torch.div(roll_idx, M, rounding_mode="floor")  # window (row of S * B) of each rolled agent
-    not_self = torch.arange(M).unsqueeze(0) != (roll_idx - roll_b * M).unsqueeze(1)  # (R, M)
+    not_self = torch.arange(M, device=dev).unsqueeze(0) != (roll_idx - roll_b * M).unsqueeze(1)  # (R, M)
     veh_now3 = veh_now.unsqueeze(-1)
     which = (cfg.uses_ped_grid, cfg.uses_veh_grid)
     if n_samples and sampling == "coherent":
         sample_scale = float(cfg.sample_scale)
-        z = torch.randn((S * B, M, 2), generator=generator, dtype=positions.dtype)
-        L_prev = torch.zeros(S * B, M, 2, 2, dtype=positions.dtype)
+        z = torch.randn((S * B, M, 2), generator=generator, dtype=positions.dtype).to(dev)  # drawn on the CPU: device-independent
+        L_prev = torch.zeros(S * B, M, 2, 2, dtype=positions.dtype, device=dev)
     for k in range(pred_len):
         mean_d, cov_d = gaussian_cov(raw)
         if not n_samples:

@@ -85,8 +85,9 @@ class Tensors:
     :meth:`predictor.inference.Predictor.predict` reads online.
     """
 
-    def __init__(self, windows, model_config: ModelConfig | None = None):
+    def __init__(self, windows, model_config: ModelConfig | None = None, device: str | torch.device = "cpu"):
         cfg = model_config or ModelConfig()
+        self.device = torch.device(device)
         self.windows = windows
         self.model_config = cfg
         self.dt = float(windows.dt)
@@ -106,8 +107,9 @@ class Tensors:
         return self.positions.shape[0]
 
     def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Windows ``idx`` (slots trimmed to the batch's largest window), on :attr:`device`."""
         m = int(self.slots[idx].max()) if len(idx) else 0
-        return {
+        out = {
             "positions": self.positions[idx, :, :m],
             "velocities": self.velocities[idx, :, :m],
             "present": self.present[idx, :, :m],
@@ -116,6 +118,9 @@ class Tensors:
             "ped_grid": self.ped_grid[idx, :, :m],
             "veh_grid": self.veh_grid[idx, :, :m],
         }
+        if self.device.type != "cpu":
+            out = {k: v.to(self.device) for k, v in out.items()}
+        return out
 
     def noisy_batch(self, idx: torch.Tensor, sigma: np.ndarray, rng: np.random.Generator, model: str = "gaussian") -> dict[str, torch.Tensor]:
         """:meth:`batch` with observation noise on the observed frames of every agent (training
@@ -125,11 +130,11 @@ class Tensors:
         O = self.obs_len
         if not np.any(sigma > 0):
             return b
-        pos = b["positions"].numpy().copy()
-        pres = b["present"].numpy()
+        pos = b["positions"].cpu().numpy().copy()
+        pres = b["present"].cpu().numpy()
         pos[:, :O] = add_observation_noise(pos[:, :O], pres[:, :O], sigma, rng, model=model)
         vel = history_velocities(pos, pres, self.dt)
-        b["positions"], b["velocities"] = torch.from_numpy(pos), torch.from_numpy(vel)
+        b["positions"], b["velocities"] = torch.from_numpy(pos).to(self.device), torch.from_numpy(vel).to(self.device)
         cfg = self.model_config
         if cfg.uses_ped_grid or cfg.uses_veh_grid:
             gp, gv = collision_grids(b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O], b["agent_class"].unsqueeze(1),
@@ -296,11 +301,12 @@ def predict_tensors(
     return mean, cov, b
 
 
-def noisy_validation_sets(val_ws, model_config: ModelConfig, levels=SELECTION_NOISE_LEVELS, seed: int = SELECTION_NOISE_SEED) -> dict[float, "Tensors"]:
+def noisy_validation_sets(val_ws, model_config: ModelConfig, levels=SELECTION_NOISE_LEVELS, seed: int = SELECTION_NOISE_SEED,
+                          device="cpu") -> dict[float, "Tensors"]:
     """The validation windows at each noise level of the robust selection rule (fixed seed)."""
     from .history import noisy_windows
 
-    return {lv: Tensors(noisy_windows(val_ws, lv, seed=seed), model_config) for lv in levels}
+    return {lv: Tensors(noisy_windows(val_ws, lv, seed=seed), model_config, device) for lv in levels}
 
 
 def validate(model, data: Tensors, batch_size: int = 128) -> dict[str, float]:
@@ -491,19 +497,20 @@ def train_learned(
     out.mkdir(parents=True, exist_ok=True)
     mcfg = model_config or ModelConfig(model=model_name, variance_scale=[1.0] * train_ws.pred_len)
     t0 = time.perf_counter()
-    train = Tensors(train_ws, mcfg)
-    val = Tensors(val_ws, mcfg)
+    device = torch.device(config.device)
+    train = Tensors(train_ws, mcfg, device)
+    val = Tensors(val_ws, mcfg, device)
     aug = config.augmentation()
-    noisy_val = noisy_validation_sets(val_ws, mcfg) if aug.active else None
+    noisy_val = noisy_validation_sets(val_ws, mcfg, device=device) if aug.active else None
     feat_s = time.perf_counter() - t0
     torch.manual_seed(config.seed)
-    model = TrajectoryLSTM(mcfg)
+    model = TrajectoryLSTM(mcfg).to(device)
     opt = torch.optim.RMSprop(model.parameters(), lr=config.lr)
     start_epoch, best, history = 0, math.inf, []
     last_path, best_path = out / "last.pt", out / "best.pt"
     if resume and last_path.is_file():
         ck = load_checkpoint(last_path)
-        model = build_model(ck)
+        model = build_model(ck).to(device)
         opt = torch.optim.RMSprop(model.parameters(), lr=config.lr)
         opt.load_state_dict(ck["training"]["optimizer"])
         start_epoch = int(ck["training"]["epoch"]) + 1
@@ -564,10 +571,10 @@ def train_learned(
         )
         bar.set_postfix(train=f"{rec['train_nll']:.3f}", val_ade=f"{v['val_ade']:.3f}", select=f"{v['val_selection']:.3f}", best=f"{best:.3f}")
         log(json.dumps(rec))
-    # calibration on validation
+    # calibration on validation (on the CPU: small, and its sampling must not depend on the device)
     ck = load_checkpoint(best_path)
     model = build_model(ck)
-    scale, sample_scale, scores = calibrate_model(model, val, seed=0)
+    scale, sample_scale, scores = calibrate_model(model, Tensors(val_ws, mcfg) if device.type != "cpu" else val, seed=0)
     cfg = dict(ck["config"], variance_scale=scale, sample_scale=sample_scale)
     wall = sum(h["epoch_s"] for h in history)
     save_checkpoint(

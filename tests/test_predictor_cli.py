@@ -92,10 +92,17 @@ def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
 
 def test_evaluate_rejects_bad_runs(tiny_runs, hbs, tmp_path):
     _, paths, _ = tiny_runs
-    with pytest.raises(ValueError, match="MODEL=CKPT"):
+    # user mistakes end with one line, no traceback
+    with pytest.raises(SystemExit, match="error: --runs entry .* MODEL=CKPT"):
         main(["evaluate", "--runs", str(paths["pcg"]), "--out", str(tmp_path)])
-    with pytest.raises(ValueError, match="listed under"):
+    with pytest.raises(SystemExit, match="error: .*listed under"):
         main(["evaluate", "--runs", f"vanilla-lstm={paths['pcg']}", "--out", str(tmp_path), "--max-windows", "2"])
+    text = tmp_path / "notes.pt"
+    text.write_text("not a checkpoint\n")
+    with pytest.raises(SystemExit, match=f"error: checkpoint {text} cannot be read safely"):
+        main(["evaluate", "--runs", f"pcg={text}", "--out", str(tmp_path), "--max-windows", "2"])
+    with pytest.raises(SystemExit, match="error: --noise: noise levels must be"):
+        main(["evaluate", "--runs", f"pcg={paths['pcg']}", "--out", str(tmp_path), "--noise", "-1"])
 
 
 def test_figure_cli(tiny_runs, hbs, tmp_path):
@@ -163,6 +170,6 @@ def test_calibrate_cli_round_trip(tiny_runs, tmp_path, monkeypatch, capsys):
     kept = save_checkpoint(tmp_path / "kept.pt", kind="learned", config=cfg, state_dict=ck["state_dict"], meta=meta)
     assert main(["calibrate", "--keep-variance-scale", str(kept)]) == 0
     assert load_checkpoint(kept)["config"]["variance_scale"] == [1.0] * 6
-    with pytest.raises(CheckpointError, match="only learned"):
+    with pytest.raises(SystemExit, match="error: .*only learned"):
         main(["calibrate", str(paths["linear"])])
     assert not list(tmp_path.glob("*.tmp"))

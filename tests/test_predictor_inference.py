@@ -42,15 +42,42 @@ def test_shapes_zeros_and_determinism(tiny):
     assert (tiny.obs_len, tiny.pred_len, tiny.dt) == (6, 6, 0.5)
 
 
-def test_matches_the_evaluation_rollout(tiny):
-    ws = build_windows(random_plaza(40, pedestrians=10, seed=1))
-    pos, pres, cls, tg = _inputs(ws)
-    mean, _ = tiny.predict(pos, pres, cls, tg)
+@pytest.mark.parametrize("fast", [True, False])
+def test_online_api_and_evaluation_path_read_the_same_history(tiny, fast):
+    """Predictor.predict (the env's and the examples' path) and the training/evaluation path
+    (Tensors + predict_tensors) build their inputs from one definition of the history: same forecasts."""
+    ws = build_windows(entering_and_leaving())
+    pos, pres, cls, _ = _inputs(ws)
+    tg = pres[:, ws.obs_len - 1] & (cls == 0)
+    online = Predictor(tiny.model, fast=fast)
+    mean, cov = online.predict(pos, pres, cls, tg)
     with torch.inference_mode():
-        ref, _, _ = predict_tensors(tiny.model, Tensors(ws), torch.arange(len(ws)))
-    # the data layer's velocity at a window's first frame comes from before the window; the
-    # predictor only sees the window, so allow a small difference there
-    np.testing.assert_allclose(mean[tg], ref[0].numpy()[tg], atol=0.05)
+        ref, ref_cov, _ = predict_tensors(tiny.model, Tensors(ws), torch.arange(len(ws)))
+    np.testing.assert_allclose(mean[tg], ref[0].numpy()[tg], rtol=1e-6, atol=1e-6)  # float32: positions ~ 10 m
+    np.testing.assert_allclose(cov[tg], ref_cov[0].numpy()[tg], rtol=1e-6, atol=1e-6)
+
+
+def test_no_input_reads_the_future(tiny):
+    """Corrupting every frame after the forecast frame (positions of every agent) and every velocity the
+    recording carries changes no forecast: velocities come from the observed positions only."""
+    import dataclasses
+
+    ws = build_windows(entering_and_leaving())
+    O = ws.obs_len
+    bad_pos = ws.positions.copy()
+    bad_pos[:, O:] = np.random.default_rng(0).normal(0, 50, bad_pos[:, O:].shape)
+    bad = dataclasses.replace(ws, positions=bad_pos, velocities=np.full_like(ws.velocities, 99.0))
+    with torch.inference_mode():
+        ref, ref_cov, _ = predict_tensors(tiny.model, Tensors(ws), torch.arange(len(ws)))
+        got, got_cov, _ = predict_tensors(tiny.model, Tensors(bad), torch.arange(len(ws)))
+    assert torch.equal(ref, got) and torch.equal(ref_cov, got_cov)
+    # the first observed frame of an agent that appears at the forecast frame has no velocity (0), and
+    # the window's first frame never has one (nothing before the history is read)
+    from predictor.history import history_velocities, velocity_known
+
+    vel = history_velocities(ws.positions[:, :O], ws.present[:, :O], ws.dt)
+    known = velocity_known(ws.present[:, :O])
+    assert not known[:, 0].any() and np.all(vel[~known] == 0)
 
 
 def test_partial_presence_and_padding(tiny):

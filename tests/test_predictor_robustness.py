@@ -1,0 +1,118 @@
+"""Tracking noise: the noise models, augmentation, the least-squares diagnostic and the noise gain."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from predictor.baselines import fit_least_squares_map, least_squares_map
+from predictor.data import build_windows
+from predictor.data.synthetic import random_plaza, straight_walkers
+from predictor.history import NoiseAugmentation, add_observation_noise, history_velocities, noisy_windows
+from predictor.robustness import constant_velocity_gain, least_squares_gain, noise_gain
+from predictor.train import PredictorTrainConfig, fit_least_squares, train
+
+
+def test_noisy_windows_perturb_only_the_observed_frames_reproducibly():
+    ws = build_windows(random_plaza(40, pedestrians=10, seed=3))
+    O = ws.obs_len
+    a = noisy_windows(ws, 0.02, seed=5)
+    b = noisy_windows(ws, 0.02, seed=5)
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.positions[:, O:], ws.positions[:, O:])  # the scored future is as recorded
+    d = (a.positions[:, :O] - ws.positions[:, :O])[ws.present[:, :O]]
+    assert 0.015 < d.std() < 0.025 and np.all(a.positions[:, :O][~ws.present[:, :O]] == ws.positions[:, :O][~ws.present[:, :O]])
+    assert noisy_windows(ws, 0.0) is ws
+    t = noisy_windows(ws, 0.02, seed=5, agents="targets")
+    n = noisy_windows(ws, 0.02, seed=5, agents="neighbours")
+    tg = ws.is_target[:, None, :, None]
+    # the two partial variants share the full draw and split it between them
+    np.testing.assert_array_equal(np.where(tg, t.positions[:, :O], n.positions[:, :O]), a.positions[:, :O])
+    with pytest.raises(ValueError, match="unknown noise agents"):
+        noisy_windows(ws, 0.01, agents="cars")
+
+
+def test_random_walk_noise_drifts_from_zero():
+    rng = np.random.default_rng(0)
+    pos = np.zeros((2000, 6, 1, 2))
+    pres = np.ones((2000, 6, 1), bool)
+    rw = add_observation_noise(pos, pres, 0.01, rng, model="random-walk")
+    assert np.all(rw[:, 0] == 0)
+    np.testing.assert_allclose(rw[:, 5].std(), 0.01 * np.sqrt(5), rtol=0.1)
+    with pytest.raises(ValueError, match="unknown noise model"):
+        add_observation_noise(pos, pres, 0.01, rng, model="pink")
+
+
+def test_noise_augmentation_levels():
+    rng = np.random.default_rng(0)
+    aug = NoiseAugmentation(0.06, 0.25, "log-uniform", 0.002)
+    s = aug.sample(20000, rng)
+    assert abs((s == 0).mean() - 0.25) < 0.02 and s.max() <= 0.06 and s[s > 0].min() >= 0.002
+    assert not NoiseAugmentation().active and np.all(NoiseAugmentation().sample(5, rng) == 0)
+    for bad in ({"max_sigma": -1.0}, {"max_sigma": 0.05, "zero_fraction": 2.0}, {"max_sigma": 0.05, "distribution": "normal"},
+                {"max_sigma": 0.05, "distribution": "log-uniform"}):
+        with pytest.raises(ValueError):
+            NoiseAugmentation(**bad)
+
+
+def test_least_squares_map_is_exact_on_constant_velocity_tracks():
+    ws = build_windows(straight_walkers())
+    w, b = fit_least_squares(ws)
+    O = ws.obs_len
+    pos = torch.from_numpy(ws.positions[:, :O])
+    pres = torch.from_numpy(ws.present[:, :O])
+    vel = history_velocities(pos, pres, ws.dt)
+    mean, rolled = least_squares_map(pos, vel, pres, torch.from_numpy(ws.agent_class.astype(np.int64)), w, b, pred_len=ws.pred_len, dt=ws.dt)
+    true = np.transpose(ws.positions[:, O:], (0, 2, 1, 3))
+    tg = ws.is_target
+    np.testing.assert_allclose(mean[0].numpy()[tg], true[tg], atol=1e-3)
+
+
+def test_noise_gain_of_a_least_squares_map_that_is_constant_velocity():
+    # weights copying the last observed displacement into every future displacement = constant velocity
+    O, P = 6, 6
+    w = torch.zeros(2 * (O - 1), 2 * P)
+    for j in range(P):
+        w[2 * (O - 2), 2 * j] = 1.0
+        w[2 * (O - 2) + 1, 2 * j + 1] = 1.0
+    np.testing.assert_allclose(least_squares_gain(w, torch.zeros(2 * P), O, P), constant_velocity_gain(P), rtol=1e-6)
+    # a map that also reads the change of the displacement (acceleration) amplifies noise more
+    w2 = w.clone()
+    w2[2 * (O - 3), 0] = -1.0
+    assert least_squares_gain(w2, torch.zeros(2 * P), O, P)[0] > constant_velocity_gain(P)[0]
+    x = torch.randn(500, 10)
+    ww, bb = fit_least_squares_map(x, x[:, :12] if x.shape[1] >= 12 else torch.cat([x, x[:, :2]], 1))
+    assert ww.shape == (10, 12) and bb.shape == (12,)
+
+
+def test_noise_gain_of_a_learned_model_has_one_value_per_step():
+    from predictor.models import ModelConfig, TrajectoryLSTM
+
+    torch.manual_seed(0)
+    model = TrajectoryLSTM(ModelConfig(model="pcg", embedding=8, hidden=16)).eval()
+    r = noise_gain(model, build_windows(random_plaza(40, pedestrians=8, seed=1)), max_targets=20)
+    assert r["median"].shape == (6,) and np.all(r["median"] > 0) and r["per_frame_median"].shape == (6,)
+    assert np.all(r["per_frame_median"] > 0)  # frame 0's position enters through the displacement of frame 1
+
+
+def test_noise_augmented_training_selects_on_the_noisy_validation_mean(tmp_path):
+    ws = build_windows(random_plaza(60, pedestrians=10, seed=4))
+    n = len(ws)
+    windows = (ws.subset(np.arange(int(0.7 * n))), ws.subset(np.arange(int(0.7 * n), n)), "synthetic")
+    cfg = PredictorTrainConfig(epochs=2, batch_size=8, noise_max=0.05, noise_zero_fraction=0.25)
+    best = train("vanilla-lstm", tmp_path / "v", cfg, progress=False, windows=windows, log=lambda _: None)
+    hist = json.loads((tmp_path / "v" / "history.json").read_text())
+    for h in hist:
+        assert set(h["val_ade_noise"]) == {"0", "0.01", "0.02", "0.05"}
+        assert h["val_selection"] == pytest.approx(np.mean(list(h["val_ade_noise"].values())), abs=1e-5)
+    from predictor.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(best)
+    assert "gaussian observation noise" in ck["meta"]["augmentation"]
+    assert ck["meta"]["epoch"] == int(np.argmin([h["val_selection"] for h in hist]))
+    # the least-squares diagnostic trains (fits) with the same augmentation and round-trips
+    ls = train("least-squares", tmp_path / "ls", cfg, progress=False, windows=windows, log=lambda _: None)
+    assert load_checkpoint(ls)["kind"] == "least-squares"
