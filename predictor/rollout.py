@@ -59,22 +59,20 @@ class Protocol:
 
 
 def backward_velocities(positions: torch.Tensor, present: torch.Tensor, dt: float) -> torch.Tensor:
-    """Backward-difference velocities of observed tracks, as the data layer computes them.
+    """Causal backward-difference velocities of observed tracks, the data layer's rule
+    (:func:`predictor.data.backward_velocities`).
 
     Args:
         positions: (B, T, M, 2) metres; present: (B, T, M) bool.
 
     Returns:
-        (B, T, M, 2) m/s: (p[t] - p[t-1]) / dt where both frames are present; the first frame
-        of a presence run copies the next frame's value (0 if the agent is present for one frame).
+        (B, T, M, 2) m/s: (p[t] - p[t-1]) / dt where both frames are present; 0 elsewhere (the
+        first frame of a presence run has no known velocity; no frame after t is read).
     """
     v = torch.zeros_like(positions)
     both = present[:, 1:] & present[:, :-1]
     v[:, 1:] = torch.where(both.unsqueeze(-1), (positions[:, 1:] - positions[:, :-1]) / dt, v[:, 1:])
-    first = present & ~torch.cat([torch.zeros_like(present[:, :1]), present[:, :-1]], 1)
-    nxt = torch.cat([v[:, 1:], torch.zeros_like(v[:, :1])], 1)
-    nxt_ok = torch.cat([both, torch.zeros_like(both[:, :1])], 1)
-    return torch.where((first & nxt_ok).unsqueeze(-1), nxt, v)
+    return v
 
 
 def _chol2(cov: torch.Tensor, scale: torch.Tensor | float = 1.0) -> torch.Tensor:

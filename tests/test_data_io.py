@@ -38,9 +38,10 @@ def test_minimal_file_loads(tmp_path):
     assert list(rec.agent_ids) == [1, 2]
     assert list(rec.agent_class) == [AgentClass.PEDESTRIAN, AgentClass.VEHICLE]
     assert rec.present.tolist() == [[True, True], [True, True], [True, False]]
-    # backward differences; the first frame copies the second
-    np.testing.assert_allclose(rec.velocities[:, 0], [[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
-    np.testing.assert_allclose(rec.velocities[:2, 1], [[2.0, 0.0], [2.0, 0.0]])
+    # causal backward differences; the first frame of an agent is unknown: 0
+    np.testing.assert_allclose(rec.velocities[:, 0], [[0.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
+    np.testing.assert_allclose(rec.velocities[:2, 1], [[0.0, 0.0], [2.0, 0.0]])
+    assert rec.velocity_known.tolist() == [[False, False], [True, True], [True, False]]
     assert (rec.positions[2, 1] == 0).all() and (rec.velocities[2, 1] == 0).all()  # absent: 0, not NaN
 
 
@@ -61,18 +62,21 @@ def test_round_trip_with_gaps(tmp_path):
     np.testing.assert_array_equal(back.agent_class, rec.agent_class)
 
 
-def test_velocity_columns_used_when_given(tmp_path):
+def test_velocity_columns_are_checked_but_never_used(tmp_path):
+    # HBS-style columns: the first frame repeats the second's value, which reads the future
     text = "frame_id,agent_id,pos_x,pos_y,label,timestamp,vel_x,vel_y\n0,1,0,0,ped,0,9,8\n1,1,1,0,ped,0.5,7,6\n"
     rec = load_csv(write(tmp_path, text))
-    np.testing.assert_allclose(rec.velocities[:, 0], [[9, 8], [7, 6]])
+    np.testing.assert_allclose(rec.velocities[:, 0], [[0, 0], [2, 0]])
 
 
 def test_gaps_are_kept_as_absence(tmp_path):
     rows = ["0,1,0,0,ped,0", "1,1,1,0,ped,0.5", "4,1,4,0,ped,2.0", "5,1,5,0,ped,2.5", "2,2,0,0,ped,1.0", "3,2,0,0,ped,1.5"]
     rec = load_csv(write(tmp_path, csv_text(rows)))
     assert rec.present[:, 0].tolist() == [True, True, False, False, True, True]
-    # a new presence run starts with the copy of its second velocity, not a jump over the gap
-    np.testing.assert_allclose(rec.velocities[4, 0], [2.0, 0.0])
+    # a new presence run starts unknown (0), neither a jump over the gap nor a copy of the next frame
+    np.testing.assert_allclose(rec.velocities[4, 0], [0.0, 0.0])
+    np.testing.assert_allclose(rec.velocities[5, 0], [2.0, 0.0])
+    assert rec.velocity_known[:, 0].tolist() == [False, True, False, False, False, True]
 
 
 def test_missing_frames_leave_empty_slots(tmp_path):
@@ -192,7 +196,33 @@ def test_error_unknown_label(tmp_path):
 
 def test_error_non_uniform_timestamps(tmp_path):
     text = csv_text(["0,1,0,0,ped,0.0", "1,1,1,0,ped,0.5", "2,1,2,0,ped,1.2"])
-    expect_error(tmp_path, text, "not on the uniform grid", line=4, column="timestamp")
+    expect_error(tmp_path, text, r"timestamp 1.2 at frame 2 is .* off the uniform grid", line=4, column="timestamp")
+
+
+def test_error_one_late_frame_is_named(tmp_path):
+    rows = [f"{k},1,{k},0,ped,{0.5 * k + (0.02 if k == 7 else 0.0)}" for k in range(12)]  # 4 % of a frame late
+    expect_error(tmp_path, csv_text(rows), r"timestamp 3.52 at frame 7 is 4% of a frame off the uniform grid.*at most 1%", line=9)
+
+
+def test_near_uniform_timestamps_are_accepted_with_a_fitted_dt(tmp_path):
+    rng = np.random.default_rng(0)
+    k = np.arange(40)
+    t = 10.0 + 0.5004 * k + rng.uniform(-0.002, 0.002, k.size)  # a 1.998 Hz clock with 4 ms of jitter
+    rows = [f"{i},1,{0.6 * i},0,ped,{float(ti)!r}" for i, ti in zip(k, t)]
+    rows += [f"{i},2,0,{0.3 * i},ped,{float(ti)!r}" for i, ti in zip(k[::3], t[::3])]  # frames in between missing
+    rec = load_csv(write(tmp_path, csv_text(rows)))
+    slope, intercept = np.polyfit(k, t, 1)  # least squares, as documented
+    assert rec.dt == pytest.approx(slope, rel=1e-9) and rec.times[0] == pytest.approx(intercept, abs=1e-9)
+    assert abs(rec.dt - 0.5004) < 2e-4 and rec.num_frames == 40
+    np.testing.assert_allclose(np.diff(rec.times), rec.dt)
+    assert rec.present[:, 1].tolist() == [i % 3 == 0 for i in k]
+    np.testing.assert_allclose(rec.velocities[1:, 0, 0], 0.6 / rec.dt)
+
+
+def test_exact_grid_keeps_exact_dt(tmp_path):
+    rows = [f"{k},1,{k},0,ped,{0.5 * k}" for k in range(400) if k % 7 != 3]  # some frames missing
+    rec = load_csv(write(tmp_path, csv_text(rows)))
+    assert rec.dt == 0.5 and rec.num_frames == 400 and rec.times[-1] == 199.5
 
 
 def test_error_negative_dt(tmp_path):

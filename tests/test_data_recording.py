@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from predictor.data import AgentClass, Recording, backward_velocities, is_vehicle
+from predictor.data import AgentClass, Recording, backward_velocities, is_vehicle, velocity_known
 from predictor.data.synthetic import SceneBuilder, car_passing_group, entering_and_leaving, random_plaza, straight_walkers
 
 
@@ -14,7 +14,7 @@ def test_backward_velocities_convention():
     pos[:, 0, 0] = [0.0, 1.0, 3.0, 6.0, 10.0]
     present = np.ones((5, 1), bool)
     v = backward_velocities(pos, present, 0.5)
-    np.testing.assert_allclose(v[:, 0, 0], [2.0, 2.0, 4.0, 6.0, 8.0])
+    np.testing.assert_allclose(v[:, 0, 0], [0.0, 2.0, 4.0, 6.0, 8.0])  # the first frame is unknown
 
 
 def test_backward_velocities_runs_and_singletons():
@@ -22,9 +22,40 @@ def test_backward_velocities_runs_and_singletons():
     present = np.array([[True], [False], [True], [True], [False], [True]])
     v = backward_velocities(pos, present, 1.0)
     assert v[0, 0].tolist() == [0.0, 0.0]  # a single frame has no velocity
-    assert v[2, 0].tolist() == v[3, 0].tolist() == [2.0, 2.0]  # run start copies the second frame
+    assert v[2, 0].tolist() == [0.0, 0.0]  # a run start is unknown, never a copy of the next frame
+    assert v[3, 0].tolist() == [2.0, 2.0]
     assert v[5, 0].tolist() == [0.0, 0.0]
     assert (v[~present] == 0).all()
+    assert velocity_known(present)[:, 0].tolist() == [False, False, False, True, False, False]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_velocities_never_read_the_future(seed):
+    """Corrupt every frame after t (positions and presence): velocities at frames <= t are unchanged."""
+    rec = random_plaza(num_frames=40, pedestrians=15, seed=seed)
+    rng = np.random.default_rng(seed)
+    full = backward_velocities(rec.positions, rec.present, rec.dt)
+    for t in (0, 1, 7, 20, 38):
+        pos = rec.positions.copy()
+        pres = rec.present.copy()
+        pos[t + 1 :] = rng.normal(0, 50, pos[t + 1 :].shape)
+        pres[t + 1 :] = rng.random(pres[t + 1 :].shape) < 0.5
+        corrupted = backward_velocities(np.where(pres[..., None], pos, 0.0), pres, rec.dt)
+        np.testing.assert_array_equal(corrupted[: t + 1], full[: t + 1])
+        np.testing.assert_array_equal(velocity_known(pres)[: t + 1], rec.velocity_known[: t + 1])
+    first = rec.first_frame()
+    np.testing.assert_array_equal(rec.velocities[first, np.arange(rec.num_agents)], 0.0)  # first frame: 0
+
+
+def test_velocity_known_property_and_slices():
+    rec = entering_and_leaving()
+    known = rec.velocity_known
+    assert known.shape == rec.present.shape and not known[0].any()
+    assert (known == (rec.present & np.vstack([np.zeros((1, rec.num_agents), bool), rec.present[:-1]]))).all()
+    assert (rec.velocities[~known] == 0).all()
+    part = rec.slice_frames(12, 30)  # a slice keeps the velocities (and their status) of its source
+    np.testing.assert_array_equal(part.velocity_known, known[12:30][:, part.agent_ids - 1])
+    assert part.velocity_known[0].any()
 
 
 def test_from_arrays_validates_shapes():
@@ -78,7 +109,8 @@ def test_synthetic_geometry_is_known():
     rec = straight_walkers(n=3, num_frames=10, speed=1.5)
     np.testing.assert_allclose(rec.positions[4, :, 0], 1.5 * 4 * 0.5)
     np.testing.assert_allclose(rec.positions[:, 2, 1], 4.0)
-    np.testing.assert_allclose(rec.speed(), 1.5)
+    np.testing.assert_allclose(rec.speed()[1:], 1.5)
+    assert (rec.speed()[0] == 0).all()  # the first frame's velocity is unknown
     np.testing.assert_allclose(rec.heading(), 0.0)
 
 

@@ -7,10 +7,19 @@ The schema (one row per agent per frame, header required, any column order)::
     pos_x      float   metres
     pos_y      float   metres
     label      str     agent class label, e.g. ped / car / bike (see ``label_map``)
-    timestamp  float   seconds, on a uniform grid t0 + k * dt
-    vel_x      float   optional, m/s (default: backward differences of positions)
+    timestamp  float   seconds, on a uniform grid t0 + k * dt (within RATE_TOLERANCE * dt, 1 %)
+    vel_x      float   optional, m/s: checked to be numbers, never used (see below)
     vel_y      float   optional, m/s
     scene_id   str     optional, several scenes give several recordings
+
+Velocities are always derived from the positions by the causal rule of
+:func:`~predictor.data.backward_velocities`: ``v[t] = (p[t] - p[t-1]) / dt`` where the agent is
+present at ``t`` and ``t-1``, and 0 (unknown, :attr:`Recording.velocity_known` False) at the first
+frame of each presence run. Velocity columns in a file are not trusted: HBS's own columns copy the
+second frame's value into the first, a forward difference that reads the future.
+
+The clock: ``dt`` and ``t0`` are fitted by least squares to the frames' timestamps (see
+:func:`~predictor.data.rate.fit_uniform_grid`); missing frames leave empty slots.
 """
 
 from __future__ import annotations
@@ -23,6 +32,8 @@ from typing import Mapping
 
 import numpy as np
 
+from .exceptions import DataError
+from .rate import RATE_TOLERANCE, fit_uniform_grid
 from .recording import AgentClass, Recording, backward_velocities
 
 REQUIRED_COLUMNS = ("frame_id", "agent_id", "pos_x", "pos_y", "label", "timestamp")
@@ -37,21 +48,6 @@ DEFAULT_LABEL_MAP: dict[str, AgentClass] = {
     "bike": AgentClass.CYCLIST,
     "cyclist": AgentClass.CYCLIST,
 }
-
-
-class DataError(ValueError):
-    """A problem with input data, located by file, 1-based line and column."""
-
-    def __init__(self, path: str | os.PathLike, message: str, *, line: int | None = None, column: str | None = None):
-        self.path = str(path)
-        self.line = line
-        self.column = column
-        where = self.path
-        if line is not None:
-            where += f", line {line}"
-        if column is not None:
-            where += f", column '{column}'"
-        super().__init__(f"{where}: {message}")
 
 
 def read_scenes(
@@ -129,8 +125,9 @@ def read_scenes(
     py = _floats(path, column("pos_y"), line_no, "pos_y")
     ts = _floats(path, column("timestamp"), line_no, "timestamp")
     has_vel = "vel_x" in cols
-    vx = _floats(path, column("vel_x"), line_no, "vel_x") if has_vel else None
-    vy = _floats(path, column("vel_y"), line_no, "vel_y") if has_vel else None
+    if has_vel:  # checked to be numbers, not used: velocities come from positions (module docstring)
+        _floats(path, column("vel_x"), line_no, "vel_x")
+        _floats(path, column("vel_y"), line_no, "vel_y")
     labels = np.array([s.strip().lower() for s in column("label")], dtype=object)
     scenes = np.array([s.strip() for s in column("scene_id")], dtype=object) if "scene_id" in cols else None
 
@@ -157,7 +154,7 @@ def read_scenes(
         out.append(
             _build(
                 path, name, scene, frame[idx], agent[idx], px[idx], py[idx], ts[idx], labels[idx], line_no[idx],
-                None if vx is None else vx[idx], None if vy is None else vy[idx], mapping,
+                mapping,
             )
         )
     return out
@@ -215,7 +212,7 @@ def _integers(path, values: np.ndarray, line_no: np.ndarray, name: str) -> np.nd
     return arr.astype(np.int64)
 
 
-def _build(path, name, scene, frame, agent, px, py, ts, labels, line_no, vx, vy, mapping) -> Recording:
+def _build(path, name, scene, frame, agent, px, py, ts, labels, line_no, mapping) -> Recording:
     # (frame, agent) must be unique
     order = np.lexsort((agent, frame))
     f_s, a_s = frame[order], agent[order]
@@ -270,25 +267,22 @@ def _build(path, name, scene, frame, agent, px, py, ts, labels, line_no, vx, vy,
                 line=int(line_no[row]),
                 column="timestamp",
             )
-        dt = float(steps.min())
-        k_float = (frame_t - frame_t[0]) / dt
-        off = np.abs(k_float - np.round(k_float))
-        bad = off > 1e-3
-        if bad.any():
-            k = int(np.argmax(bad))
+        grid = fit_uniform_grid(frame_t)
+        if not grid.uniform:
+            k = grid.worst(frame_t)
             raise DataError(
                 path,
-                f"timestamp {frame_t[k]:g} is not on the uniform grid {frame_t[0]:g} + k * {dt:g} s",
+                f"timestamp {frame_t[k]:g} at frame {frames[k]} is {grid.deviation[k]:.0%} of a frame off the uniform grid "
+                f"{grid.t0:g} + k * {grid.dt:.6g} s fitted to the file (at most {RATE_TOLERANCE:.0%} allowed); "
+                "resample the recording onto a uniform clock",
                 line=int(line_no[frame_first[k]]),
                 column="timestamp",
             )
-        slot_of_frame = np.round(k_float).astype(np.int64)
-        # dt from a least-squares fit on the grid: robust to rounding in the file
-        if slot_of_frame[-1] > 0:
-            dt = float((frame_t[-1] - frame_t[0]) / slot_of_frame[-1])
+        slot_of_frame, dt, t_start = grid.slots, grid.dt, grid.t0
     else:
         dt = 1.0
         slot_of_frame = np.zeros(1, dtype=np.int64)
+        t_start = float(frame_t[0])
 
     T = int(slot_of_frame[-1]) + 1
     N = len(ids)
@@ -298,17 +292,13 @@ def _build(path, name, scene, frame, agent, px, py, ts, labels, line_no, vx, vy,
     positions[slot, inv, 0] = px
     positions[slot, inv, 1] = py
     present[slot, inv] = True
-    if vx is not None:
-        velocities = np.zeros((T, N, 2))
-        velocities[slot, inv, 0] = vx
-        velocities[slot, inv, 1] = vy
-    else:
-        velocities = backward_velocities(positions, present, dt)
+    # velocity columns were validated as numbers; velocities always come from positions (causal)
+    velocities = backward_velocities(positions, present, dt)
     frame_ids = np.full(T, -1, dtype=np.int64)
     frame_ids[slot_of_frame] = frames
     classes = np.array([int(mapping[lab]) for lab in agent_labels], dtype=np.int8)
     return Recording(
-        times=frame_t[0] + dt * np.arange(T),
+        times=t_start + dt * np.arange(T),
         frame_ids=frame_ids,
         agent_ids=ids.astype(np.int64),
         agent_class=classes,

@@ -52,8 +52,9 @@ class Recording:
         agent_class: (N,) int8 codes of :class:`AgentClass`.
         labels: (N,) source labels (e.g. ``"ped"``), kept for reference.
         positions: (T, N, 2) metres, 0 where absent.
-        velocities: (T, N, 2) m/s, backward differences ``(p[t] - p[t-1]) / dt``; the first frame of
-            each presence run copies the second's value (as in the HBS file); 0 where absent.
+        velocities: (T, N, 2) m/s, causal backward differences ``(p[t] - p[t-1]) / dt`` where the agent
+            is present at ``t`` and ``t-1`` (see :func:`backward_velocities`); 0 where unknown (the
+            first frame of each presence run, see :attr:`velocity_known`) and where absent.
         present: (T, N) bool presence mask.
         source: where the data came from (file path or generator name).
         scene_id: the scene identifier in the source.
@@ -70,6 +71,7 @@ class Recording:
     source: str = "<memory>"
     scene_id: str = "0"
     _dt: float = field(default=float("nan"), repr=False)
+    _velocity_known: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         T, N = self.present.shape
@@ -88,6 +90,10 @@ class Recording:
         if np.isnan(self._dt):
             dt = float(self.times[1] - self.times[0]) if T > 1 else 1.0
             object.__setattr__(self, "_dt", dt)
+        if self._velocity_known is None:
+            object.__setattr__(self, "_velocity_known", velocity_known(self.present))
+        elif self._velocity_known.shape != (T, N):
+            raise ValueError(f"Recording._velocity_known has shape {self._velocity_known.shape}, expected {(T, N)}")
 
     # ------------------------------------------------------------------ basic facts
     @property
@@ -140,6 +146,14 @@ class Recording:
             raise KeyError(f"agent id {agent_id} is not in {self.source}")
         return col
 
+    @property
+    def velocity_known(self) -> np.ndarray:
+        """(T, N) bool: the velocity at ``t`` is a backward difference (the agent is present at ``t``
+        and ``t-1``). False at the first frame of each presence run, where the velocity is unknown
+        and 0. A slice (:meth:`slice_frames`) keeps the values of the recording it was cut from, so
+        its first frame's velocities may be known from the frame before the slice."""
+        return self._velocity_known
+
     def heading(self) -> np.ndarray:
         """(T, N) radians, direction of the velocity (0 where absent or still)."""
         return np.arctan2(self.velocities[..., 1], self.velocities[..., 0])
@@ -182,6 +196,7 @@ class Recording:
             velocities=self.velocities[frames][:, agents],
             present=self.present[frames][:, agents],
             _dt=self.dt,
+            _velocity_known=self._velocity_known[frames][:, agents],
         )
 
     # ------------------------------------------------------------------ construction
@@ -248,30 +263,40 @@ class Recording:
         )
 
 
-def backward_velocities(positions: np.ndarray, present: np.ndarray, dt: float) -> np.ndarray:
-    """Backward-difference velocities, the HBS convention.
+def velocity_known(present: np.ndarray) -> np.ndarray:
+    """Where a causal backward-difference velocity exists: present at ``t`` and at ``t-1``.
 
-    ``v[t] = (p[t] - p[t-1]) / dt`` where the agent is present at ``t`` and ``t-1``; the first frame
-    of each presence run copies the second's value; a run of a single frame gets 0.
+    Args:
+        present: (..., T, N) bool.
+
+    Returns:
+        (..., T, N) bool; always False at ``t = 0``.
+    """
+    present = np.asarray(present, dtype=bool)
+    known = np.zeros_like(present)
+    known[..., 1:, :] = present[..., 1:, :] & present[..., :-1, :]
+    return known
+
+
+def backward_velocities(positions: np.ndarray, present: np.ndarray, dt: float) -> np.ndarray:
+    """Causal backward-difference velocities: a velocity never reads a frame after its own.
+
+    ``v[t] = (p[t] - p[t-1]) / dt`` where the agent is present at ``t`` and ``t-1``
+    (:func:`velocity_known`); elsewhere 0: at the first frame of each presence run (including
+    ``t = 0`` and a run of a single frame) the velocity is unknown, and absent agents have none.
 
     Args:
         positions: (..., T, N, 2) metres (any leading batch axes).
         present: (..., T, N) bool.
-        dt: seconds.
+        dt: seconds between frames.
 
     Returns:
-        (..., T, N, 2) m/s in the dtype of ``positions``, 0 where absent.
+        (..., T, N, 2) m/s in the dtype of ``positions``.
     """
+    positions = np.asarray(positions)
     vel = np.zeros_like(positions)
     if positions.shape[-3] < 2:
         return vel
-    both = present[..., 1:, :] & present[..., :-1, :]
-    vel[..., 1:, :, :] = np.where(both[..., None], (positions[..., 1:, :, :] - positions[..., :-1, :, :]) / dt, 0.0)
-    # first frame of a run (present at t, absent at t-1 or t == 0) copies v[t+1] if the run continues
-    first = present.copy()
-    first[..., 1:, :] &= ~present[..., :-1, :]
-    continues = np.zeros_like(present)
-    continues[..., :-1, :] = both
-    nxt = np.zeros_like(vel)
-    nxt[..., :-1, :, :] = vel[..., 1:, :, :]
-    return np.where((first & continues)[..., None], nxt, vel)
+    known = velocity_known(present)[..., 1:, :, None]
+    vel[..., 1:, :, :] = np.where(known, (positions[..., 1:, :, :] - positions[..., :-1, :, :]) / dt, 0.0)
+    return vel

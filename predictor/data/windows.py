@@ -6,7 +6,10 @@ A window is ``obs_len + pred_len`` consecutive frames (default 6 + 6 at 2 Hz: 3 
 with a per-frame mask. A window without a target is dropped. The forecast is made at the last
 observed frame, ``t0 = start + obs_len - 1``.
 
-Splits (:func:`split_windows`), by time so that no window of one split overlaps another:
+Windows of a multi-scene :class:`~predictor.data.Dataset` are built per scene and concatenated;
+``scene_index`` says which scene each came from. Splits (:func:`split_windows`) follow the
+dataset's ``split_mode``: by scene (every window goes to its scene's split), or by time within each
+scene, so that no window of one split overlaps another:
 
 * **test**: windows whose forecast frame ``t0`` lies in the first ``test_fraction`` (31 %) of the
   recording's frames. On HBS this is the paper's split: 1,081 windows, the first ~9.3 minutes.
@@ -14,16 +17,19 @@ Splits (:func:`split_windows`), by time so that no window of one split overlaps 
   ``val_fraction`` (10 %) of that time range is validation; training windows must end before
   the first validation window starts, so the frames at the boundary are dropped.
 
-The paper had no validation split; ours is what model selection uses.
+The paper had no validation split; ours is what model selection uses. A scene too short for
+this rule (:func:`time_split_min_frames`; 182 frames by default) gets a :class:`ShortSceneWarning`
+saying what to do.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import asdict, dataclass, fields
+import warnings
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator, Sequence, Union
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -31,7 +37,14 @@ from numpy.lib.stride_tricks import sliding_window_view
 from .atomic import atomic_path
 from .recording import AgentClass, Recording
 
-_CACHE_VERSION = 1
+if TYPE_CHECKING:
+    from .datasets import Dataset
+
+_CACHE_VERSION = 2  # 2: causal velocities, scene_index / scene_ids
+
+
+class ShortSceneWarning(UserWarning):
+    """A scene is too short for the time split to give every part a window."""
 
 
 @dataclass(frozen=True)
@@ -68,17 +81,20 @@ class WindowSet:
     In every window the targets come first (slots ``0 .. n_targets-1``), then the other agents.
 
     Attributes:
-        start: (W,) index of each window's first frame in the recording.
-        agent_index: (W, M) column of each slot's agent in the recording, -1 for padding.
+        start: (W,) index of each window's first frame in its scene's recording.
+        agent_index: (W, M) column of each slot's agent in its scene's recording, -1 for padding.
         agent_class: (W, M) int8 :class:`AgentClass` code, -1 for padding.
         n_targets: (W,) number of target pedestrians.
         positions: (W, L, M, 2) float32 metres, 0 where absent.
-        velocities: (W, L, M, 2) float32 m/s (backward differences), 0 where absent.
+        velocities: (W, L, M, 2) float32 m/s, the recording's causal backward differences (0 where
+            absent or unknown; the first frame's may use the frame before the window).
         present: (W, L, M) bool.
         times: (W, L) seconds.
         obs_len, pred_len: frames.
         dt: seconds per frame.
-        source: the recording's source.
+        source: the recording's source (or the dataset's name).
+        scene_index: (W,) index of each window's scene in ``scene_ids`` (= ``dataset.scenes``).
+        scene_ids: (S,) str, the scene id of every scene the windows were built from.
     """
 
     start: np.ndarray
@@ -93,6 +109,21 @@ class WindowSet:
     pred_len: int
     dt: float
     source: str = "<memory>"
+    scene_index: np.ndarray | None = None
+    scene_ids: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.scene_index is None:
+            object.__setattr__(self, "scene_index", np.zeros(self.start.shape[0], np.int64))
+        if self.scene_ids is None:
+            object.__setattr__(self, "scene_ids", np.array(["0"]))
+        object.__setattr__(self, "scene_ids", np.asarray(self.scene_ids, dtype=str).reshape(-1))
+        if self.scene_index.shape != self.start.shape:
+            raise ValueError(f"WindowSet.scene_index has shape {self.scene_index.shape}, expected {self.start.shape}")
+
+    @property
+    def num_scenes(self) -> int:
+        return int(self.scene_ids.shape[0])
 
     def __len__(self) -> int:
         return int(self.start.shape[0])
@@ -100,7 +131,7 @@ class WindowSet:
     def __repr__(self) -> str:
         return (
             f"WindowSet(windows={len(self)}, frames={self.seq_len} ({self.obs_len}+{self.pred_len}), "
-            f"slots={self.num_slots}, targets={int(self.n_targets.sum())}, source={self.source!r})"
+            f"slots={self.num_slots}, targets={int(self.n_targets.sum())}, scenes={self.num_scenes}, source={self.source!r})"
         )
 
     @property
@@ -148,6 +179,8 @@ class WindowSet:
             pred_len=self.pred_len,
             dt=self.dt,
             source=self.source,
+            scene_index=self.scene_index[idx],
+            scene_ids=self.scene_ids,
         )
 
     def batches(self, batch_size: int, *, shuffle: bool = False, rng: np.random.Generator | None = None) -> Iterator["WindowSet"]:
@@ -167,7 +200,7 @@ class WindowSet:
     @classmethod
     def from_npz(cls, path: str | os.PathLike) -> "WindowSet":
         with np.load(path, allow_pickle=False) as z:
-            kw = {f.name: z[f.name] for f in fields(cls)}
+            kw = {f.name: z[f.name] for f in fields(cls) if f.name in z.files}  # older files: one scene
         for k in ("obs_len", "pred_len"):
             kw[k] = int(kw[k])
         kw["dt"] = float(kw["dt"])
@@ -175,17 +208,58 @@ class WindowSet:
         return cls(**kw)
 
 
-def build_windows(recording: Recording, config: WindowConfig | None = None) -> WindowSet:
-    """All prediction windows of a recording, vectorised over windows and agents.
+def build_windows(data: "Recording | Dataset | Sequence[Recording]", config: WindowConfig | None = None) -> WindowSet:
+    """All prediction windows of a recording or of every scene of a dataset, vectorised over
+    windows and agents.
 
     Args:
-        recording: the scene.
+        data: one :class:`Recording`, a :class:`~predictor.data.Dataset` or a list of recordings
+            (scenes at one rate).
         config: window settings (default :class:`WindowConfig`).
 
     Returns:
-        A :class:`WindowSet` ordered by start frame.
+        One :class:`WindowSet`, ordered by scene then start frame; ``scene_index`` gives each
+        window's scene, ``start`` and ``agent_index`` refer to that scene's recording.
     """
     cfg = config or WindowConfig()
+    if isinstance(data, Recording):
+        return _scene_windows(data, cfg)
+    from .datasets import as_dataset
+
+    ds = as_dataset(data)
+    parts = [_scene_windows(rec, cfg) for rec in ds.scenes]
+    ids = np.array([rec.scene_id for rec in ds.scenes], dtype=str)
+    return _concatenate(parts, ids, ds.name, ds.dt, cfg)
+
+
+def _concatenate(parts: list[WindowSet], scene_ids: np.ndarray, source: str, dt: float, cfg: WindowConfig) -> WindowSet:
+    M = max((p.num_slots for p in parts), default=0)
+
+    def pad(a: np.ndarray, axis: int, fill) -> np.ndarray:
+        width = [(0, 0)] * a.ndim
+        width[axis] = (0, M - a.shape[axis])
+        return np.pad(a, width, constant_values=fill)
+
+    L = cfg.seq_len
+    return WindowSet(
+        start=np.concatenate([p.start for p in parts]).astype(np.int64),
+        agent_index=np.concatenate([pad(p.agent_index, 1, -1) for p in parts]).astype(np.int64).reshape(-1, M),
+        agent_class=np.concatenate([pad(p.agent_class, 1, -1) for p in parts]).astype(np.int8).reshape(-1, M),
+        n_targets=np.concatenate([p.n_targets for p in parts]).astype(np.int64),
+        positions=np.concatenate([pad(p.positions, 2, 0.0) for p in parts]).astype(np.float32).reshape(-1, L, M, 2),
+        velocities=np.concatenate([pad(p.velocities, 2, 0.0) for p in parts]).astype(np.float32).reshape(-1, L, M, 2),
+        present=np.concatenate([pad(p.present, 2, False) for p in parts]).astype(bool).reshape(-1, L, M),
+        times=np.concatenate([p.times for p in parts]).reshape(-1, L),
+        obs_len=cfg.obs_len,
+        pred_len=cfg.pred_len,
+        dt=dt,
+        source=source,
+        scene_index=np.concatenate([np.full(len(p), i, np.int64) for i, p in enumerate(parts)]),
+        scene_ids=scene_ids,
+    )
+
+
+def _scene_windows(recording: Recording, cfg: WindowConfig) -> WindowSet:
     L = cfg.seq_len
     T, N = recording.present.shape
     if T < L:
@@ -232,12 +306,22 @@ def build_windows(recording: Recording, config: WindowConfig | None = None) -> W
         pred_len=cfg.pred_len,
         dt=recording.dt,
         source=recording.source,
+        scene_ids=np.array([recording.scene_id]),
     )
 
 
 @dataclass(frozen=True)
 class Splits:
-    """Window indices of each split and the frame ranges they cover (see the module docstring)."""
+    """Window indices of each split (see the module docstring).
+
+    Attributes:
+        train, val, test: window indices into the :class:`WindowSet`.
+        test_frames, train_frames, val_frames: ``[start, stop)`` frames each split covers in a
+            single-scene time split (in a multi-scene split: the first scene's; see ``scene_frames``).
+        mode: ``"time"`` or ``"scene"``.
+        scenes: scene ids of the scenes with windows in each split (``"train"``, ``"val"``, ``"test"``).
+        scene_frames: time mode: scene id -> split -> ``[start, stop)`` frames in that scene.
+    """
 
     train: np.ndarray
     val: np.ndarray
@@ -245,31 +329,51 @@ class Splits:
     test_frames: tuple[int, int]
     train_frames: tuple[int, int]
     val_frames: tuple[int, int]
+    mode: str = "time"
+    scenes: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    scene_frames: dict[str, dict[str, tuple[int, int]]] = field(default_factory=dict)
 
     def describe(self) -> str:
         def rng(r: tuple[int, int]) -> str:
             return f"frames [{r[0]}, {r[1]})"
 
+        def n_scenes(name: str) -> str:
+            k = len(self.scenes.get(name, ()))
+            return f"{k} scene{'s' if k != 1 else ''}"
+
+        if self.mode == "time" and len(self.scene_frames) <= 1:
+            return (
+                f"test {len(self.test)} windows ({rng(self.test_frames)}), "
+                f"train {len(self.train)} ({rng(self.train_frames)}), "
+                f"val {len(self.val)} ({rng(self.val_frames)})"
+            )
+        how = "by scene" if self.mode == "scene" else f"by time within each of {len(self.scene_frames)} scenes"
         return (
-            f"test {len(self.test)} windows ({rng(self.test_frames)}), "
-            f"train {len(self.train)} ({rng(self.train_frames)}), "
-            f"val {len(self.val)} ({rng(self.val_frames)})"
+            f"{how}: test {len(self.test)} windows ({n_scenes('test')}), train {len(self.train)} ({n_scenes('train')}), "
+            f"val {len(self.val)} ({n_scenes('val')})"
         )
 
 
-def split_windows(windows: WindowSet, num_frames: int, config: WindowConfig | None = None) -> Splits:
-    """Time-based test / train / validation split without overlapping windows.
-
-    Args:
-        windows: from :func:`build_windows`.
-        num_frames: frames in the recording the windows came from.
-        config: fractions (default :class:`WindowConfig`).
-    """
+def time_split_min_frames(config: WindowConfig | None = None) -> int:
+    """Fewest frames a scene needs for the time split to leave room for a test, a training and a
+    validation window (ignoring who is present): 182 for the defaults (6 + 6 frames, 31 % / 10 %)."""
     cfg = config or WindowConfig()
-    L = windows.seq_len
-    start = windows.start
+    L, P = cfg.seq_len, cfg.pred_len
+    T = np.arange(L, 1_000_000)
+    test_cut = np.floor(cfg.test_fraction * T).astype(np.int64)
+    has_test = test_cut >= cfg.obs_len  # a window with its forecast frame before the cut
+    test_end = np.where(has_test, test_cut + P, 0)  # a test window ends at most here
+    rest = T - test_end
+    val_len = np.floor(cfg.val_fraction * rest).astype(np.int64)
+    has_val = (val_len >= L) if cfg.val_fraction > 0 else np.ones_like(has_test)
+    has_train = rest - np.where(cfg.val_fraction > 0, np.maximum(val_len, L), 0) >= L
+    ok = has_val & has_train & (has_test | (cfg.test_fraction == 0))
+    return int(T[np.argmax(ok)]) if ok.any() else int(T[-1])
+
+
+def _time_split(start: np.ndarray, L: int, obs_len: int, num_frames: int, cfg: WindowConfig):
     end = start + L  # exclusive
-    t0 = windows.forecast_frame
+    t0 = start + obs_len - 1
     test_cut = int(np.floor(cfg.test_fraction * num_frames))
     test = np.nonzero(t0 < test_cut)[0]
     test_end = int(end[test].max()) if len(test) else 0
@@ -280,13 +384,113 @@ def split_windows(windows: WindowSet, num_frames: int, config: WindowConfig | No
     val = rest[start[rest] >= val_cut] if cfg.val_fraction > 0 else rest[:0]
     val_start = int(start[val].min()) if len(val) else rest_end
     train = rest[end[rest] <= val_start]
+    frames = {
+        "test": (0, test_end),
+        "train": (int(start[train].min()) if len(train) else test_end, int(end[train].max()) if len(train) else test_end),
+        "val": (val_start, int(end[val].max()) if len(val) else val_start),
+    }
+    return train, val, test, frames
+
+
+def split_windows(
+    windows: WindowSet,
+    dataset_or_num_frames: "int | Recording | Dataset | Sequence[Recording]",
+    config: WindowConfig | None = None,
+) -> Splits:
+    """Split windows without overlap, by time or by scene (see the module docstring).
+
+    Args:
+        windows: from :func:`build_windows`.
+        dataset_or_num_frames: the :class:`~predictor.data.Dataset` (or recording, or list of
+            recordings) the windows were built from, which gives the split mode; or, for windows
+            of one scene, its number of frames (a time split).
+        config: fractions of the time split (default :class:`WindowConfig`).
+
+    Warns:
+        ShortSceneWarning: in time mode, a scene shorter than :func:`time_split_min_frames`
+            leaves a split without windows; the message gives its length, the length needed and
+            what to do.
+    """
+    cfg = config or WindowConfig()
+    if isinstance(dataset_or_num_frames, (int, np.integer)):
+        if windows.num_scenes > 1 and len(np.unique(windows.scene_index)) > 1:
+            raise ValueError(
+                f"the windows come from {windows.num_scenes} scenes; pass the Dataset they were built from, "
+                "not a number of frames"
+            )
+        sid = str(windows.scene_ids[0]) if windows.num_scenes else "0"
+        return _split_by_time(windows, [int(dataset_or_num_frames)], [sid], windows.source, cfg)
+
+    from .datasets import as_dataset
+
+    ds = as_dataset(dataset_or_num_frames)
+    ids = [rec.scene_id for rec in ds.scenes]
+    if list(windows.scene_ids) != ids:
+        raise ValueError(
+            f"the windows were built from scenes {_short(list(windows.scene_ids))}, not from the scenes of "
+            f"{ds.name} ({_short(ids)}); build them with build_windows(dataset)"
+        )
+    if ds.split_mode == "time":
+        return _split_by_time(windows, [rec.num_frames for rec in ds.scenes], ids, ds.name, cfg)
+    owner = np.full(len(ids), -1)
+    for k, key in enumerate(("train", "validation", "test")):
+        for sid in ds.scene_splits.get(key, ()):
+            owner[ids.index(sid)] = k
+    of_window = owner[windows.scene_index] if len(windows) else np.zeros(0, np.int64)
+    parts = [np.nonzero(of_window == k)[0] for k in range(3)]
+    scenes = {
+        name: tuple(ids[i] for i in np.unique(windows.scene_index[idx]))
+        for name, idx in zip(("train", "val", "test"), parts)
+    }
     return Splits(
-        train=train,
-        val=val,
-        test=test,
-        test_frames=(0, test_end),
-        train_frames=(int(start[train].min()) if len(train) else test_end, int(end[train].max()) if len(train) else test_end),
-        val_frames=(val_start, int(end[val].max()) if len(val) else val_start),
+        train=parts[0], val=parts[1], test=parts[2],
+        test_frames=(0, 0), train_frames=(0, 0), val_frames=(0, 0),
+        mode="scene", scenes=scenes,
+    )
+
+
+def _short(ids: list[str], n: int = 6) -> str:
+    return ", ".join(ids[:n]) + (f", ... ({len(ids)} in all)" if len(ids) > n else "")
+
+
+def _split_by_time(windows: WindowSet, num_frames: list[int], ids: list[str], name: str, cfg: WindowConfig) -> Splits:
+    L, O = windows.seq_len, windows.obs_len
+    parts: dict[str, list[np.ndarray]] = {"train": [], "val": [], "test": []}
+    scene_frames: dict[str, dict[str, tuple[int, int]]] = {}
+    need = time_split_min_frames(cfg)
+    for s, (T, sid) in enumerate(zip(num_frames, ids)):
+        idx = np.nonzero(windows.scene_index == s)[0] if len(ids) > 1 else np.arange(len(windows))
+        train, val, test, frames = _time_split(windows.start[idx], L, O, T, cfg)
+        for key, sel in (("train", train), ("val", val), ("test", test)):
+            parts[key].append(idx[sel])
+        scene_frames[sid] = frames
+        empty = [k for k, sel in (("test", test), ("train", train), ("val", val)) if not len(sel)]
+        if cfg.val_fraction == 0:
+            empty = [k for k in empty if k != "val"]
+        if cfg.test_fraction == 0:
+            empty = [k for k in empty if k != "test"]
+        if T < need and len(idx) and empty:
+            where = f"{name} scene {sid!r}" if len(ids) > 1 or sid != "0" else name
+            warnings.warn(
+                ShortSceneWarning(
+                    f"{where} has {T} frames but a time split with test_fraction {cfg.test_fraction:g} and val_fraction "
+                    f"{cfg.val_fraction:g} of {cfg.obs_len}+{cfg.pred_len}-frame windows needs at least {need}, so its "
+                    f"{' and '.join(empty)} part{'s are' if len(empty) > 1 else ' is'} empty; split by scene "
+                    f"(split_mode='scene') or use smaller fractions (WindowConfig(test_fraction=..., val_fraction=...))"
+                ),
+                stacklevel=3,
+            )
+    out = {k: np.sort(np.concatenate(v)) if v else np.zeros(0, np.int64) for k, v in parts.items()}
+    first = scene_frames[ids[0]] if ids else {"test": (0, 0), "train": (0, 0), "val": (0, 0)}
+    scenes = {
+        key: tuple(ids[i] for i in np.unique(windows.scene_index[out[key]])) if len(ids) > 1 else
+        ((ids[0],) if len(out[key]) else ())
+        for key in out
+    }
+    return Splits(
+        train=out["train"], val=out["val"], test=out["test"],
+        test_frames=first["test"], train_frames=first["train"], val_frames=first["val"],
+        mode="time", scenes=scenes, scene_frames=scene_frames,
     )
 
 
@@ -301,20 +505,28 @@ def recording_fingerprint(recording: Recording) -> str:
 
 
 def cached_windows(
-    recording: Recording, config: WindowConfig | None = None, cache_dir: str | os.PathLike | None = None
+    data: "Recording | Dataset | Sequence[Recording]",
+    config: WindowConfig | None = None,
+    cache_dir: str | os.PathLike | None = None,
 ) -> WindowSet:
     """:func:`build_windows`, memoised on disk under a key hashing the data and the settings.
 
     Args:
+        data: a recording, a dataset or a list of recordings (as :func:`build_windows`).
         cache_dir: where to keep ``windows-<key>.npz`` (default: the user cache directory).
     """
     from .hbs import cache_dir as default_cache_dir
 
     cfg = config or WindowConfig()
     settings = {k: v for k, v in asdict(cfg).items() if k in ("obs_len", "pred_len", "stride")}
-    key = hashlib.sha256(
-        (recording_fingerprint(recording) + repr(sorted(settings.items())) + f"v{_CACHE_VERSION}").encode()
-    ).hexdigest()[:20]
+    if isinstance(data, Recording):
+        fingerprint = recording_fingerprint(data) + data.scene_id
+    else:
+        from .datasets import as_dataset
+
+        ds = as_dataset(data)
+        fingerprint = "".join(recording_fingerprint(rec) + rec.scene_id for rec in ds.scenes) + ds.name
+    key = hashlib.sha256((fingerprint + repr(sorted(settings.items())) + f"v{_CACHE_VERSION}").encode()).hexdigest()[:20]
     directory = Path(cache_dir) if cache_dir is not None else default_cache_dir() / "windows"
     path = directory / f"windows-{key}.npz"
     if path.is_file():
@@ -322,7 +534,7 @@ def cached_windows(
             return WindowSet.from_npz(path)
         except Exception:  # a damaged cache entry is rebuilt, never trusted
             path.unlink(missing_ok=True)
-    ws = build_windows(recording, cfg)
+    ws = build_windows(data, cfg)
     try:
         ws.to_npz(path)
     except OSError:
@@ -350,4 +562,5 @@ def _empty(recording: Recording, cfg: WindowConfig) -> WindowSet:
         pred_len=cfg.pred_len,
         dt=recording.dt,
         source=recording.source,
+        scene_ids=np.array([recording.scene_id]),
     )
