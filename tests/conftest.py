@@ -1,5 +1,6 @@
-"""Shared fixtures. Tests that need the real HBS data use the ``hbs`` fixture: it fails, never
-skips, when the data cannot be found (set SHAREDSPACE_DATA to the directory holding hbs.csv)."""
+"""Shared fixtures. Tests that need the real HBS or DUT data use the ``hbs`` / ``dut`` fixtures: they
+fail, never skip, when the data cannot be found (set SHAREDSPACE_DATA to the directory holding
+hbs.csv and dut/trajectories_filtered/)."""
 
 from __future__ import annotations
 
@@ -22,6 +23,17 @@ def hbs():
     except DatasetNotFound as exc:
         pytest.fail(f"the HBS dataset is required for this test and was not found:\n{exc}", pytrace=False)
     return load_hbs(download=False)
+
+
+@pytest.fixture(scope="session")
+def dut():
+    """The real DUT dataset (26 clips at 2 Hz, checksums verified). Fails loudly (no skip) if it is missing."""
+    from predictor.data.dut import load_dut
+
+    try:
+        return load_dut(download=False)
+    except DatasetNotFound as exc:
+        pytest.fail(f"the DUT dataset is required for this test and was not found:\n{exc}", pytrace=False)
 
 
 @pytest.fixture

@@ -16,7 +16,6 @@ the same options with :func:`add_data_arguments` and read them with :func:`datas
 from __future__ import annotations
 
 import argparse
-import difflib
 import inspect
 import math
 import os
@@ -24,7 +23,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterator, Mapping, Sequence, Union
 
-from .exceptions import DataError, RateMismatch
+from .exceptions import DataError, RateMismatch, did_you_mean
 from .rate import check_rate, resample
 from .recording import AgentClass, Recording
 
@@ -65,10 +64,7 @@ def default_scene_splits(
     }
 
 
-def _did_you_mean(word: str, options: Sequence[str]) -> str:
-    options = [str(o) for o in options]
-    near = difflib.get_close_matches(str(word), options, n=1) or [o for o in options if o.startswith(str(word)) and word]
-    return f" (did you mean {near[0]!r}?)" if near else ""
+_did_you_mean = did_you_mean
 
 
 @dataclass(frozen=True, eq=False)
@@ -273,7 +269,14 @@ def _load_hbs(*, download: bool = True) -> Dataset:
     )
 
 
+def _load_dut(*, download: bool = True) -> Dataset:
+    from .dut import load_dut
+
+    return load_dut(download=download)
+
+
 DATASETS["hbs"] = _load_hbs
+DATASETS["dut"] = _load_dut
 
 
 def _call_loader(name: str, loader: Callable[..., DatasetLike], download: bool) -> Dataset:

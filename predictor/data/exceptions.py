@@ -2,7 +2,26 @@
 
 from __future__ import annotations
 
+import difflib
 import os
+import re
+from typing import Sequence
+
+
+def did_you_mean(word: str, options: Sequence[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the option closest to ``word``, or ``""``.
+
+    Case and zero-padding of numbers are ignored first (``intersection_2`` -> ``intersection_02``),
+    then the closest spelling, then an option that starts with ``word``."""
+    word = str(word)
+    options = [str(o) for o in options]
+
+    def norm(s: str) -> str:
+        return re.sub(r"\d+", lambda m: str(int(m.group())), s.strip().lower())
+
+    same = [o for o in options if norm(o) == norm(word)]
+    near = same or difflib.get_close_matches(word, options, n=1) or [o for o in options if word and o.startswith(word)]
+    return f" (did you mean {near[0]!r}?)" if near else ""
 
 
 class DataError(ValueError):

@@ -107,11 +107,22 @@ def hbs_path(path: str | os.PathLike | None = None, *, download: bool = True, ur
     return download_file(url, cached, HBS_SHA256)
 
 
-def download_file(url: str, dest: str | os.PathLike, sha256: str, *, timeout: float = 30.0, progress: bool = True) -> Path:
+def download_file(
+    url: str,
+    dest: str | os.PathLike,
+    sha256: str,
+    *,
+    timeout: float = 30.0,
+    progress: bool = True,
+    how_to_supply: str | None = None,
+) -> Path:
     """Download ``url`` to ``dest`` atomically, verifying its sha256.
 
     The data goes to a temporary file beside ``dest`` and is renamed into place only once the
     checksum matches; on any failure no file is left behind.
+
+    Args:
+        how_to_supply: one line saying what to do when the download fails (default: HBS's advice).
 
     Raises:
         DatasetNotFound: the server could not be reached or answered with an error.
@@ -131,7 +142,8 @@ def download_file(url: str, dest: str | os.PathLike, sha256: str, *, timeout: fl
                         h.update(chunk)
                         bar.update(len(chunk))
         except (urllib.error.URLError, OSError, ValueError) as exc:
-            raise DatasetNotFound(f"could not download {url}: {exc}.\n{_how_to_supply()}") from exc
+            advice = f"\n{_how_to_supply()}" if how_to_supply is None else f" {how_to_supply}"
+            raise DatasetNotFound(f"could not download {url}: {exc}.{advice}".rstrip()) from exc
         digest = h.hexdigest()
         if digest != sha256:
             raise ChecksumMismatch(
