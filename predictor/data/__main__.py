@@ -1,4 +1,4 @@
-"""``python -m predictor.data`` / ``sharedspace-data``: summarise a recording, optionally plot it."""
+"""``python -m predictor.data`` / ``sharedspace data``: summarise a dataset, optionally plot it."""
 
 from __future__ import annotations
 
@@ -7,36 +7,39 @@ import sys
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .datasets import add_data_arguments
+
     p = argparse.ArgumentParser(
         prog="sharedspace-data",
-        description="Summarise a shared-space recording (HBS by default): agents per class, duration, dt, "
-        "extent, speed percentiles and prediction windows per split.",
+        description="Summarise a shared-space dataset (HBS by default; also dut or a CSV in the sharedspace schema): "
+        "scenes, rate, agents per class, extent, speed percentiles, tracking smoothness, and prediction windows, "
+        "scenes and target pedestrians per split.",
     )
-    p.add_argument("--csv", metavar="PATH", help="a CSV in the sharedspace schema instead of HBS")
-    p.add_argument("--scene", metavar="ID", help="scene_id to use when the CSV holds several")
-    p.add_argument("--data", metavar="PATH", help="HBS file or directory holding hbs.csv (else SHAREDSPACE_DATA, the cache, or a download)")
-    p.add_argument("--no-download", action="store_true", help="never download HBS")
+    add_data_arguments(p)
     p.add_argument("--obs-len", type=int, default=6, help="observed frames per window (default 6 = 3 s at 2 Hz)")
     p.add_argument("--pred-len", type=int, default=6, help="predicted frames per window (default 6)")
-    p.add_argument("--plot", metavar="OUT.png", help="draw every trajectory coloured by class, the test period marked")
+    p.add_argument("--plot", metavar="OUT.png", help="draw every trajectory coloured by class (one panel per scene for "
+                   "multi-scene data, the first 12 scenes)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from . import WindowConfig, load_csv, load_hbs
+    from .datasets import dataset_from_args
     from .errors import USER_ERRORS
-    from .summary import plot_recording, summarize
+    from .summary import plot_dataset, summarize
+    from .windows import WindowConfig
 
     try:
-        rec = load_csv(args.csv, scene_id=args.scene) if args.csv else load_hbs(args.data, download=not args.no_download)
         cfg = WindowConfig(obs_len=args.obs_len, pred_len=args.pred_len)
+        ds = dataset_from_args(args)
+        text = summarize(ds, cfg).format()
     except (*USER_ERRORS, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(summarize(rec, cfg).format())
+    print(text)
     if args.plot:
-        plot_recording(rec, args.plot, cfg)
+        plot_dataset(ds, args.plot, cfg)
         print(f"plot        {args.plot}")
     return 0
 
