@@ -56,6 +56,11 @@ def test_summary_of_a_multi_scene_csv_and_one_scene(tmp_path, capsys):
     assert "dataset     clips (4 scenes" in text and "in 4 scenes of " in text
     assert "by scene" in text and "test" in text
     picture(out_png)
+    assert main(["--data", str(p), "--per-scene"]) == 0
+    table = capsys.readouterr().out.split("\nscenes\n")[1].splitlines()
+    assert table[0].split() == ["scene", "split", "frames", "seconds", "peds", "cars", "windows", "targets"]
+    assert [row.split()[0] for row in table[1:]] == ["north", "south", "east", "west"]
+    assert table[1].split()[1] == "test"  # the default scene split: the first 31 % of scenes
     assert main(["--data", str(p), "--scene", "east"]) == 0
     text = capsys.readouterr().out
     assert "dataset     clips (1 scene" in text and "frames      " in text

@@ -20,6 +20,7 @@ from predictor.data import (
     default_scene_splits,
     load_dataset,
     register_dataset,
+    resample,
     split_windows,
 )
 from predictor.data.synthetic import SceneBuilder, random_plaza, write_csv
@@ -222,3 +223,34 @@ def test_data_arguments_help_lists_the_options():
     for opt in ("--data {hbs,dut,PATH}", "--scene ID", "--resample HZ", "--no-download"):
         assert opt in text
 
+
+
+def test_scenes_at_different_rates_can_be_resampled_to_one(tmp_path):
+    from dataclasses import replace
+
+    fast = replace(random_plaza(num_frames=200, pedestrians=8, seed=1), scene_id="fast")
+    fast = Recording.from_arrays(
+        np.where(fast.present[..., None], fast.positions, np.nan), agent_class=fast.agent_class, dt=0.1, scene_id="fast"
+    )
+    slow = scene("slow", frames=40, dt=0.5)
+    with pytest.raises(RateMismatch, match="--resample 2"):
+        load_dataset([slow, fast, scene("third")])
+    ds = load_dataset([slow, fast, scene("third")], resample_hz=2)
+    assert ds.dt == 0.5 and ds.scene_ids == ("slow", "fast", "third") and ds.split_mode == "scene"
+    # the split is decided on all scenes, before --scene keeps one
+    one = load_dataset([slow, fast, scene("third")], scene="fast", resample_hz=2)
+    assert default_scene_splits(["slow", "fast", "third"])["train"] == ("fast",)
+    assert one.scene_ids == ("fast",) and one.split_of("fast") == "train"
+
+
+def test_registered_loader_that_resamples_itself(registry):
+    seen = {}
+
+    def loader(*, download=True, hz=None):
+        seen["hz"] = hz
+        native = scene("a", frames=100, dt=0.1)
+        return Dataset("native", [native if hz is None else resample(native, hz)])
+
+    register_dataset("native", loader)
+    assert load_dataset("native").dt == 0.1 and seen["hz"] is None
+    assert load_dataset("native", resample_hz=2).dt == 0.5 and seen["hz"] == 2  # resampled from the source rate

@@ -273,3 +273,20 @@ def test_download_into_the_cache_with_checksums(dut_server, tmp_path, monkeypatc
         load_dut(clips=[other])
     assert not (cache / f"{other}_traj_ped_filtered.csv").exists()
     assert not [p for p in cache.iterdir() if p.name.startswith(".")]  # no temporary left behind
+
+
+def test_split_table_command(capsys):
+    from predictor.data.dut import main
+
+    assert main(["--no-download"]) == 0
+    out = capsys.readouterr().out
+    assert "the rule reproduces DUT_SPLIT: yes" in out
+    assert "intersection     0  intersection_08      117" in out
+    assert "train: 14 clips, 707 tracks   validation: 3 clips, 115 tracks   test: 9 clips, 368 tracks" in out
+
+
+def test_resample_dut_from_the_video_rate():
+    four = load_dataset(shared_folder().parent, scene=CLIP, resample_hz=4)
+    two = load_dut(shared_folder(), clips=[CLIP])
+    assert four.dt == 0.25 and four.scene_ids == (CLIP,)
+    np.testing.assert_allclose(four.scenes[0].positions[::2][two.scenes[0].present], two.scenes[0].positions[two.scenes[0].present])

@@ -18,6 +18,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_data_arguments(p)
     p.add_argument("--obs-len", type=int, default=6, help="observed frames per window (default 6 = 3 s at 2 Hz)")
     p.add_argument("--pred-len", type=int, default=6, help="predicted frames per window (default 6)")
+    p.add_argument("--per-scene", action="store_true", help="also print one row per scene (split, frames, agents, windows)")
     p.add_argument("--plot", metavar="OUT.png", help="draw every trajectory coloured by class (one panel per scene for "
                    "multi-scene data, the first 12 scenes)")
     return p
@@ -33,7 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = WindowConfig(obs_len=args.obs_len, pred_len=args.pred_len)
         ds = dataset_from_args(args)
-        text = summarize(ds, cfg).format()
+        summary = summarize(ds, cfg)
+        text = summary.format() + ("\nscenes\n" + summary.format_per_scene() if args.per_scene else "")
     except (*USER_ERRORS, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

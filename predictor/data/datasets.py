@@ -227,18 +227,13 @@ def as_dataset(data: DatasetLike, *, name: str | None = None) -> Dataset:
     scenes = list(data)
     if not scenes:
         raise DataError(name or "<memory>", "a dataset needs at least one scene")
-    label = name or (scenes[0].source if all(r.source == scenes[0].source for r in scenes) else "<memory>")
-    if len(scenes) == 1:
-        return Dataset(name=label, scenes=scenes, split_mode="time", source=scenes[0].source)
-    return Dataset(
-        name=label, scenes=scenes, split_mode="scene",
-        scene_splits=default_scene_splits([r.scene_id for r in scenes]), source=scenes[0].source,
-    )
+    return _from_scenes(scenes, name=name or as_name(scenes), source=scenes[0].source, scene=None, resample_hz=None)
 
 
 # ---------------------------------------------------------------------------- the registry
 #: name -> loader returning a Dataset (or a Recording / list of Recordings). A loader may accept
-#: a ``download`` keyword, which ``load_dataset(..., download=...)`` passes on.
+#: a ``download`` keyword and an ``hz`` keyword (resample from the source rate), which
+#: ``load_dataset(..., download=..., resample_hz=...)`` pass on.
 DATASETS: dict[str, Callable[..., DatasetLike]] = {}
 
 
@@ -247,8 +242,9 @@ def register_dataset(name: str, loader: Callable[..., DatasetLike], *, overwrite
 
     Args:
         name: lower-case letters, digits, ``-``, ``_`` or ``.`` (no path separators).
-        loader: called as ``loader(download=...)`` if it takes a ``download`` keyword, else
-            ``loader()``; returns a :class:`Dataset`, a :class:`Recording` or a list of them.
+        loader: called with the keywords it takes of ``download`` (bool) and ``hz`` (the
+            ``resample_hz`` asked for, when one is); returns a :class:`Dataset`, a :class:`Recording`
+            or a list of them (several: split by scene with :func:`default_scene_splits`).
         overwrite: replace an existing registration (else a ``ValueError``).
     """
     key = str(name).strip().lower()
@@ -269,42 +265,75 @@ def _load_hbs(*, download: bool = True) -> Dataset:
     )
 
 
-def _load_dut(*, download: bool = True) -> Dataset:
-    from .dut import load_dut
+def _load_dut(*, download: bool = True, hz: float | None = None) -> Dataset:
+    from .dut import DUT_HZ, load_dut
 
-    return load_dut(download=download)
+    return load_dut(download=download, hz=DUT_HZ if hz is None else hz)
 
 
 DATASETS["hbs"] = _load_hbs
 DATASETS["dut"] = _load_dut
 
 
-def _call_loader(name: str, loader: Callable[..., DatasetLike], download: bool) -> Dataset:
+def _call_loader(
+    name: str, loader: Callable[..., DatasetLike], download: bool, hz: float | None
+) -> tuple[Dataset, bool]:
+    """Call a registered loader with the keywords it takes; True if it resampled to ``hz`` itself."""
     try:
         params = inspect.signature(loader).parameters
-        takes_download = "download" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
     except (TypeError, ValueError):
-        takes_download = False
-    data = loader(download=download) if takes_download else loader()
+        params = {}
+    any_kw = any(p.kind is p.VAR_KEYWORD for p in params.values())
+    kwargs: dict = {}
+    if "download" in params or any_kw:
+        kwargs["download"] = download
+    resampled = hz is not None and ("hz" in params or any_kw)
+    if resampled:
+        kwargs["hz"] = hz  # e.g. DUT: resample from the source rate, not from its 2 Hz default
+    data = loader(**kwargs)
     if isinstance(data, Dataset):
-        return data
-    if isinstance(data, Recording) or (isinstance(data, Sequence) and all(isinstance(r, Recording) for r in data)):
-        return as_dataset(data, name=name)
+        return data, resampled
+    if isinstance(data, Recording):
+        data = [data]
+    if isinstance(data, Sequence) and data and all(isinstance(r, Recording) for r in data):
+        source = data[0].source
+        ds = _from_scenes(list(data), name=name, source=source, scene=None, resample_hz=None if resampled else hz)
+        return ds, hz is not None
     raise TypeError(
         f"the loader registered as {name!r} returned a {type(data).__name__}; expected a Dataset, a Recording or a list of them"
     )
 
 
-def _load_path(path: Path, label_map: Mapping | None) -> Dataset:
+def _from_scenes(
+    scenes: list[Recording], *, name: str, source: str, scene: str | None, resample_hz: float | None
+) -> Dataset:
+    """A dataset from loose scenes: the split is decided on all of them, then ``scene`` is kept and
+    the scenes resampled (before the rate check, so scenes at different rates can be brought to one)."""
+    ids = [rec.scene_id for rec in scenes]
+    mode = "scene" if len(scenes) > 1 else "time"
+    splits = default_scene_splits(ids) if mode == "scene" else {}
+    if scene is not None:
+        sid = str(scene)
+        if sid not in ids:
+            raise DataError(name, f"no scene {sid!r}{_did_you_mean(sid, ids)}; scenes: {', '.join(ids)}", column="scene_id")
+        scenes = [scenes[ids.index(sid)]]
+        splits = {k: tuple(s for s in v if s == sid) for k, v in splits.items()}
+    if resample_hz is not None:
+        scenes = [resample(rec, resample_hz) for rec in scenes]
+    return Dataset(name=name, scenes=scenes, split_mode=mode, scene_splits=splits, source=source)
+
+
+def _load_path(path: Path, label_map: Mapping | None, scene: str | None, resample_hz: float | None) -> Dataset:
     from .io import read_scenes
 
     if path.is_dir():
         if (path / "hbs.csv").is_file():
             path = path / "hbs.csv"
         elif (path / "trajectories_filtered").is_dir() or (path / "dut" / "trajectories_filtered").is_dir():
-            from .dut import load_dut
+            from .dut import DUT_HZ, load_dut
 
-            return load_dut(path, download=False)
+            ds = load_dut(path, download=False, hz=DUT_HZ if resample_hz is None else resample_hz)
+            return ds if scene is None else ds.select(scene)
         else:
             raise DataError(
                 path, "is a directory; expected a CSV file in the sharedspace schema, a directory holding hbs.csv, "
@@ -312,10 +341,7 @@ def _load_path(path: Path, label_map: Mapping | None) -> Dataset:
             )
     if not path.is_file():
         raise DataError(path, f"no such file; --data takes {_spec_help()}")
-    scenes = read_scenes(path, label_map)
-    return as_dataset(scenes, name=path.stem) if len(scenes) > 1 else Dataset(
-        name=path.stem, scenes=scenes, split_mode="time", source=str(path)
-    )
+    return _from_scenes(read_scenes(path, label_map), name=path.stem, source=str(path), scene=scene, resample_hz=resample_hz)
 
 
 def _spec_help() -> str:
@@ -349,21 +375,25 @@ def load_dataset(
             file, unknown scene; :class:`RateMismatch` for scenes at different rates.
         DatasetNotFound, ChecksumMismatch: from the built-in downloaders.
     """
-    if isinstance(spec, (Dataset, Recording)) or (
-        isinstance(spec, Sequence) and not isinstance(spec, (str, bytes)) and all(isinstance(r, Recording) for r in spec)
-    ):
+    if isinstance(spec, (Dataset, Recording)):
         ds = as_dataset(spec)
+    elif isinstance(spec, Sequence) and not isinstance(spec, (str, bytes)) and all(isinstance(r, Recording) for r in spec):
+        scenes = list(spec)
+        if not scenes:
+            raise DataError("<memory>", "a dataset needs at least one scene")
+        return _from_scenes(scenes, name=as_name(scenes), source=scenes[0].source, scene=scene, resample_hz=resample_hz)
     elif isinstance(spec, (str, os.PathLike)):
         text = os.fspath(spec)
         key = text.strip().lower()
         if key in DATASETS:
-            ds = _call_loader(key, DATASETS[key], download)
+            ds, resampled = _call_loader(key, DATASETS[key], download, resample_hz)
+            if resampled:
+                resample_hz = None
         else:
             path = Path(text).expanduser()
             if path.exists() or any(c in text for c in "/\\") or text.lower().endswith(".csv"):
-                ds = _load_path(path, label_map)
-            else:
-                raise DataError(text, f"unknown dataset{_did_you_mean(key, sorted(DATASETS))}; expected {_spec_help()}")
+                return _load_path(path, label_map, scene, resample_hz)
+            raise DataError(text, f"unknown dataset{_did_you_mean(key, sorted(DATASETS))}; expected {_spec_help()}")
     else:
         raise TypeError(f"load_dataset: cannot make a dataset from a {type(spec).__name__}")
     if scene is not None:
@@ -371,6 +401,11 @@ def load_dataset(
     if resample_hz is not None:
         ds = ds.resample(resample_hz)
     return ds
+
+
+def as_name(scenes: Sequence[Recording]) -> str:
+    """The name of a dataset made of loose recordings: their common source, else ``"<memory>"``."""
+    return scenes[0].source if all(r.source == scenes[0].source for r in scenes) else "<memory>"
 
 
 # ---------------------------------------------------------------------------- command line

@@ -335,3 +335,55 @@ def dut_split_rule(dataset: Dataset) -> dict[str, tuple[str, ...]]:
         for rank, rec in enumerate(ranked):
             out[_PATTERN[rank % len(_PATTERN)]].append(rec.scene_id)
     return {k: tuple(sorted(v)) for k, v in out.items()}
+
+
+def split_table(path: str | os.PathLike | None = None, *, download: bool = True) -> str:
+    """The derivation of :data:`DUT_SPLIT` as a table: every clip's location, pedestrian tracks in
+    the published file, rank within its location and split, and whether the rule reproduces the
+    constant."""
+    native = load_dut(path, download=download, hz=None)
+    rule = dut_split_rule(native)
+    split_of = {c: k for k, ids in DUT_SPLIT.items() for c in ids}
+    lines = [
+        "DUT clip split: stratified by location; within a location, clips ranked by pedestrian tracks in the",
+        f"published file (most first, ties by name), dealt as {', '.join(_PATTERN)}, repeating.",
+        "",
+        f"{'location':<14}{'rank':>4}  {'clip':<17}{'tracks':>7}{'cars':>6}{'seconds':>9}  split",
+    ]
+    for location in ("intersection", "roundabout"):
+        recs = [r for r in native.scenes if r.scene_id.startswith(location)]
+        ranked = sorted(recs, key=lambda r: (-int(r.is_class(AgentClass.PEDESTRIAN).sum()), r.scene_id))
+        for rank, rec in enumerate(ranked):
+            lines.append(
+                f"{location:<14}{rank:>4}  {rec.scene_id:<17}{int(rec.is_class(AgentClass.PEDESTRIAN).sum()):>7}"
+                f"{int(rec.is_class(AgentClass.VEHICLE).sum()):>6}{rec.duration:>9.1f}  {split_of.get(rec.scene_id, '-')}"
+            )
+    totals = {
+        k: (len(ids), sum(int(native.scene(c).is_class(AgentClass.PEDESTRIAN).sum()) for c in ids))
+        for k, ids in DUT_SPLIT.items()
+    }
+    lines.append("")
+    lines.append("   ".join(f"{k}: {n} clips, {p} tracks" for k, (n, p) in totals.items()))
+    lines.append(f"the rule reproduces DUT_SPLIT: {'yes' if rule == DUT_SPLIT else 'NO'}")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m predictor.data.dut``: print how the published clip split follows from its rule."""
+    import argparse
+
+    from .errors import user_errors
+
+    parser = argparse.ArgumentParser(
+        prog="python -m predictor.data.dut", description="Print the DUT clip split and the rule it follows from."
+    )
+    parser.add_argument("--path", default=None, help="a folder holding the published files (default: SHAREDSPACE_DATA, the cache)")
+    parser.add_argument("--no-download", action="store_true", help="never download")
+    args = parser.parse_args(argv)
+    with user_errors():
+        print(split_table(args.path, download=not args.no_download))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

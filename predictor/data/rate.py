@@ -30,7 +30,7 @@ def same_rate(dt_a: float, dt_b: float, *, tolerance: float = RATE_TOLERANCE) ->
 
 
 def _hz(dt: float) -> str:
-    return f"{1.0 / dt:.4g} Hz"
+    return f"{1.0 / dt:.4g} Hz" if dt > 0 and math.isfinite(dt) else "an unknown rate"
 
 
 def check_rate(dt_data: float, dt_expected: float, *, what: str, source: str) -> None:

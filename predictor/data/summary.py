@@ -68,6 +68,15 @@ class DatasetSummary:
     max_targets_test: int
     notes: list[str] = field(default_factory=list)
     windows: dict[str, int] = field(default_factory=dict)
+    per_scene: list[tuple[str, str, int, float, int, int, int, int]] = field(default_factory=list)
+
+    def format_per_scene(self) -> str:
+        """One row per scene: id, split, frames, seconds, pedestrians, vehicles, windows, targets."""
+        width = max([5] + [len(r[0]) for r in self.per_scene]) + 2
+        lines = [f"  {'scene':<{width}}{'split':<12}{'frames':>7}{'seconds':>9}{'peds':>6}{'cars':>6}{'windows':>9}{'targets':>9}"]
+        for sid, split, frames, secs, peds, cars, wins, targets in self.per_scene:
+            lines.append(f"  {sid:<{width}}{split:<12}{frames:>7}{secs:>9.1f}{peds:>6}{cars:>6}{wins:>9}{targets:>9}")
+        return "\n".join(lines)
 
     def format(self) -> str:
         x0, x1, y0, y1 = self.extent
@@ -133,6 +142,14 @@ def summarize(data: "Dataset | Recording", config: WindowConfig | None = None) -
     rows["all"] = _row(ws, np.arange(len(ws)))
     test_targets = ws.n_targets[sp.test]
     frames = np.array([rec.num_frames for rec in ds.scenes])
+    per_scene = []
+    for i, rec in enumerate(ds.scenes):
+        mine = ws.scene_index == i
+        split_name = (ds.split_of(rec.scene_id) or "unused") if ds.split_mode == "scene" else "by time"
+        per_scene.append((
+            rec.scene_id, split_name, rec.num_frames, rec.duration, int(rec.is_class(AgentClass.PEDESTRIAN).sum()),
+            int(rec.is_class(AgentClass.VEHICLE).sum()), int(mine.sum()), int(ws.n_targets[mine].sum()),
+        ))
     if ds.split_mode == "time":
         split = (
             f"by time, {cfg.obs_len}+{cfg.pred_len} frames, stride {cfg.stride}; test = forecast frame in the first "
@@ -159,6 +176,7 @@ def summarize(data: "Dataset | Recording", config: WindowConfig | None = None) -
         max_targets_test=int(test_targets.max()) if test_targets.size else 0,
         notes=notes,
         windows={"all": len(ws), "train": len(sp.train), "val": len(sp.val), "test": len(sp.test)},
+        per_scene=per_scene,
     )
 
 
