@@ -84,7 +84,8 @@ def test_dataset_scenes_must_share_a_rate():
 
 
 def test_default_scene_split_rule():
-    assert default_scene_splits(["a", "b", "c", "d", "e"]) == {"train": ("c", "d"), "validation": ("e",), "test": ("a", "b")}
+    expect = {"train": ("c", "d"), "validation": ("e",), "test": ("a", "b")}
+    assert default_scene_splits(["a", "b", "c", "d", "e"]) == expect
     s = default_scene_splits([f"s{i:02d}" for i in range(26)])
     assert len(s["test"]) == 8 and len(s["validation"]) == 2 and len(s["train"]) == 16
     assert s["test"] == tuple(f"s{i:02d}" for i in range(8))  # the first scenes, as the time split's first frames

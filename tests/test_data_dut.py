@@ -181,7 +181,8 @@ def test_altered_file_is_named(tmp_path):
     folder = copy_clip(tmp_path)
     victim = folder / f"{CLIP}_traj_veh_filtered.csv"
     victim.write_text(victim.read_text().replace("veh", "veh ", 1))
-    with pytest.raises(ChecksumMismatch, match=rf"{victim.name} has sha256 [0-9a-f]{{64}}, expected {dut_checksums()[victim.name]}"):
+    expected = dut_checksums()[victim.name]
+    with pytest.raises(ChecksumMismatch, match=rf"{victim.name} has sha256 [0-9a-f]{{64}}, expected {expected}"):
         load_dut(tmp_path, clips=[CLIP])
     assert len(load_dut(tmp_path, clips=[CLIP], verify=False)) == 1  # an altered copy, on purpose
 
@@ -189,7 +190,8 @@ def test_altered_file_is_named(tmp_path):
 def test_missing_file_is_named(tmp_path, monkeypatch):
     folder = copy_clip(tmp_path)
     (folder / f"{CLIP}_traj_ped_filtered.csv").unlink()
-    with pytest.raises(DatasetNotFound, match=rf"DUT file {CLIP}_traj_ped_filtered.csv is missing from .*the given path") as e:
+    msg = rf"DUT file {CLIP}_traj_ped_filtered.csv is missing from .*the given path"
+    with pytest.raises(DatasetNotFound, match=msg) as e:
         load_dut(tmp_path, clips=[CLIP])
     assert "\n" not in str(e.value)
     monkeypatch.setenv("SHAREDSPACE_DATA", str(tmp_path))
@@ -289,4 +291,5 @@ def test_resample_dut_from_the_video_rate():
     four = load_dataset(shared_folder().parent, scene=CLIP, resample_hz=4)
     two = load_dut(shared_folder(), clips=[CLIP])
     assert four.dt == 0.25 and four.scene_ids == (CLIP,)
-    np.testing.assert_allclose(four.scenes[0].positions[::2][two.scenes[0].present], two.scenes[0].positions[two.scenes[0].present])
+    at_2hz = two.scenes[0].present
+    np.testing.assert_allclose(four.scenes[0].positions[::2][at_2hz], two.scenes[0].positions[at_2hz])

@@ -18,7 +18,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_data_arguments(p)
     p.add_argument("--obs-len", type=int, default=6, help="observed frames per window (default 6 = 3 s at 2 Hz)")
     p.add_argument("--pred-len", type=int, default=6, help="predicted frames per window (default 6)")
-    p.add_argument("--per-scene", action="store_true", help="also print one row per scene (split, frames, agents, windows)")
+    p.add_argument(
+        "--per-scene", action="store_true", help="also print one row per scene (split, frames, agents, windows)"
+    )
     p.add_argument("--plot", metavar="OUT.png", help="draw every trajectory coloured by class (one panel per scene for "
                    "multi-scene data, the first 12 scenes)")
     return p

@@ -100,7 +100,9 @@ class Dataset:
         seen: set[str] = set()
         for sid in ids:
             if sid in seen:
-                raise DataError(self.name, f"scene id {sid!r} appears twice; scene ids must be unique", column="scene_id")
+                raise DataError(
+                    self.name, f"scene id {sid!r} appears twice; scene ids must be unique", column="scene_id"
+                )
             seen.add(sid)
         if self.split_mode not in SPLIT_MODES:
             raise DataError(
@@ -300,7 +302,8 @@ def _call_loader(
         ds = _from_scenes(list(data), name=name, source=source, scene=None, resample_hz=None if resampled else hz)
         return ds, hz is not None
     raise TypeError(
-        f"the loader registered as {name!r} returned a {type(data).__name__}; expected a Dataset, a Recording or a list of them"
+        f"the loader registered as {name!r} returned a {type(data).__name__}; "
+        "expected a Dataset, a Recording or a list of them"
     )
 
 
@@ -315,7 +318,9 @@ def _from_scenes(
     if scene is not None:
         sid = str(scene)
         if sid not in ids:
-            raise DataError(name, f"no scene {sid!r}{_did_you_mean(sid, ids)}; scenes: {', '.join(ids)}", column="scene_id")
+            raise DataError(
+                name, f"no scene {sid!r}{_did_you_mean(sid, ids)}; scenes: {', '.join(ids)}", column="scene_id"
+            )
         scenes = [scenes[ids.index(sid)]]
         splits = {k: tuple(s for s in v if s == sid) for k, v in splits.items()}
     if resample_hz is not None:
@@ -341,7 +346,8 @@ def _load_path(path: Path, label_map: Mapping | None, scene: str | None, resampl
             )
     if not path.is_file():
         raise DataError(path, f"no such file; --data takes {_spec_help()}")
-    return _from_scenes(read_scenes(path, label_map), name=path.stem, source=str(path), scene=scene, resample_hz=resample_hz)
+    scenes = read_scenes(path, label_map)
+    return _from_scenes(scenes, name=path.stem, source=str(path), scene=scene, resample_hz=resample_hz)
 
 
 def _spec_help() -> str:
@@ -377,7 +383,9 @@ def load_dataset(
     """
     if isinstance(spec, (Dataset, Recording)):
         ds = as_dataset(spec)
-    elif isinstance(spec, Sequence) and not isinstance(spec, (str, bytes)) and all(isinstance(r, Recording) for r in spec):
+    elif isinstance(spec, Sequence) and not isinstance(spec, (str, bytes)) and all(
+        isinstance(r, Recording) for r in spec
+    ):
         scenes = list(spec)
         if not scenes:
             raise DataError("<memory>", "a dataset needs at least one scene")

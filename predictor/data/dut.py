@@ -53,7 +53,9 @@ from .recording import AgentClass, Recording
 
 DUT_COMMIT = "80b8c746833664cd1e5244fccad79c7f2a7cbe31"
 DUT_REPOSITORY = "https://github.com/dongfang-steven-yang/vci-dataset-dut"
-DUT_URL = f"https://raw.githubusercontent.com/dongfang-steven-yang/vci-dataset-dut/{DUT_COMMIT}/data/trajectories_filtered/"
+DUT_URL = (
+    f"https://raw.githubusercontent.com/dongfang-steven-yang/vci-dataset-dut/{DUT_COMMIT}/data/trajectories_filtered/"
+)
 DUT_FOLDER = Path("dut") / "trajectories_filtered"
 #: video frames per second (NTSC film rate; "23.98" in the upstream README)
 DUT_VIDEO_FPS = 24000 / 1001
@@ -131,7 +133,9 @@ def _local_folder(path: str | os.PathLike | None) -> tuple[Path | None, str]:
         for candidate in (p / DUT_FOLDER, p / "trajectories_filtered", p):
             if candidate.is_dir():
                 return candidate, "the given path"
-        raise DatasetNotFound(f"DUT not found at the given path {p}: no folder {DUT_FOLDER.as_posix()}; {_how_to_supply()}")
+        raise DatasetNotFound(
+            f"DUT not found at the given path {p}: no folder {DUT_FOLDER.as_posix()}; {_how_to_supply()}"
+        )
     env = os.environ.get(DATA_ENV_VAR)
     if env and (Path(env).expanduser() / DUT_FOLDER).is_dir():
         return Path(env).expanduser() / DUT_FOLDER, f"{DATA_ENV_VAR}={env}"
@@ -139,7 +143,11 @@ def _local_folder(path: str | os.PathLike | None) -> tuple[Path | None, str]:
 
 
 def dut_files(
-    path: str | os.PathLike | None = None, *, download: bool = True, verify: bool = True, clips: Sequence[str] | None = None
+    path: str | os.PathLike | None = None,
+    *,
+    download: bool = True,
+    verify: bool = True,
+    clips: Sequence[str] | None = None,
 ) -> dict[str, tuple[Path, Path]]:
     """Locate (downloading if needed) and verify the files of the given clips.
 
@@ -174,7 +182,8 @@ def dut_files(
                 if not f.is_file():
                     if not download:
                         raise DatasetNotFound(
-                            f"DUT file {name} is not in the cache ({f.parent}) and downloading is disabled; {_how_to_supply()}"
+                            f"DUT file {name} is not in the cache ({f.parent}) and downloading is disabled; "
+                            + _how_to_supply()
                         )
                     download_file(DUT_URL + name, f, sums[name], how_to_supply=_how_to_supply())
             if verify:
@@ -230,7 +239,10 @@ def _read_tracks(path: Path, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndar
         raise DataError(path, f"expected an id >= 0, found {ids[i]}", line=int(line_no[i]), column="id")
     if kind == "ped" and (ids >= DUT_VEHICLE_ID_OFFSET).any():
         i = int(np.argmax(ids >= DUT_VEHICLE_ID_OFFSET))
-        raise DataError(path, f"pedestrian id {ids[i]} >= {DUT_VEHICLE_ID_OFFSET} would clash with car ids", line=int(line_no[i]), column="id")
+        raise DataError(
+            path, f"pedestrian id {ids[i]} >= {DUT_VEHICLE_ID_OFFSET} would clash with car ids",
+            line=int(line_no[i]), column="id",
+        )
     order = np.lexsort((frames, ids))
     dup = np.nonzero((ids[order][1:] == ids[order][:-1]) & (frames[order][1:] == frames[order][:-1]))[0]
     if dup.size:
@@ -310,7 +322,8 @@ def load_dut(
     """
     located = dut_files(path, download=download, verify=verify, clips=clips)
     key = tuple(
-        (clip, str(p.resolve()), str(v.resolve()), p.stat().st_mtime, v.stat().st_mtime) for clip, (p, v) in located.items()
+        (clip, str(p.resolve()), str(v.resolve()), p.stat().st_mtime, v.stat().st_mtime)
+        for clip, (p, v) in located.items()
     )
     scenes = list(_load(key, None if hz is None else float(hz)))
     kept = {rec.scene_id for rec in scenes}
@@ -356,7 +369,8 @@ def split_table(path: str | os.PathLike | None = None, *, download: bool = True)
         for rank, rec in enumerate(ranked):
             lines.append(
                 f"{location:<14}{rank:>4}  {rec.scene_id:<17}{int(rec.is_class(AgentClass.PEDESTRIAN).sum()):>7}"
-                f"{int(rec.is_class(AgentClass.VEHICLE).sum()):>6}{rec.duration:>9.1f}  {split_of.get(rec.scene_id, '-')}"
+                f"{int(rec.is_class(AgentClass.VEHICLE).sum()):>6}{rec.duration:>9.1f}  "
+                f"{split_of.get(rec.scene_id, '-')}"
             )
     totals = {
         k: (len(ids), sum(int(native.scene(c).is_class(AgentClass.PEDESTRIAN).sum()) for c in ids))
@@ -377,7 +391,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m predictor.data.dut", description="Print the DUT clip split and the rule it follows from."
     )
-    parser.add_argument("--path", default=None, help="a folder holding the published files (default: SHAREDSPACE_DATA, the cache)")
+    parser.add_argument(
+        "--path", default=None, help="a folder holding the published files (default: SHAREDSPACE_DATA, the cache)"
+    )
     parser.add_argument("--no-download", action="store_true", help="never download")
     args = parser.parse_args(argv)
     with user_errors():

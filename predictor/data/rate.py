@@ -51,8 +51,9 @@ def check_rate(dt_data: float, dt_expected: float, *, what: str, source: str) ->
     hz = 1.0 / dt_expected
     raise RateMismatch(
         source,
-        f"the data is at {_hz(dt_data)} (dt {dt_data:.6g} s) but {what} needs {_hz(dt_expected)} (dt {dt_expected:.6g} s, "
-        f"tolerance {RATE_TOLERANCE:.0%}); resample it with --resample {hz:g} or predictor.data.resample(recording, {hz:g})",
+        f"the data is at {_hz(dt_data)} (dt {dt_data:.6g} s) but {what} needs {_hz(dt_expected)} "
+        f"(dt {dt_expected:.6g} s, tolerance {RATE_TOLERANCE:.0%}); resample it with --resample {hz:g} "
+        f"or predictor.data.resample(recording, {hz:g})",
         data_hz=1.0 / dt_data if dt_data > 0 else float("nan"),
         expected_hz=hz,
     )
@@ -108,7 +109,8 @@ def fit_uniform_grid(times: np.ndarray, *, tolerance: float = RATE_TOLERANCE) ->
     """
     times = np.asarray(times, dtype=np.float64)
     if times.size < 2:
-        return UniformGrid(float(times[0]) if times.size else 0.0, 1.0, np.zeros(times.size, np.int64), np.zeros(times.size), tolerance)
+        t0 = float(times[0]) if times.size else 0.0
+        return UniformGrid(t0, 1.0, np.zeros(times.size, np.int64), np.zeros(times.size), tolerance)
     steps = np.diff(times)
     k = np.maximum(np.rint(steps / steps.min()), 1).astype(np.int64)
     slots = np.concatenate([[0], np.cumsum(k)])

@@ -73,7 +73,8 @@ class DatasetSummary:
     def format_per_scene(self) -> str:
         """One row per scene: id, split, frames, seconds, pedestrians, vehicles, windows, targets."""
         width = max([5] + [len(r[0]) for r in self.per_scene]) + 2
-        lines = [f"  {'scene':<{width}}{'split':<12}{'frames':>7}{'seconds':>9}{'peds':>6}{'cars':>6}{'windows':>9}{'targets':>9}"]
+        head = f"{'frames':>7}{'seconds':>9}{'peds':>6}{'cars':>6}{'windows':>9}{'targets':>9}"
+        lines = [f"  {'scene':<{width}}{'split':<12}{head}"]
         for sid, split, frames, secs, peds, cars, wins, targets in self.per_scene:
             lines.append(f"  {sid:<{width}}{split:<12}{frames:>7}{secs:>9.1f}{peds:>6}{cars:>6}{wins:>9}{targets:>9}")
         return "\n".join(lines)
@@ -81,7 +82,8 @@ class DatasetSummary:
     def format(self) -> str:
         x0, x1, y0, y1 = self.extent
         hz = 1 / self.dt
-        lines = [f"dataset     {self.name} ({self.scenes} scene{'s' if self.scenes != 1 else ''}; source {self.source})"]
+        plural = "s" if self.scenes != 1 else ""
+        lines = [f"dataset     {self.name} ({self.scenes} scene{plural}; source {self.source})"]
         if self.scenes == 1:
             lines.append(
                 f"frames      {self.frames} at dt = {self.dt:g} s ({hz:g} Hz), duration {self.duration:.1f} s "
@@ -90,11 +92,12 @@ class DatasetSummary:
         else:
             lo, med, hi = self.scene_frames
             lines.append(
-                f"frames      {self.frames} at dt = {self.dt:g} s ({hz:g} Hz) in {self.scenes} scenes of {lo}-{hi} frames "
-                f"(median {med}), duration {self.duration:.1f} s ({self.duration / 60:.1f} min)"
+                f"frames      {self.frames} at dt = {self.dt:g} s ({hz:g} Hz) in {self.scenes} scenes of "
+                f"{lo}-{hi} frames (median {med}), duration {self.duration:.1f} s ({self.duration / 60:.1f} min)"
             )
         lines += [
-            "agents      " + ", ".join(f"{k} {v}" for k, v in self.agents.items()) + f" (total {sum(self.agents.values())})",
+            "agents      " + ", ".join(f"{k} {v}" for k, v in self.agents.items())
+            + f" (total {sum(self.agents.values())})",
             f"extent      x [{x0:.1f}, {x1:.1f}] m, y [{y0:.1f}, {y1:.1f}] m ({x1 - x0:.1f} x {y1 - y0:.1f} m)"
             + (" over all scenes" if self.scenes > 1 else ""),
             "speed m/s   percentiles 5 / 25 / 50 / 75 / 95 (frames with a known velocity)",
@@ -111,7 +114,8 @@ class DatasetSummary:
         for name, row in self.rows.items():
             lines.append(f"  {name:<11}{row.scenes:>7}{row.windows:>9}{row.targets:>9}{row.pedestrians:>13}")
         lines.append(
-            f"windows     test: {self.mean_targets_test:.2f} targets per window on average, at most {self.max_targets_test}"
+            f"windows     test: {self.mean_targets_test:.2f} targets per window on average, "
+            f"at most {self.max_targets_test}"
         )
         for note in self.notes:
             lines.append(f"note        {note}")
@@ -127,7 +131,8 @@ def summarize(data: "Dataset | Recording", config: WindowConfig | None = None) -
     pos = np.concatenate([rec.positions[rec.present] for rec in ds.scenes])
     percentiles = {}
     for cls in AgentClass:
-        s = np.concatenate([rec.speed()[:, rec.agent_class == cls][rec.velocity_known[:, rec.agent_class == cls]] for rec in ds.scenes])
+        sel = [rec.agent_class == cls for rec in ds.scenes]
+        s = np.concatenate([rec.speed()[:, m][rec.velocity_known[:, m]] for rec, m in zip(ds.scenes, sel)])
         if s.size:
             percentiles[cls.name.lower()] = tuple(float(v) for v in np.percentile(s, [5, 25, 50, 75, 95]))
     ws = build_windows(ds, cfg)
@@ -153,10 +158,14 @@ def summarize(data: "Dataset | Recording", config: WindowConfig | None = None) -
     if ds.split_mode == "time":
         split = (
             f"by time, {cfg.obs_len}+{cfg.pred_len} frames, stride {cfg.stride}; test = forecast frame in the first "
-            f"{cfg.test_fraction:.0%} of each scene's frames; val = last {cfg.val_fraction:.0%} of the rest; " + sp.describe()
+            f"{cfg.test_fraction:.0%} of each scene's frames; val = last {cfg.val_fraction:.0%} of the rest; "
+            + sp.describe()
         )
     else:
-        split = f"by scene ({ds.name}'s scene split), {cfg.obs_len}+{cfg.pred_len} frames, stride {cfg.stride}; " + sp.describe()
+        split = (
+            f"by scene ({ds.name}'s scene split), {cfg.obs_len}+{cfg.pred_len} frames, stride {cfg.stride}; "
+            + sp.describe()
+        )
     return DatasetSummary(
         name=ds.name,
         source=ds.source or ds.scenes[0].source,
@@ -217,7 +226,9 @@ def _draw_tracks(ax, recording: Recording, solid_until: int | None = None, *, lw
     ax.set_aspect("equal")
 
 
-def plot_dataset(data: "Dataset | Recording", path: str | os.PathLike, config: WindowConfig | None = None, *, max_scenes: int = 12) -> None:
+def plot_dataset(
+    data: "Dataset | Recording", path: str | os.PathLike, config: WindowConfig | None = None, *, max_scenes: int = 12
+) -> None:
     """Draw every trajectory coloured by class. One scene: one panel, the test period solid and
     the rest faint. Several scenes: a grid of the first ``max_scenes`` (one panel each, titled with
     the scene's split). Written atomically (PNG, PDF or SVG by extension)."""
@@ -255,7 +266,8 @@ def plot_dataset(data: "Dataset | Recording", path: str | os.PathLike, config: W
         for ax, rec in zip(axes.flat, scenes):
             _draw_tracks(ax, rec, lw=0.8)
             split = ds.split_of(rec.scene_id) if ds.split_mode == "scene" else "time split"
-            ax.set_title(f"{rec.scene_id} ({split or 'unused'})\n{rec.num_agents} agents, {rec.duration:.0f} s", fontsize=8)
+            title = f"{rec.scene_id} ({split or 'unused'})\n{rec.num_agents} agents, {rec.duration:.0f} s"
+            ax.set_title(title, fontsize=8)
             ax.tick_params(labelsize=7)
         for ax in list(axes.flat)[len(scenes):]:
             ax.axis("off")

@@ -131,7 +131,8 @@ class WindowSet:
     def __repr__(self) -> str:
         return (
             f"WindowSet(windows={len(self)}, frames={self.seq_len} ({self.obs_len}+{self.pred_len}), "
-            f"slots={self.num_slots}, targets={int(self.n_targets.sum())}, scenes={self.num_scenes}, source={self.source!r})"
+            f"slots={self.num_slots}, targets={int(self.n_targets.sum())}, scenes={self.num_scenes}, "
+            f"source={self.source!r})"
         )
 
     @property
@@ -349,7 +350,8 @@ class Splits:
             )
         how = "by scene" if self.mode == "scene" else f"by time within each of {len(self.scene_frames)} scenes"
         return (
-            f"{how}: test {len(self.test)} windows ({n_scenes('test')}), train {len(self.train)} ({n_scenes('train')}), "
+            f"{how}: test {len(self.test)} windows ({n_scenes('test')}), "
+            f"train {len(self.train)} ({n_scenes('train')}), "
             f"val {len(self.val)} ({n_scenes('val')})"
         )
 
@@ -386,7 +388,9 @@ def _time_split(start: np.ndarray, L: int, obs_len: int, num_frames: int, cfg: W
     train = rest[end[rest] <= val_start]
     frames = {
         "test": (0, test_end),
-        "train": (int(start[train].min()) if len(train) else test_end, int(end[train].max()) if len(train) else test_end),
+        "train": (
+            int(start[train].min()) if len(train) else test_end, int(end[train].max()) if len(train) else test_end
+        ),
         "val": (val_start, int(end[val].max()) if len(val) else val_start),
     }
     return train, val, test, frames
@@ -473,8 +477,9 @@ def _split_by_time(windows: WindowSet, num_frames: list[int], ids: list[str], na
             where = f"{name} scene {sid!r}" if len(ids) > 1 or sid != "0" else name
             warnings.warn(
                 ShortSceneWarning(
-                    f"{where} has {T} frames but a time split with test_fraction {cfg.test_fraction:g} and val_fraction "
-                    f"{cfg.val_fraction:g} of {cfg.obs_len}+{cfg.pred_len}-frame windows needs at least {need}, so its "
+                    f"{where} has {T} frames but a time split with test_fraction {cfg.test_fraction:g} and "
+                    f"val_fraction {cfg.val_fraction:g} of {cfg.obs_len}+{cfg.pred_len}-frame windows needs at least "
+                    f"{need}, so its "
                     f"{' and '.join(empty)} part{'s are' if len(empty) > 1 else ' is'} empty; split by scene "
                     f"(split_mode='scene') or use smaller fractions (WindowConfig(test_fraction=..., val_fraction=...))"
                 ),
@@ -526,7 +531,8 @@ def cached_windows(
 
         ds = as_dataset(data)
         fingerprint = "".join(recording_fingerprint(rec) + rec.scene_id for rec in ds.scenes) + ds.name
-    key = hashlib.sha256((fingerprint + repr(sorted(settings.items())) + f"v{_CACHE_VERSION}").encode()).hexdigest()[:20]
+    text = fingerprint + repr(sorted(settings.items())) + f"v{_CACHE_VERSION}"
+    key = hashlib.sha256(text.encode()).hexdigest()[:20]
     directory = Path(cache_dir) if cache_dir is not None else default_cache_dir() / "windows"
     path = directory / f"windows-{key}.npz"
     if path.is_file():
