@@ -7,9 +7,10 @@ import sys
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .data.datasets import add_data_arguments
     from .train import ALL_MODELS
 
-    p = argparse.ArgumentParser(prog="python -m predictor", description="Polar Collision Grid pedestrian predictor and baselines on HBS.")
+    p = argparse.ArgumentParser(prog="python -m predictor", description="Polar Collision Grid pedestrian predictor and baselines on HBS, DUT or your own data.")
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train one model (paper defaults: RMSprop, lr 1e-3, 200 epochs, emb 64, hidden 128, grad clip)")
@@ -29,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--noise-distribution", choices=("uniform", "log-uniform"), default="uniform", help="how a window's sigma is drawn")
     t.add_argument("--device", default="cpu", help="torch device for training (default cpu, one thread); e.g. cuda")
     t.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
-    t.add_argument("--data", help="HBS file or directory (else SHAREDSPACE_DATA / cache / download)")
+    add_data_arguments(t)  # --data hbs | dut | PATH (several joined with '+': hbs+dut), --scene, --resample, --no-download
     t.add_argument("--no-progress", action="store_true")
 
     c = sub.add_parser(
@@ -41,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("checkpoints", nargs="+", metavar="CKPT", help="learned checkpoint files (e.g. runs/pcg-s0/best.pt)")
     c.add_argument("--keep-variance-scale", action="store_true", help="fit sample_scale only; keep the stored variance_scale")
-    c.add_argument("--data", help="HBS file or directory (else SHAREDSPACE_DATA / cache / download)")
+    add_data_arguments(c, default=None)  # default: the data the checkpoint was trained on
 
     e = sub.add_parser("evaluate", help="Tables I/II on the test split (markdown, CSV, JSON)")
     e.add_argument("--runs", nargs="+", required=True, metavar="MODEL=CKPT[,CKPT...]", help="checkpoints per model, one per seed, e.g. pcg=runs/pcg-s0/best.pt,runs/pcg-s1/best.pt")
@@ -52,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--protocol", default="leak-free", help="'leak-free' or reference-code switches from 'acd' (e.g. 'a', 'acd')")
     e.add_argument("--split", choices=("test", "val"), default="test")
     e.add_argument("--sampling", choices=("coherent", "independent"), default="coherent", help="how learned models draw sampled rollouts (see predictor/rollout.py); 'independent' is the paper's")
-    e.add_argument("--data", help="HBS file or directory")
+    add_data_arguments(e)
     e.add_argument("--max-windows", type=int, default=0, help="evaluate only the first N windows (0 = all)")
     e.add_argument("--noise", default="0", metavar="SIGMAS",
                    help="comma-separated tracking-noise levels in metres added to every agent's observed positions, e.g. "
@@ -71,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--split", choices=("test", "val"), default="test")
     g.add_argument("--max-targets", type=int, default=400)
     g.add_argument("--out", default=None, help="markdown file to write (atomically)")
-    g.add_argument("--data", help="HBS file or directory")
+    add_data_arguments(g)
 
     f = sub.add_parser("figure", help="a test window in the style of the paper's Fig. 2")
     f.add_argument("--runs", nargs="+", required=True, metavar="MODEL=CKPT")
@@ -80,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--samples", type=int, default=20)
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--out", default="results/predictor/figure.png")
-    f.add_argument("--data", help="HBS file or directory")
+    add_data_arguments(f)
     return p
 
 
@@ -110,14 +111,16 @@ def _run(args) -> int:
                                    noise_zero_fraction=args.noise_zero_fraction, noise_distribution=args.noise_distribution,
                                    device=args.device)
         cfg.augmentation()  # validates the noise settings before any data is loaded
-        path = train(args.model, args.out, cfg, resume=args.resume, progress=not args.no_progress, data=args.data)
+        path = train(args.model, args.out, cfg, resume=args.resume, progress=not args.no_progress, data=args.data,
+                     scene=args.scene, resample_hz=args.resample, download=not args.no_download)
         print(f"wrote {path}")
         return 0
     if args.command == "calibrate":
         from .train import calibrate_checkpoint
 
         for path in args.checkpoints:
-            calibrate_checkpoint(path, data=args.data, keep_variance_scale=args.keep_variance_scale)
+            calibrate_checkpoint(path, data=args.data, keep_variance_scale=args.keep_variance_scale, scene=args.scene,
+                                 resample_hz=args.resample, download=not args.no_download)
         return 0
     if args.command == "evaluate":
         from .evaluate import main_evaluate

@@ -32,7 +32,7 @@ from .errors import UsageError
 from .metrics import agent_errors, collision_rates, gaussian_metrics, select, trajectory_metrics
 from .models import MODEL_LABELS, ModelConfig
 from .rollout import Protocol
-from .train import Tensors, predict_tensors
+from .train import Tensors, check_windows_match, predict_tensors
 
 _SOCIAL = ModelConfig("social-lstm")
 #: target groups by the interaction grids at the forecast frame (last observed frame).
@@ -315,6 +315,7 @@ def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str
         per_seed, seeds, secs, scales = [], [], [], []
         for p in paths:
             ck = load_checkpoint(p)
+            check_windows_match(ck, windows)
             if ck["meta"].get("model", name) != name:
                 raise CheckpointError(f"{p} holds model {ck['meta'].get('model')!r}, listed under {name!r} in --runs")
             t0 = time.perf_counter()
@@ -428,7 +429,7 @@ def main_evaluate(args) -> int:
     runs = {name: [resolve_checkpoint_path(p) for p in paths] for name, paths in parse_runs(args.runs).items()}
     protocol = Protocol.parse(args.protocol)
     levels = parse_noise_levels(args.noise)
-    _, _, val_ws, test_ws, note = load_splits("none", args.data)
+    _, _, val_ws, test_ws, note = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample, download=not args.no_download)
     ws = test_ws if args.split == "test" else val_ws
     if args.max_windows:
         ws = ws.subset(np.arange(min(args.max_windows, len(ws))))

@@ -133,7 +133,7 @@ def main_figure(args) -> int:
     from .train import load_splits
 
     runs = {k: v[0] for k, v in parse_runs(args.runs).items()}
-    _, _, _, test_ws, _ = load_splits("none", args.data)
+    _, _, _, test_ws, _ = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample, download=not args.no_download)
     path = make_figure(runs, test_ws, args.out, window=args.window, agent=args.agent, samples=args.samples, seed=args.seed)
     print(f"wrote {path}", file=sys.stderr)
     return 0

@@ -95,7 +95,7 @@ def main_noise_gain(args) -> int:
     from .models import MODEL_LABELS
     from .train import load_splits
 
-    _, _, val_ws, test_ws, note = load_splits("none", args.data)
+    _, _, val_ws, test_ws, note = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample, download=not args.no_download)
     ws = test_ws if args.split == "test" else val_ws
     P = ws.pred_len
     rows = [("Constant velocity", "-", constant_velocity_gain(P), None)]

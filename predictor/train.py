@@ -20,6 +20,7 @@ import torch
 from .baselines import ConstantVelocityConfig, constant_velocity
 from .checkpoint import build_model, load_checkpoint, save_checkpoint
 from .data.atomic import atomic_write_text
+from .errors import UsageError
 from .history import add_observation_noise, history_velocities, velocity_known
 from .interaction import collision_grids, window_grids
 from .metrics import SIGMA_MASS, mahalanobis_sq, select, trajectory_metrics
@@ -168,17 +169,36 @@ def env_holdout_windows(recording, windows) -> np.ndarray:
     return ((start[:, None] <= last[None, :]) & (end[:, None] >= first[None, :])).any(1)
 
 
-def load_splits(holdout: str = "none", data: str | None = None):
-    """HBS windows and their (train, val, test) WindowSets, optionally holding out env test frames."""
-    from .data import load_hbs, split_windows
-    from .data.windows import build_windows
+def check_windows_match(ckpt: dict, windows) -> None:
+    """Refuse windows at another rate or of other lengths than a checkpoint was trained on.
 
-    rec = load_hbs(data, download=data is None) if data else load_hbs()
-    ws = build_windows(rec)
-    sp = split_windows(ws, rec.num_frames)
+    Raises:
+        predictor.data.RateMismatch: the rate differs (beyond :data:`predictor.data.RATE_TOLERANCE`); the
+            message says how to resample.
+        UsageError: obs_len / pred_len differ.
+    """
+    from .data import check_rate
+
+    meta = ckpt.get("meta", {})
+    where = ckpt.get("path", "the checkpoint")
+    if "dt" in meta:
+        check_rate(float(windows.dt), float(meta["dt"]), what=f"checkpoint {where}", source=windows.source)
+    for key, have in (("obs_len", windows.obs_len), ("pred_len", windows.pred_len)):
+        if key in meta and int(meta[key]) != int(have):
+            raise UsageError(f"checkpoint {where} was trained with {key}={int(meta[key])} frames, the windows have {key}={int(have)}")
+
+
+def _one_dataset_splits(ds, holdout: str):
+    from .data import build_windows, split_windows
+
+    ws = build_windows(ds)
+    sp = split_windows(ws, ds)
     train_idx, val_idx = sp.train, sp.val
-    note = sp.describe()
+    note = f"{ds.name}: " + sp.describe()
     if holdout == "env-test":
+        if ds.name != "hbs" or len(ds.scenes) != 1:
+            raise UsageError(f"--holdout env-test is defined for HBS (the env's published test scenarios), not for {ds.name!r}")
+        rec = ds.scenes[0]
         drop = env_holdout_windows(rec, ws)
         # every validation window overlaps the env test scenarios (they are late in HBS), so the
         # validation split is re-cut: the last 10 % (by start frame) of the remaining windows,
@@ -189,12 +209,39 @@ def load_splits(holdout: str = "none", data: str | None = None):
         val_idx = rest[starts >= cut]
         train_idx = rest[starts + ws.seq_len <= cut]
         note += (
-            f"; env-test holdout (no train/val window overlaps the frames of env test cars 248-310 plus {ENV_TAIL_FRAMES} frames): "
+            f"; env-test holdout (no train/val window overlaps the frames a test episode of the env can reach): "
             f"train {len(train_idx)} windows, val {len(val_idx)} windows (last 10 % of the remaining ones)"
         )
     elif holdout != "none":
-        raise ValueError(f"unknown holdout {holdout!r}; expected 'none' or 'env-test'")
-    return rec, ws.subset(train_idx), ws.subset(val_idx), ws.subset(sp.test), note
+        raise UsageError(f"unknown holdout {holdout!r}; expected 'none' or 'env-test'")
+    return ws.subset(train_idx), ws.subset(val_idx), ws.subset(sp.test), note
+
+
+def load_splits(holdout: str = "none", data="hbs", *, scene: str | None = None, resample_hz: float | None = None, download: bool = True):
+    """The windows of a dataset split into train / validation / test, optionally holding out the env's
+    test-scenario frames (HBS only).
+
+    Args:
+        data: anything :func:`predictor.data.load_dataset` takes ("hbs", "dut", a CSV path, a
+            Dataset, ...); ``None`` = "hbs". Several names joined with "+" (``"hbs+dut"``) train on
+            all of them: each is split by its own rule and the parts are joined (all at one rate).
+
+    Returns:
+        (datasets (list), train WindowSet, validation WindowSet, test WindowSet, a note describing the split).
+    """
+    from .data import check_rate, load_dataset
+    from .data.windows import concatenate_windows
+
+    specs = data.split("+") if isinstance(data, str) and "+" in data and not Path(data).exists() else [data]
+    datasets = [load_dataset("hbs" if spec is None else spec, scene=scene, resample_hz=resample_hz, download=download) for spec in specs]
+    for ds in datasets[1:]:
+        check_rate(ds.dt, datasets[0].dt, what=f"dataset {datasets[0].name!r}", source=ds.name)
+    parts = [_one_dataset_splits(ds, holdout) for ds in datasets]
+    if len(parts) == 1:
+        tr, va, te, note = parts[0]
+        return datasets, tr, va, te, note
+    join = lambda k: concatenate_windows([p[k] for p in parts])  # noqa: E731
+    return datasets, join(0), join(1), join(2), "; ".join(p[3] for p in parts)
 
 
 # ---------------------------------------------------------------------- learned models
@@ -428,7 +475,8 @@ def calibrate_model(model, val_data: Tensors, *, keep_variance_scale: bool = Fal
     return list(model.config.variance_scale), scale, scores
 
 
-def calibrate_checkpoint(path: str | Path, *, data: str | None = None, keep_variance_scale: bool = False, log=print) -> dict:
+def calibrate_checkpoint(path: str | Path, *, data: str | None = None, keep_variance_scale: bool = False, log=print, scene: str | None = None,
+                         resample_hz: float | None = None, download: bool = True) -> dict:
     """Refit ``variance_scale`` and ``sample_scale`` of a learned checkpoint on the validation split
     of its own holdout setting (``meta["holdout"]``, else the one in ``meta["train_config"]``) and
     rewrite the file atomically; weights, other metadata and any training state are kept.
@@ -452,7 +500,10 @@ def calibrate_checkpoint(path: str | Path, *, data: str | None = None, keep_vari
             holdout = json.loads(meta.get("train_config", "{}")).get("holdout", "none")
         except (TypeError, ValueError) as exc:
             raise CheckpointError(f"{path}: meta field 'train_config' is not valid JSON: {exc}") from exc
-    _, _, val_ws, _, note = load_splits(str(holdout), data)
+    if data is None:
+        data = meta.get("data") or "hbs"
+    _, _, val_ws, _, note = load_splits(str(holdout), data, scene=scene, resample_hz=resample_hz, download=download)
+    check_windows_match(ck, val_ws)
     val = Tensors(val_ws, model.config)
     old_vs, old_ss = list(model.config.variance_scale), model.config.sample_scale
     vs, ss, scores = calibrate_model(model, val, keep_variance_scale=keep_variance_scale)
@@ -659,19 +710,28 @@ def _git_commit() -> str:
         return ""
 
 
-def train(model_name: str, out_dir: str | Path, config: PredictorTrainConfig, *, resume: bool = False, progress: bool = True, data: str | None = None, log=print, windows=None) -> Path:
-    """Train ``model_name`` (any of :data:`ALL_MODELS`) on HBS (or on ``windows`` = (train, val, note))."""
+def train(model_name: str, out_dir: str | Path, config: PredictorTrainConfig, *, resume: bool = False, progress: bool = True,
+          data="hbs", scene: str | None = None, resample_hz: float | None = None, download: bool = True, log=print,
+          windows=None) -> Path:
+    """Train ``model_name`` (any of :data:`ALL_MODELS`) on a dataset's training split, selecting on its
+    validation split (``data``: see :func:`load_splits`, e.g. "hbs", "dut", "hbs+dut", a CSV path), or
+    on ``windows`` = (train WindowSet, validation WindowSet, a note) for your own windows.
+
+    Returns the path of ``best.pt``. The checkpoint records the data, its rate and the window lengths."""
     torch.set_num_threads(1)
     if model_name not in ALL_MODELS:
-        raise ValueError(f"unknown model {model_name!r}; expected one of {', '.join(ALL_MODELS)}")
+        raise UsageError(f"unknown model {model_name!r}; expected one of {', '.join(ALL_MODELS)}")
     if windows is None:
-        _, train_ws, val_ws, _, note = load_splits(config.holdout, data)
+        datasets, train_ws, val_ws, _, note = load_splits(config.holdout, data, scene=scene, resample_hz=resample_hz, download=download)
+        data_name = "+".join(ds.name for ds in datasets)
     else:
         train_ws, val_ws, note = windows
+        data_name = train_ws.source
     log(f"data: {note}")
     if len(train_ws) == 0 or len(val_ws) == 0:
-        raise ValueError(f"need training and validation windows, got {len(train_ws)} and {len(val_ws)} ({note})")
-    meta = {"split": note, "holdout": config.holdout, "code_commit": _git_commit(), "obs_len": train_ws.obs_len, "pred_len": train_ws.pred_len,
+        raise UsageError(f"need training and validation windows, got {len(train_ws)} and {len(val_ws)} ({note})")
+    meta = {"data": data_name, "scene": scene or "", "split": note, "holdout": config.holdout, "code_commit": _git_commit(),
+            "obs_len": train_ws.obs_len, "pred_len": train_ws.pred_len,
             "dt": float(train_ws.dt), "history": "obs_len frames; causal backward-difference velocities, 0 where unknown (predictor.history)",
             "augmentation": config.augmentation().describe()}
     out = Path(out_dir)

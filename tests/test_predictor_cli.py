@@ -148,7 +148,7 @@ def test_calibrate_cli_round_trip(tiny_runs, tmp_path, monkeypatch, capsys):
     train_ws, val_ws, note = _synthetic_splits()
     asked = []
 
-    def fake_splits(holdout="none", data=None):
+    def fake_splits(holdout="none", data=None, **_):
         asked.append(holdout)
         return None, train_ws, val_ws, val_ws, note
 
@@ -173,3 +173,28 @@ def test_calibrate_cli_round_trip(tiny_runs, tmp_path, monkeypatch, capsys):
     with pytest.raises(SystemExit, match="error: .*only learned"):
         main(["calibrate", str(paths["linear"])])
     assert not list(tmp_path.glob("*.tmp"))
+
+
+@pytest.mark.dut
+def test_every_predictor_command_takes_dut(tiny_runs, dut, tmp_path):
+    """train / evaluate / calibrate / figure / noise-gain on DUT (one test clip where a command scores a split)."""
+    from predictor.data.dut import DUT_SPLIT
+
+    clip = DUT_SPLIT["test"][0]
+    _, paths, _ = tiny_runs
+    cv = tmp_path / "cv"
+    assert main(["train", "--model", "constant-velocity", "--data", "dut", "--out", str(cv)]) == 0
+    assert main(["evaluate", "--runs", f"constant-velocity={cv / 'best.pt'}", f"pcg={paths['pcg']}", "--data", "dut", "--scene", clip,
+                 "--out", str(tmp_path), "--name", "dut", "--samples", "3"]) == 0
+    header = json.loads((tmp_path / "dut.json").read_text())["header"]
+    assert "dut" in header["data"] and header["windows"] > 0
+    assert main(["calibrate", "--data", "dut", "--keep-variance-scale", str(paths["pcg"])]) == 0
+    assert main(["figure", "--runs", f"pcg={paths['pcg']}", "--data", "dut", "--scene", clip, "--out", str(tmp_path / "f.png"), "--samples", "2"]) == 0
+    assert main(["noise-gain", "--runs", f"pcg={paths['pcg']}", "--data", "dut", "--max-targets", "10"]) == 0
+
+
+@pytest.mark.dut
+def test_a_recording_at_another_rate_is_refused_with_how_to_resample(tiny_runs, dut, tmp_path):
+    _, paths, _ = tiny_runs
+    with pytest.raises(SystemExit, match=r"error: .*4 Hz.*2 Hz.*resample"):
+        main(["evaluate", "--runs", f"pcg={paths['pcg']}", "--data", "dut", "--resample", "4", "--out", str(tmp_path), "--samples", "2"])

@@ -29,6 +29,7 @@ from .windows import (
     WindowSet,
     build_windows,
     cached_windows,
+    concatenate_windows,
     split_windows,
     time_split_min_frames,
 )
@@ -56,6 +57,7 @@ __all__ = [
     "backward_velocities",
     "build_windows",
     "cached_windows",
+    "concatenate_windows",
     "check_rate",
     "dataset_from_args",
     "default_scene_splits",

@@ -24,6 +24,7 @@ saying what to do.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import warnings
@@ -231,6 +232,28 @@ def build_windows(data: "Recording | Dataset | Sequence[Recording]", config: Win
     parts = [_scene_windows(rec, cfg) for rec in ds.scenes]
     ids = np.array([rec.scene_id for rec in ds.scenes], dtype=str)
     return _concatenate(parts, ids, ds.name, ds.dt, cfg)
+
+
+def concatenate_windows(parts: Sequence[WindowSet]) -> WindowSet:
+    """Windows of several sets (e.g. two datasets' training splits) as one set: slots padded to the
+    widest, ``scene_index`` renumbered over the joined ``scene_ids`` (prefixed by each set's source
+    when two sets name a scene alike). All sets must share obs_len, pred_len and the rate."""
+    parts = [p for p in parts]
+    if not parts:
+        raise ValueError("concatenate_windows needs at least one WindowSet")
+    first = parts[0]
+    for p in parts[1:]:
+        if (p.obs_len, p.pred_len) != (first.obs_len, first.pred_len) or abs(p.dt - first.dt) > 1e-9 * max(1.0, first.dt):
+            raise ValueError(f"cannot join windows of {p.source!r} ({p.obs_len}+{p.pred_len} frames, dt {p.dt:g} s) with "
+                             f"{first.source!r} ({first.obs_len}+{first.pred_len}, dt {first.dt:g} s)")
+    names = [np.asarray(p.scene_ids, dtype=str) for p in parts]
+    flat = np.concatenate(names)
+    if len(set(flat.tolist())) < len(flat):
+        names = [np.array([f"{p.source}/{n}" for n in ids], dtype=str) for p, ids in zip(parts, names)]
+    offsets = np.cumsum([0] + [len(n) for n in names[:-1]])
+    cfg = WindowConfig(obs_len=first.obs_len, pred_len=first.pred_len)
+    joined = _concatenate(parts, np.concatenate(names), "+".join(dict.fromkeys(p.source for p in parts)), first.dt, cfg)
+    return dataclasses.replace(joined, scene_index=np.concatenate([p.scene_index + o for p, o in zip(parts, offsets)]))
 
 
 def _concatenate(parts: list[WindowSet], scene_ids: np.ndarray, source: str, dt: float, cfg: WindowConfig) -> WindowSet:
