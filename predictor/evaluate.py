@@ -192,7 +192,7 @@ def render_markdown(results: dict) -> str:
     models = results["models"]
 
     def table(title: str, order, rule: str, with_paper: bool):
-        rows = [m for m in order if m in models]
+        rows = ordered(models, order)
         if not rows:
             return
         lines.append(f"## {title}")
@@ -210,7 +210,7 @@ def render_markdown(results: dict) -> str:
             cells += [_fmt(g.get(k)) for k in ("nll", "cal1", "cal2", "cal3")]
             cells += [_fmt(r.get(k)) for k in ("col_pp", "col_pv")]
             if with_paper:
-                cells.append(" / ".join(f"{v:g}" for v in PAPER[m]) if m in PAPER else "—")
+                cells.append(" / ".join(f"{v:g}" for v in PAPER[base_model(m)]) if base_model(m) in PAPER else "—")
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
 
@@ -220,7 +220,7 @@ def render_markdown(results: dict) -> str:
     table(f"Table I, best-of-{n} per agent", TABLE_I, "per-agent", False)
     table(f"Table II, best-of-{n} joint", TABLE_II, "joint", True)
     table("Table II, deterministic", TABLE_II, "deterministic", False)
-    grouped = [m for m in TABLE_I + ("social-lstm-ttc",) if m in models and "n_pgrid" in models[m]["metrics"]["joint"]]
+    grouped = [m for m in ordered(models, TABLE_I + ("social-lstm-ttc",)) if "n_pgrid" in models[m]["metrics"]["joint"]]
     if grouped:
         j0 = models[grouped[0]]["metrics"]["joint"]
 
@@ -272,6 +272,29 @@ def _atomic_write(path: Path, text: str) -> None:
     atomic_write_text(path, text)
 
 
+def base_model(name: str) -> str:
+    """The model of a ``--runs`` name: ``MODEL`` or ``MODEL@VARIANT`` (e.g. ``pcg@noise`` for the
+    noise-trained PV-CG beside the clean-trained ``pcg``)."""
+    return name.split("@", 1)[0]
+
+
+def run_label(name: str) -> str:
+    """Table label of a ``--runs`` name: the model's label, with the variant in brackets."""
+    base, _, variant = name.partition("@")
+    label = MODEL_LABELS.get(base, base)
+    return f"{label} [{variant}]" if variant else label
+
+
+def ordered(names, order) -> list[str]:
+    """``names`` (an iterable or dict of ``--runs`` names) in table order: by ``order`` of their base
+    model, variants after the plain model, in the order given."""
+    names = list(names)
+    out = []
+    for m in order:
+        out += [n for n in names if base_model(n) == m]
+    return out
+
+
 def parse_runs(specs: list[str]) -> dict[str, list[str]]:
     """['pcg=a.pt,b.pt', ...] -> {'pcg': ['a.pt', 'b.pt']}."""
     out: dict[str, list[str]] = {}
@@ -316,7 +339,7 @@ def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str
         for p in paths:
             ck = load_checkpoint(p)
             check_windows_match(ck, windows)
-            if ck["meta"].get("model", name) != name:
+            if ck["meta"].get("model", base_model(name)) != base_model(name):
                 raise CheckpointError(f"{p} holds model {ck['meta'].get('model')!r}, listed under {name!r} in --runs")
             t0 = time.perf_counter()
             per_seed.append(evaluate_checkpoint(ck, data, n_samples=samples, seed=seed, protocol=protocol, sampling=sampling))
@@ -325,7 +348,7 @@ def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str
             scales.append(sample_scale_of(ck))
             log(f"{name} {p}: det ADE {per_seed[-1]['deterministic']['ade']:.4f}, best-of-{samples} joint ADE {per_seed[-1]['joint']['ade']:.4f} ({secs[-1]:.1f} s)")
         results["models"][name] = {
-            "label": MODEL_LABELS.get(name, name),
+            "label": run_label(name),
             "checkpoints": paths,
             "training_seeds": seeds,
             "sample_scale": scales,
@@ -400,7 +423,8 @@ def render_robustness(rob: dict, header: dict) -> str:
             txt += f" ({c[a]['mean'] / cv['levels'][lv][a]['mean'] - 1:+.0%})"
         return txt
 
-    order = [m for m in TABLE_I + ("social-lstm-ttc",) if m in rob["models"]] + [m for m in rob["models"] if m not in TABLE_I + ("social-lstm-ttc",)]
+    order = ordered(rob["models"], TABLE_I + ("social-lstm-ttc",))
+    order += [m for m in rob["models"] if m not in order]
     for m in order:
         row = rob["models"][m]
         lines.append(f"| {row['label']} | {row['seeds']} | " + " | ".join(cell(row, lv, "det_ade", "det_fde", rel=True) for lv in levels) + " |")

@@ -90,9 +90,8 @@ def main_noise_gain(args) -> int:
 
     from .checkpoint import build_model, load_checkpoint
     from .data.atomic import atomic_write_text
-    from .evaluate import parse_runs, resolve_checkpoint_path
+    from .evaluate import parse_runs, resolve_checkpoint_path, run_label
     from .errors import UsageError
-    from .models import MODEL_LABELS
     from .train import load_splits
 
     _, _, val_ws, test_ws, note = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample, download=not args.no_download)
@@ -104,12 +103,12 @@ def main_noise_gain(args) -> int:
             ck = load_checkpoint(resolve_checkpoint_path(path))
             if ck["kind"] == "learned":
                 r = noise_gain(build_model(ck), ws, max_targets=args.max_targets)
-                rows.append((MODEL_LABELS.get(name, name), path, r["median"], r["p90"]))
+                rows.append((run_label(name), path, r["median"], r["p90"]))
                 print(f"{name} {path}: median gain per step {np.round(r['median'], 1)}; last step by observed frame "
                       f"{np.round(r['per_frame_median'], 1)} ({r['targets']} targets)", file=sys.stderr)
             elif ck["kind"] == "least-squares":
                 sd = ck["state_dict"]
-                rows.append((MODEL_LABELS.get(name, name), path, least_squares_gain(sd["weights"], sd["bias"], ws.obs_len, P, ws.dt), None))
+                rows.append((run_label(name), path, least_squares_gain(sd["weights"], sd["bias"], ws.obs_len, P, ws.dt), None))
             else:
                 raise UsageError(f"{path}: noise-gain needs a learned or least-squares checkpoint, got kind {ck['kind']!r}")
     head = [
