@@ -5,8 +5,10 @@ controllable vehicle.
 >>> env = gymnasium.make("SharedSpace-v0", render_mode="rgb_array")
 >>> obs, info = env.reset(seed=0, options={"scenario_id": 260})  # an HBS test scenario
 
-Without the import, use the id ``"sharedspace_env:SharedSpace-v0"`` (e.g. in SubprocVecEnv workers).
-Heavy modules (the env itself, highway-env, torch) load only when the env is made.
+``SharedSpacePaper-v0`` is the same env under the published benchmark's rules (``PAPER_CONFIG``:
+unicycle ego, 1 m circle, other vehicles ignored). Without the import, use the ids
+``"sharedspace_env:SharedSpace-v0"`` / ``"sharedspace_env:SharedSpacePaper-v0"`` (e.g. in
+SubprocVecEnv workers). Heavy modules (the env itself, highway-env, torch) load only when the env is made.
 """
 
 from __future__ import annotations
@@ -15,12 +17,17 @@ import gymnasium
 
 ENV_ID = "SharedSpace-v0"
 ENTRY_POINT = "sharedspace_env.env:SharedSpaceEnv"
+#: the published benchmark's rules as their own id (highway-env's variant convention)
+PAPER_ENV_ID = "SharedSpacePaper-v0"
+PAPER_ENTRY_POINT = "sharedspace_env.env:SharedSpacePaperEnv"
 
 
 def register() -> None:
-    """Register ``SharedSpace-v0`` with gymnasium (idempotent)."""
+    """Register ``SharedSpace-v0`` and ``SharedSpacePaper-v0`` with gymnasium (idempotent)."""
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point=ENTRY_POINT, disable_env_checker=False)
+    if PAPER_ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=PAPER_ENV_ID, entry_point=PAPER_ENTRY_POINT, disable_env_checker=False)
 
 
 register()
@@ -28,6 +35,9 @@ register()
 # lazy re-exports (PEP 562): importing the package stays cheap; highway-env loads on first use
 _LAZY = {
     "SharedSpaceEnv": "env",
+    "SharedSpacePaperEnv": "env",
+    "ConfigError": "config",
+    "ENV_SCHEMA": "config",
     "PAPER_CONFIG": "env",
     "HUMAN_REPLAY_CONFIG": "env",
     "HumanDriver": "human",
@@ -51,4 +61,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["ENV_ID", "ENTRY_POINT", "register", *_LAZY]
+__all__ = ["ENV_ID", "ENTRY_POINT", "PAPER_ENV_ID", "PAPER_ENTRY_POINT", "register", *_LAZY]

@@ -1,13 +1,15 @@
 """Action types of the ego, selected by ``config["action"]["type"]`` from :data:`ACTION_TYPES`.
 
-All spaces are ``Box(-1, 1, (2,), float32)``. Each type lists its config options (``OPTIONS``),
+All spaces are ``Box(-1, 1, (2,), float32)``. Each type lists its config options (``SCHEMA``, a
+:class:`~sharedspace_env.config.Schema` with defaults, types and ranges; ``OPTIONS`` their names),
 names its ego class (``vehicle_class``) and prepares it at reset (``prepare_ego``), so adding a type
 to :data:`ACTION_TYPES` needs no change to the env. Non-finite actions or a wrong shape raise
 ``ValueError``; finite values outside [-1, 1] are clipped (documented behaviour).
 
 - ``"ContinuousAction"`` (default): highway-env's ``ContinuousAction`` on a kinematic bicycle:
-  ``[acceleration, steering]`` mapped onto ``acceleration_range`` (m/s^2) and ``steering_range``
-  (rad); the speed stays in ``speed_range`` (m/s; default no reversing, at most 15 km/h).
+  ``[acceleration, steering]`` mapped onto ``acceleration_range`` (m/s^2, default ±3) and
+  ``steering_range`` (rad, default ±pi/4); the speed stays in ``speed_range`` (m/s; default no
+  reversing, at most 15 km/h).
 - ``"Unicycle"``: the published benchmark's kinematics: ``[speed, heading change]`` mapped onto
   ``[-max_speed, max_speed]`` (15/3.6 m/s) and ``[-max_heading_change, max_heading_change]`` (0.1 rad
   per 0.5 s decision); ``max_reverse_speed`` (m/s, default ``max_speed``) maps speed onto
@@ -21,7 +23,10 @@ import numpy as np
 from gymnasium import spaces
 from highway_env.envs.common.action import ActionType, ContinuousAction
 
+from .config import Boolean, ConfigError, Interval, Nullable, Number, Option, Schema
 from .ego import BicycleEgo, ReplayEgo, UnicycleEgo
+
+MAX_SPEED = 15 / 3.6  # m/s, 15 km/h: the published benchmark's speed limit
 
 
 def _checked(action, size: int) -> np.ndarray:
@@ -34,13 +39,23 @@ def _checked(action, size: int) -> np.ndarray:
 
 
 class PlazaContinuousAction(ContinuousAction):
-    """``[acceleration, steering]`` in [-1, 1] on a :class:`BicycleEgo`."""
+    """highway-env's kinematic bicycle: ``[acceleration, steering]`` in [-1, 1]."""
 
-    OPTIONS = frozenset({"type", "acceleration_range", "steering_range", "speed_range", "clip"})
+    SCHEMA = Schema("config['action']", (
+        Option("acceleration_range", (-3.0, 3.0), Interval(), "action[0] = -1 .. 1 maps onto this range", "m/s^2"),
+        Option("steering_range", (-np.pi / 4, np.pi / 4), Interval(), "action[1] = -1 .. 1 maps onto this range",
+               "rad"),
+        Option("speed_range", (0.0, MAX_SPEED), Interval(), "the speed is kept in this range (no reversing at 0)",
+               "m/s"),
+        Option("clip", True, Boolean(), "highway-env: clip actions into [-1, 1]"),
+    ))
+    OPTIONS = frozenset({"type", *SCHEMA.names})
 
-    def __init__(self, env, speed_range=(0.0, 15 / 3.6), **kwargs) -> None:
+    def __init__(self, env, acceleration_range=(-3.0, 3.0), steering_range=(-np.pi / 4, np.pi / 4),
+                 speed_range=(0.0, MAX_SPEED), clip: bool = True, **kwargs) -> None:
         kwargs.pop("type", None)
-        super().__init__(env, speed_range=tuple(speed_range), **kwargs)
+        super().__init__(env, acceleration_range=tuple(acceleration_range), steering_range=tuple(steering_range),
+                         speed_range=tuple(speed_range), clip=clip, **kwargs)
         self.size = 2
 
     @property
@@ -62,23 +77,35 @@ class PlazaContinuousAction(ContinuousAction):
         return self.controlled_vehicle.speed < 0
 
 
+def _unicycle_cross_check(options: dict, where: str) -> None:
+    reverse = options["max_reverse_speed"]
+    if reverse is not None and reverse > options["max_speed"]:
+        raise ConfigError(f"{where}['max_reverse_speed'] = {reverse!r}: expected None or a number in "
+                          f"[0, max_speed = {options['max_speed']:g}] (m/s)")
+
+
 class UnicycleAction(ActionType):
-    """``[speed, heading change]`` in [-1, 1] on a :class:`UnicycleEgo`."""
+    """The published benchmark's unicycle: ``[speed, heading change]`` in [-1, 1], set at each decision."""
 
-    OPTIONS = frozenset({"type", "max_speed", "max_heading_change", "allow_reverse", "max_reverse_speed"})
+    SCHEMA = Schema("config['action']", (
+        Option("max_speed", MAX_SPEED, Number(0.0, lo_open=True), "action[0] = 1 commands this speed", "m/s"),
+        Option("max_heading_change", 0.1, Number(0.0), "action[1] = +-1 turns the heading by this per decision",
+               "rad"),
+        Option("allow_reverse", True, Boolean(), "action[0] < 0 reverses; false maps action[0] onto [0, max_speed]"),
+        Option("max_reverse_speed", None, Nullable(Number(0.0), "max_speed"),
+               "action[0] = -1 commands this reverse speed (with allow_reverse)", "m/s"),
+    ), cross_check=_unicycle_cross_check)
+    OPTIONS = frozenset({"type", *SCHEMA.names})
 
-    def __init__(self, env, max_speed: float = 15 / 3.6, max_heading_change: float = 0.1, allow_reverse: bool = True,
+    def __init__(self, env, max_speed: float = MAX_SPEED, max_heading_change: float = 0.1, allow_reverse: bool = True,
                  max_reverse_speed: float | None = None, **kwargs) -> None:
         kwargs.pop("type", None)
-        if kwargs:
-            raise ValueError(f"unknown Unicycle action options {sorted(kwargs)}; valid: {sorted(self.OPTIONS - {'type'})}")
+        options = self.SCHEMA.check({"max_speed": max_speed, "max_heading_change": max_heading_change,
+                                     "allow_reverse": allow_reverse, "max_reverse_speed": max_reverse_speed, **kwargs})
         super().__init__(env)
-        self.max_speed = float(max_speed)
-        self.max_heading_change = float(max_heading_change)
+        self.max_speed = float(options["max_speed"])
+        self.max_heading_change = float(options["max_heading_change"])
         reverse = self.max_speed if max_reverse_speed is None else max_reverse_speed
-        if isinstance(reverse, bool) or not isinstance(reverse, (int, float)) or not 0.0 <= reverse <= self.max_speed:
-            raise ValueError(f"action option max_reverse_speed must be None or a number of m/s in [0, max_speed = "
-                             f"{self.max_speed:g}], got {max_reverse_speed!r}")
         self.max_reverse_speed = float(reverse) if allow_reverse else 0.0
         self.last_action = np.zeros(2)
 
@@ -130,8 +157,9 @@ class UnicycleAction(ActionType):
 
 
 class ReplayAction(ActionType):
-    """The ego replays the recorded car; actions (any finite ``(2,)`` array) are ignored."""
+    """The ego replays the recorded car (the human-driver reference); actions (any finite ``(2,)`` array) are ignored."""
 
+    SCHEMA = Schema("config['action']", ())
     OPTIONS = frozenset({"type"})
 
     def __init__(self, env, **kwargs) -> None:
@@ -172,7 +200,8 @@ ACTION_TYPES = {
 
 
 def make_action_type(env, config: dict) -> ActionType:
-    kind = config.get("type")
-    if kind not in ACTION_TYPES:
-        raise ValueError(f"unknown action type {kind!r}; expected one of {sorted(ACTION_TYPES)}")
-    return ACTION_TYPES[kind](env, **config)
+    """The action type ``config["type"]`` with its options (checked by the type's ``SCHEMA``)."""
+    from .config import ACTION
+
+    cls = ACTION.type_of(config.get("type"), "config['action']")
+    return cls(env, **cls.SCHEMA.check({k: v for k, v in config.items() if k != "type"}))

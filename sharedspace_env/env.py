@@ -16,7 +16,7 @@ Clock: decisions at the data rate (``policy_frequency`` = 2 Hz = 1 / data dt), k
 
 from __future__ import annotations
 
-import copy
+import sys
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,17 +31,13 @@ from highway_env.vehicle.objects import Landmark, Obstacle
 
 from predictor.data import AgentClass, Recording, load_csv, load_hbs
 
-from .action import ACTION_TYPES, make_action_type
-from .forecasters import DEFAULT_FORECASTER, FORECAST_HORIZON, make_forecaster
+from .action import make_action_type
+from .config import FORECASTER, OBSERVATION, ConfigError, apply_config, default_config, did_you_mean, merge_options
+from .forecasters import FORECAST_HORIZON, make_forecaster
 from .observation import make_observation_type
 from .replay import ReplayWindow
-from .reward import DEFAULT_REWARD_CONFIG, forecast_hit_step, reward_terms
+from .reward import forecast_hit_step, reward_terms
 from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline
-
-
-def _is_real(value) -> bool:
-    """A real number (Python or numpy), not a bool or a string."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 #: the published benchmark's rules: unicycle ego, 1 m circle, other vehicles ignored
@@ -63,16 +59,6 @@ HUMAN_REPLAY_CONFIG = {
 
 
 EGO_COLOR = VehicleGraphics.EGO_COLOR
-
-
-def merge_options(current: dict, update: dict) -> dict:
-    """Options dict ``update`` on top of ``current`` (e.g. ``config["action"]``): merged when it keeps
-    ``current``'s ``"type"`` (or names none), replacing ``current`` when it names another type."""
-    kind = update.get("type", current.get("type"))
-    merged = {**(current if kind == current.get("type") else {}), **update}
-    if kind is not None:
-        merged["type"] = kind
-    return merged
 
 
 def circle_distance(rel: np.ndarray, heading, cfg: dict) -> np.ndarray:
@@ -148,80 +134,22 @@ class SharedSpaceEnv(AbstractEnv):
     for the reward.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+    #: render_fps: frames of a human window and of gymnasium's RecordVideo come at every simulation tick
+    #: (see :meth:`update_metadata`)
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     @classmethod
     def default_config(cls) -> dict:
-        config = super().default_config()
-        config.pop("other_vehicles_type", None)
-        config.update(
-            {
-                # data and scenarios
-                "recording": None,  # None = HBS via the data layer; or a CSV path; or a Recording
-                "scenario_protocol": "hbs",  # "hbs" (published splits) or "all"
-                "split": None,  # "train" | "validation" | "test" | "all"; None: "train" if the protocol has it, else "all"
-                "scenario_id": None,  # fixed scenario for every reset (reset options override)
-                # training augmentation: > 0 draws the take-over frame uniformly from 5..5+n (capped by
-                # the car's track) when reset gets no start_frame; 0 = the published start, frame 5
-                "random_start_frames": 0,
-                "timeout_margin": 15.0,  # s after the recorded drive's end
-                "goal_radius": 2.0,  # m, centre distance
-                # training aid: the goal counts only within goal_radius - goal_margin, so a policy learns
-                # to aim inside the region rather than at its edge; 0 = the published rule
-                "goal_margin": 0.0,  # m
-                "plaza_margin": 5.0,  # m around the recorded area before "out of bounds"
-                # clock
-                "simulation_frequency": 10,  # Hz, kinematics and collision checks
-                "policy_frequency": 2,  # Hz, must equal 1 / data dt
-                # ego
-                "action": {"type": "ContinuousAction", "acceleration_range": (-3.0, 3.0), "steering_range": (-np.pi / 4, np.pi / 4), "speed_range": (0.0, 15 / 3.6)},
-                "ego_shape": "rectangle",  # "rectangle" (ego_length x ego_width) or "circle" (ego_radius)
-                "ego_length": 4.5,
-                "ego_width": 1.8,
-                "ego_radius": 1.0,
-                # other agents
-                "pedestrian_radius": 0.3,
-                "vehicle_radius": 1.0,  # other cars as circles
-                "cyclist_radius": 0.5,
-                "other_vehicles": "collide",  # "collide" | "observe" (visible, no collisions) | "ignore"
-                "pedestrian_overlap": "collision",  # "collision" | "intrusion" (human-replay rule)
-                "discomfort_distance": 1.0,  # m surface distance: intrusion below it
-                # observation
-                # closest_approach: two more columns per row; goal_arc, plaza_position: two more ego entries each
-                # (see sharedspace_env.observation)
-                "observation": {"type": "SharedSpaceObservation", "closest_approach": False, "goal_arc": False,
-                                "plaza_position": False},
-                "sensor_range": 15.0,
-                "max_pedestrians": 60,
-                "max_vehicles": 10,
-                "forecast_covariance": False,
-                "flatten": False,
-                # forecasts
-                "forecaster": DEFAULT_FORECASTER,  # "pcg" (see sharedspace_env.forecasters for all and why)
-                # the checkpoint trained without the env's test-scenario frames, so test episodes do not
-                # see forecasts from a model that was fitted on their own pedestrians' futures
-                "pcg_name": "pv-cg-env-holdout",
-                "pcg_checkpoint": None,
-                "pcg_predictor": None,  # an object with Predictor's interface (overrides loading)
-                "pcg_context_range": 30.0,  # m: agents the PCG model sees around the ego
-                "pcg_precompute": False,  # pcg_cached: forecast every row of the episode at reset
-                # reward
-                "reward": dict(DEFAULT_REWARD_CONFIG),
-                # rendering
-                "screen_width": 800,
-                "screen_height": 600,
-                "render_forecasts": True,
-                "render_sensor_range": True,
-                "render_reference_path": False,  # draw the recorded (human) car's path of the scenario
-                # highway-env road objects of the crowd: written at every rendered frame; with this
-                # switch at every sub-step too (for code that reads road.objects; slower)
-                "sync_road_objects": False,
-            }
-        )
-        return config
+        """Every config key's default, generated from :data:`sharedspace_env.config.ENV_SCHEMA`
+        (``docs/environment.md`` lists them with types, ranges and units)."""
+        return default_config()
 
     # ------------------------------------------------------------------ construction and config
     def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
+        modes = type(self).metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
+            raise ConfigError(f"render_mode = {render_mode!r}{did_you_mean(render_mode, modes)}: expected None or one "
+                              f"of {', '.join(repr(m) for m in modes)}")
         self.metadata = dict(type(self).metadata)  # highway-env writes render_fps into it
         self._space_key = None
         self._forecaster_key = None
@@ -235,77 +163,33 @@ class SharedSpaceEnv(AbstractEnv):
         super().__init__(config, render_mode)
 
     def configure(self, config: dict | None) -> None:
-        """Merge ``config`` into the current config; unknown keys raise ``KeyError`` listing the valid ones."""
+        """Apply ``config`` on top of the current config, every value checked
+        (:func:`sharedspace_env.config.apply_config`): a bad value raises
+        :class:`~sharedspace_env.config.ConfigError` (a ``ValueError``), an unknown key
+        :class:`~sharedspace_env.config.UnknownConfigKey` (a ``KeyError``), each naming the key."""
         if config:
-            new = copy.copy(self.config)
-            for key, value in config.items():
-                if key not in new:
-                    raise KeyError(f"unknown config key {key!r}; valid keys: {sorted(new)}")
-                if key == "reward":
-                    unknown = set(value) - set(DEFAULT_REWARD_CONFIG)
-                    if unknown:
-                        raise KeyError(f"unknown reward keys {sorted(unknown)}; valid: {sorted(DEFAULT_REWARD_CONFIG)}")
-                    new["reward"] = {**new["reward"], **value}
-                elif key == "action":
-                    kind = value.get("type", new["action"]["type"])
-                    if kind not in ACTION_TYPES:
-                        raise ValueError(f"unknown action type {kind!r}; expected one of {sorted(ACTION_TYPES)}")
-                    valid = ACTION_TYPES[kind].OPTIONS
-                    unknown = set(value) - valid
-                    if unknown:
-                        raise KeyError(f"unknown options {sorted(unknown)} for action {kind!r}; valid: {sorted(valid)}")
-                    new["action"] = merge_options(new["action"], value)
-                elif key == "observation":  # options of the same type merge, like the action's
-                    new["observation"] = merge_options(new["observation"], value)
-                else:
-                    new[key] = value
-            self._validate(new)
-            self.config = new
+            self.config = apply_config(self.config, config)
         super().configure(None)
 
-    @staticmethod
-    def _validate(cfg: dict) -> None:
-        choices = {
-            "ego_shape": tuple(EGO_SHAPES),
-            "other_vehicles": ("collide", "observe", "ignore"),
-            "pedestrian_overlap": ("collision", "intrusion"),
-        }
-        for key, allowed in choices.items():
-            if cfg[key] not in allowed:
-                raise ValueError(f"config[{key!r}] = {cfg[key]!r}; expected one of {allowed}")
-        n = cfg["random_start_frames"]
-        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 0:
-            raise ValueError(f"config['random_start_frames'] must be an integer >= 0 (frames), got {n!r}")
-        sim, pol = cfg["simulation_frequency"], cfg["policy_frequency"]
-        if not (isinstance(sim, int) and isinstance(pol, int) and sim > 0 and pol > 0 and sim % pol == 0):
-            raise ValueError(f"simulation_frequency ({sim}) must be a positive integer multiple of policy_frequency ({pol})")
-        for key in ("sensor_range", "goal_radius", "pedestrian_radius", "ego_radius", "ego_length", "ego_width"):
-            if not (np.isfinite(cfg[key]) and cfg[key] > 0):
-                raise ValueError(f"config[{key!r}] must be a positive number, got {cfg[key]!r}")
-        margin = cfg["goal_margin"]
-        if not (_is_real(margin) and 0.0 <= margin < cfg["goal_radius"]):
-            raise ValueError(f"config['goal_margin'] must be a number in [0, goal_radius = {cfg['goal_radius']!r}) "
-                             f"(metres), got {margin!r}")
-        for key in ("off_path_weight", "off_path_tolerance"):
-            value = cfg["reward"][key]
-            if not (_is_real(value) and np.isfinite(value) and value >= 0):
-                raise ValueError(f"config['reward'][{key!r}] must be a number >= 0, got {value!r}")
-        for key in ("max_pedestrians", "max_vehicles"):
-            if not (isinstance(cfg[key], (int, np.integer)) and cfg[key] >= 1):
-                raise ValueError(f"config[{key!r}] must be an integer >= 1, got {cfg[key]!r}")
+    def update_metadata(self, video_real_time_ratio: int = 1) -> None:
+        """``render_fps`` = ``simulation_frequency``: a human window and a recording video wrapper get a
+        frame at every simulation tick (real time; ``video_real_time_ratio`` > 1 plays faster)."""
+        self.metadata["render_fps"] = video_real_time_ratio * self.config["simulation_frequency"]
+
+    @property
+    def observation_options(self) -> dict:
+        """The observation's complete options (``config["observation"]``, defaults filled)."""
+        return OBSERVATION.options(self.config["observation"])
+
+    @property
+    def forecaster_options(self) -> dict:
+        """The forecaster's complete options: ``{"type": name, **options}`` (a name in the config is the type
+        with its default options)."""
+        return FORECASTER.options(self.config["forecaster"])
 
     def define_spaces(self) -> None:
         """Build the observation and action types and spaces, only when their config changed."""
-        key = repr(
-            (
-                self.config["observation"],
-                self.config["action"],
-                self.config["max_pedestrians"],
-                self.config["max_vehicles"],
-                self.config["forecast_covariance"],
-                self.config["flatten"],
-            )
-        )
+        key = repr((self.config["observation"], self.config["action"]))
         if key == self._space_key:
             return
         self.observation_type = make_observation_type(self, self.config["observation"])
@@ -348,10 +232,10 @@ class SharedSpaceEnv(AbstractEnv):
         return w
 
     def _ensure_forecaster(self) -> None:
-        cfg = self.config
-        key = (cfg["forecaster"], cfg["pcg_name"], cfg["pcg_checkpoint"], id(cfg["pcg_predictor"]), cfg["pcg_context_range"], cfg["pcg_precompute"])
+        options = self.forecaster_options
+        key = repr({k: (id(v) if k == "predictor" and v is not None else v) for k, v in options.items()})
         if key != self._forecaster_key:
-            self.forecaster = make_forecaster(cfg)
+            self.forecaster = make_forecaster(self.config)
             self._forecaster_key = key
 
     # ------------------------------------------------------------------ reset
@@ -552,16 +436,17 @@ class SharedSpaceEnv(AbstractEnv):
         time_left = (self.max_steps - self._step_count) * self.data_dt
         ego_features = np.array([ego.speed, c, s, goal_rel[0], goal_rel[1], self._goal_distance, time_left])
 
+        sensing = self.observation_type
         idx = self._crowd_idx
         rel = self._crowd_pos - ego.position  # (m, 2), present agents only
         d2 = (rel * rel).sum(1)
-        in_range = d2 <= cfg["sensor_range"] ** 2
+        in_range = d2 <= sensing.sensor_range ** 2
         is_ped = w.is_pedestrian[idx]
-        ped_sel = self._select(in_range & is_ped, d2, cfg["max_pedestrians"])
+        ped_sel = self._select(in_range & is_ped, d2, sensing.num_pedestrians)
         if cfg["other_vehicles"] == "ignore":
             veh_sel = ped_sel[:0]
         else:
-            veh_sel = self._select(in_range & ~is_ped, d2, cfg["max_vehicles"])
+            veh_sel = self._select(in_range & ~is_ped, d2, sensing.num_vehicles)
         sel = np.concatenate([ped_sel, veh_sel])
         cols = idx[sel]
         ped_cols = cols[: len(ped_sel)]
@@ -665,7 +550,14 @@ class SharedSpaceEnv(AbstractEnv):
             from .rendering import SharedSpaceViewer
 
             self.viewer = SharedSpaceViewer(self)
-        return super().render()
+        if self._record_video_wrapper is None and self.render_mode == "rgb_array":
+            wrapper = _calling_video_recorder(self)
+            if wrapper is not None:  # gymnasium's RecordVideo: hand it every simulation tick too
+                self._record_video_wrapper = wrapper  # its fps (render_fps at its construction) stays
+        frame = super().render()
+        if self.viewer is not None:
+            self.viewer.check_frame(frame)
+        return frame
 
     def _automatic_rendering(self) -> None:
         """Intermediate frames only while a RecordVideo wrapper records (or in a human window)."""
@@ -677,6 +569,36 @@ class SharedSpaceEnv(AbstractEnv):
                 wrapper._capture_frame()
         elif self.render_mode == "human":
             self.render()
+
+
+def _calling_video_recorder(env) -> object | None:
+    """The gymnasium ``RecordVideo`` wrapper of ``env`` whose frame capture is calling ``render()``, if any.
+
+    gymnasium's wrapper renders once per step; highway-env's hook (``set_record_video_wrapper``) lets
+    the env hand it the frames between decisions too. Attaching the hook when the wrapper first
+    captures a frame gives every recording the simulation's frame rate without user code."""
+    try:
+        from gymnasium.wrappers import RecordVideo
+    except ImportError:  # pragma: no cover - gymnasium without the wrapper
+        return None
+    frame = sys._getframe(2)
+    for _ in range(16):  # the wrapper's _capture_frame, through any wrappers in between
+        if frame is None:
+            return None
+        caller = frame.f_locals.get("self")
+        if isinstance(caller, RecordVideo) and caller.unwrapped is env:
+            return caller
+        frame = frame.f_back
+    return None
+
+
+class SharedSpacePaperEnv(SharedSpaceEnv):
+    """``SharedSpacePaper-v0``: ``SharedSpace-v0`` under the published benchmark's rules (:data:`PAPER_CONFIG`:
+    unicycle ego, 1 m circle, other vehicles ignored), highway-env's variant convention."""
+
+    @classmethod
+    def default_config(cls) -> dict:
+        return apply_config(super().default_config(), PAPER_CONFIG)
 
 
 def make(**config) -> gym.Env:

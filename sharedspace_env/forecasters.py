@@ -1,15 +1,16 @@
 """Forecasters: where the observed agents will be over the next ``horizon`` data frames.
 
-Chosen by the env config entry ``"forecaster"`` from the registry :data:`FORECASTERS`:
+Chosen by the env config entry ``"forecaster"``, a name from the registry :data:`FORECASTERS` or
+``{"type": name, **options}`` (each class's ``SCHEMA`` lists its options):
 
 - ``"pcg"``: the bundled trained Polar Collision Grid model (``predictor.inference.Predictor``),
-  run online every step on the last 6 frames of every agent within ``pcg_context_range`` of the
+  run online every step on the last 6 frames of every agent within ``context_range`` of the
   ego, with the ego itself added as a vehicle; batched over all observed pedestrians of the step.
   The model forecasts pedestrians only: observed cars and cyclists get constant-velocity means
   (zero covariance).
 - ``"pcg_cached"``: the same model on the recorded scene *without* the ego (ego-independent
   forecasts), each decision frame of a scenario forecast once and memoised across episodes
-  (``pcg_precompute=True`` computes the whole episode at reset). Much faster over many episodes;
+  (``precompute=True`` computes the whole episode at reset). Much faster over many episodes;
   the forecasts do not react to the ego's own motion.
 - ``"constant_velocity"``: last recorded velocity held for the horizon.
 - ``"ground_truth"``: the recording's true future (upper-bound studies only: it leaks the future
@@ -21,9 +22,9 @@ the benchmark's agents were designed around, from the trained model shipped with
 costs about 2 ms per step (``benchmarks/bench_env.py``); ``"constant_velocity"`` is the fast
 alternative (about 0.05 ms) and ``"pcg_cached"`` the fast PCG one for many episodes of the same
 scenarios. Switching the default is the one line :data:`DEFAULT_FORECASTER`. The PCG forecasters
-load the bundled checkpoint named by ``config["pcg_name"]``, by default ``"pv-cg-env-holdout"``
-(trained without the env's test-scenario frames: no leakage into test episodes), or
-``config["pcg_checkpoint"]`` (a path), or use the object in ``config["pcg_predictor"]``.
+load the checkpoint named by their ``checkpoint`` option: a bundled name, by default
+``"pv-cg-env-holdout"`` (trained without the env's test-scenario frames: no leakage into test
+episodes), or a path; or they use the object given as ``predictor`` (Predictor's interface).
 
 All forecasts are in world coordinates: ``mean (K, H, 2)`` metres and ``cov (K, H, 2, 2)`` m^2 or
 ``None`` for point forecasts.
@@ -31,10 +32,13 @@ All forecasts are in world coordinates: ``mean (K, H, 2)`` metres and ``cov (K, 
 
 from __future__ import annotations
 
+import os
 from collections import OrderedDict
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
+
+from .config import Boolean, Described, Nullable, Number, Option, Schema
 
 if TYPE_CHECKING:  # pragma: no cover
     from .env import SharedSpaceEnv
@@ -47,17 +51,20 @@ OBS_LEN = 6
 
 
 class Forecaster:
-    """Base class. Subclasses implement :meth:`forecast`; :meth:`reset` may precompute per scenario."""
+    """Base class. Subclasses implement :meth:`forecast`; :meth:`reset` may precompute per scenario.
+
+    ``options``: the forecaster's complete options (``"type"`` and every entry of its ``SCHEMA``)."""
 
     name = "base"
+    SCHEMA = Schema("config['forecaster']", ())
     #: the forecaster a policy trained with this one is tested with (see :func:`evaluation_forecaster`)
     evaluated_with: str | None = None
     provides_forecasts = True  # False: the forecast columns are zeros and forecast-based terms are off
     provides_covariance = False
     horizon = FORECAST_HORIZON
 
-    def __init__(self, config: dict) -> None:
-        self.config = config
+    def __init__(self, options: dict | None = None) -> None:
+        self.options = {**self.SCHEMA.defaults(), **(options or {})}
 
     def reset(self, env: "SharedSpaceEnv") -> None:
         """Called at every env reset, after the scenario's replay window is built."""
@@ -68,7 +75,7 @@ class Forecaster:
 
 
 class NoForecaster(Forecaster):
-    """No forecasts: ``forecast`` returns ``(None, None)`` and the observation's forecast columns are 0."""
+    """No forecasts: the observation's forecast columns are 0 and the forecast reward term is off."""
 
     name = "none"
     provides_forecasts = False
@@ -78,6 +85,8 @@ class NoForecaster(Forecaster):
 
 
 class ConstantVelocityForecaster(Forecaster):
+    """The last recorded velocity held for the horizon."""
+
     name = "constant_velocity"
 
     def forecast(self, env, cols):
@@ -87,6 +96,8 @@ class ConstantVelocityForecaster(Forecaster):
 
 
 class GroundTruthForecaster(Forecaster):
+    """The recording's true future (an upper bound: it reads the future by design)."""
+
     name = "ground_truth"
 
     def forecast(self, env, cols):
@@ -117,7 +128,7 @@ def load_predictor(name: str, path: str | None):
         except ImportError as exc:  # the predictor package has not shipped its inference module
             raise RuntimeError(
                 "forecaster 'pcg' needs predictor.inference.Predictor, which is not available "
-                f"({exc}); use forecaster='constant_velocity' or pass config['pcg_predictor']"
+                f"({exc}); use forecaster='constant_velocity' or pass config['forecaster']['predictor']"
             ) from exc
         try:
             _PREDICTORS[key] = Predictor.load(path=path, name=name)
@@ -125,20 +136,54 @@ def load_predictor(name: str, path: str | None):
             where = f"checkpoint {path}" if path else f"bundled checkpoint {name!r}"
             raise RuntimeError(
                 f"forecaster 'pcg' could not load the {where}: {exc}; use forecaster='constant_velocity', "
-                "set config['pcg_checkpoint'] to a checkpoint file, or pass config['pcg_predictor']"
+                "set config['forecaster']['checkpoint'] to a checkpoint file, or pass config['forecaster']['predictor']"
             ) from exc
     return _PREDICTORS[key]
 
 
+def load_checkpoint_option(checkpoint: str | os.PathLike):
+    """The predictor of a ``checkpoint`` option: a bundled name ("pv-cg", "pv-cg-env-holdout") or a path."""
+    from predictor.inference import BUNDLED
+
+    if isinstance(checkpoint, str) and checkpoint in BUNDLED:
+        return load_predictor(checkpoint, None)
+    return load_predictor("", os.fspath(checkpoint))
+
+
+def _is_checkpoint(value: Any) -> bool:
+    return isinstance(value, (str, os.PathLike)) and bool(os.fspath(value))
+
+
+def _is_predictor(value: Any) -> bool:
+    return callable(getattr(value, "predict", None))
+
+
+_CHECKPOINT = Option("checkpoint", "pv-cg-env-holdout",
+                     Described("a bundled checkpoint name ('pv-cg', 'pv-cg-env-holdout') or a checkpoint path",
+                               _is_checkpoint),
+                     "the PCG model; the default was trained without the env's test-scenario frames")
+_PREDICTOR = Option("predictor", None,
+                    Nullable(Described("an object with Predictor's interface (predict, obs_len, pred_len)", _is_predictor),
+                             "load checkpoint"),
+                    "a predictor object used instead of loading checkpoint")
+
+
 class PCGForecaster(Forecaster):
-    """Online PCG forecasts; the ego is an extra vehicle in the scene the model sees."""
+    """The trained PCG model online every step; the ego is an extra vehicle in the scene the model sees."""
 
     name = "pcg"
     provides_covariance = True
+    SCHEMA = Schema("config['forecaster']", (
+        _CHECKPOINT,
+        _PREDICTOR,
+        Option("context_range", 30.0, Number(0.0, lo_open=True), "agents within this distance of the ego are the "
+               "scene the model sees", "m"),
+    ))
 
-    def __init__(self, config: dict) -> None:
-        super().__init__(config)
-        self.predictor = config.get("pcg_predictor") or load_predictor(config["pcg_name"], config["pcg_checkpoint"])
+    def __init__(self, options: dict | None = None) -> None:
+        super().__init__(options)
+        options = self.options
+        self.predictor = options["predictor"] or load_checkpoint_option(options["checkpoint"])
         for attr, want in (("obs_len", OBS_LEN), ("pred_len", FORECAST_HORIZON)):
             got = getattr(self.predictor, attr, None)
             if got != want:
@@ -166,7 +211,7 @@ class PCGForecaster(Forecaster):
             return mean, cov
         ego = env.ego_history[-1]
         rel = w.positions[r] - ego
-        near = w.present[r] & ((rel * rel).sum(1) < self.config["pcg_context_range"] ** 2)
+        near = w.present[r] & ((rel * rel).sum(1) < self.options["context_range"] ** 2)
         near[peds] = True
         ctx = np.nonzero(near)[0]
         M = len(ctx) + 1
@@ -189,11 +234,11 @@ class PCGForecaster(Forecaster):
 
 
 class CachedPCGForecaster(PCGForecaster):
-    """PCG forecasts of the recorded scene *without* the ego (ego-independent), memoised per scenario.
+    """PCG forecasts of the recorded scene without the ego (ego-independent), memoised per scenario.
 
     Each decision row of a scenario is forecast once, from the recorded agents only (the replaced
     car is not in the scene), and reused by every later episode of that scenario. With
-    ``pcg_precompute`` the whole episode's rows are computed at reset; otherwise a row is computed
+    ``precompute`` the whole episode's rows are computed at reset; otherwise a row is computed
     the first time an episode reaches it (the same call either way, so the forecasts are identical).
     The memo is shared by every instance in the process that uses the same predictor object (the
     envs of a ``DummyVecEnv``, successive envs of an evaluation), so each row is computed once per
@@ -204,6 +249,11 @@ class CachedPCGForecaster(PCGForecaster):
     name = "pcg_cached"
     evaluated_with = "pcg"  # a training-speed stand-in: the test sees the online model, which sees the ego
     MAX_SCENARIOS = 512
+    SCHEMA = Schema("config['forecaster']", (
+        _CHECKPOINT,
+        _PREDICTOR,
+        Option("precompute", False, Boolean(), "forecast every row of the episode at reset (else on first use)"),
+    ))
 
     #: (predictor id, recording id, scenario id) -> (predictor, recording, {row: (cols, mean, cov)});
     #: the objects are held so that their ids cannot be reused while the entry lives
@@ -218,7 +268,7 @@ class CachedPCGForecaster(PCGForecaster):
                 memo.popitem(last=False)
         memo.move_to_end(key)
         self._rows = memo[key][2]
-        if self.config["pcg_precompute"]:
+        if self.options["precompute"]:
             for r in range(env.start_frame, env.start_frame + env.max_steps + 1):
                 self._row(env, r)
 
@@ -267,18 +317,32 @@ FORECASTERS: dict[str, Callable[[dict], Forecaster]] = {
 
 def _registered(name: str) -> Callable[[dict], Forecaster]:
     """The registry's factory for ``name``; an unknown name is a ``ValueError`` listing the known ones."""
-    if name not in FORECASTERS:
-        raise ValueError(f"unknown forecaster {name!r}; expected one of {sorted(FORECASTERS)}")
-    return FORECASTERS[name]
+    from .config import FORECASTER
+
+    return FORECASTER.type_of(name, "config['forecaster']")
 
 
-def evaluation_forecaster(name: str) -> str:
-    """The forecaster a policy trained with forecaster ``name`` is tested with: ``"pcg"`` for
-    ``"pcg_cached"`` (ego-independent forecasts are for training speed only), ``name`` itself otherwise.
-    The driving study's scripts (``scripts/driving_study.sh``, ``safety_study.sh``,
-    ``val_test_agreement.py``) all read this one rule."""
-    return getattr(_registered(name), "evaluated_with", None) or name
+def evaluation_forecaster(forecaster: str | dict) -> str | dict:
+    """The forecaster a policy trained with ``forecaster`` is tested with: ``"pcg"`` for
+    ``"pcg_cached"`` (ego-independent forecasts are for training speed only), the forecaster itself
+    otherwise. Takes a name (returns a name) or ``{"type": name, **options}`` (returns the test
+    forecaster's dict with the options it shares). The driving study's scripts
+    (``scripts/driving_study.sh``, ``safety_study.sh``, ``val_test_agreement.py``) all read this one rule."""
+    if isinstance(forecaster, dict):
+        name = evaluation_forecaster(forecaster.get("type"))
+        keep = getattr(_registered(name), "SCHEMA", Forecaster.SCHEMA).names
+        return {"type": name, **{k: v for k, v in forecaster.items() if k in keep}}
+    return getattr(_registered(forecaster), "evaluated_with", None) or forecaster
+
+
+def forecaster_name(forecaster: str | dict) -> str:
+    """The type name of a ``config["forecaster"]`` value (a name or ``{"type": name, ...}``)."""
+    return forecaster if isinstance(forecaster, str) else forecaster["type"]
 
 
 def make_forecaster(config: dict) -> Forecaster:
-    return _registered(config["forecaster"])(config)
+    """The forecaster of env config ``config`` (its ``"forecaster"`` entry, a name or an options dict)."""
+    from .config import FORECASTER
+
+    options = FORECASTER.options(config["forecaster"])
+    return _registered(options["type"])(options)

@@ -4,6 +4,8 @@ Dict space, float32, finite bounds; every call returns fresh arrays.
 
 - ``"ego"`` (7,): ``[speed m/s, cos heading, sin heading, goal_x m, goal_y m, distance to goal m,
   time left s]``; the goal in the ego frame (x forward, y left).
+Options live in ``config["observation"]`` (:attr:`SharedSpaceObservation.SCHEMA`).
+
 - ``"pedestrians"`` (N, F): the N (``max_pedestrians``, 60) nearest pedestrians within
   ``sensor_range`` (15 m) of the ego, nearest first. Row = ``[rel_x, rel_y, rel_vx, rel_vy]`` (position
   and velocity relative to the ego, in the ego frame) then the forecast positions
@@ -51,6 +53,7 @@ import numpy as np
 from gymnasium import spaces
 from highway_env.envs.common.observation import ObservationType
 
+from .config import Boolean, Integer, Number, Option, Schema
 from .forecasters import FORECAST_HORIZON
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -131,27 +134,32 @@ def goal_arc(goal_rel: np.ndarray, speed: float) -> tuple[float, float]:
 
 
 class SharedSpaceObservation(ObservationType):
-    """Formats the env's perception (see module docstring for the layout)."""
+    """The ego, the nearest pedestrians and vehicles with their forecasts (see the module docstring for the layout)."""
 
-    def __init__(self, env: "SharedSpaceEnv", closest_approach: bool = False, goal_arc: bool = False,
-                 plaza_position: bool = False, **kwargs) -> None:
+    SCHEMA = Schema("config['observation']", (
+        Option("max_pedestrians", 60, Integer(1), "rows of the pedestrians array (N)"),
+        Option("max_vehicles", 10, Integer(1), "rows of the vehicles array (Nv)"),
+        Option("sensor_range", 15.0, Number(0.0, lo_open=True), "agents farther from the ego centre are not observed",
+               "m"),
+        Option("forecast_covariance", False, Boolean(), "3 covariance columns per forecast step (F = 34, else 16)"),
+        Option("flatten", False, Boolean(), "one flat Box instead of the Dict, in the order of OBSERVATION_KEYS"),
+        Option("closest_approach", False, Boolean(), "2 more columns: cpa_distance (m), cpa_time (s)"),
+        Option("goal_arc", False, Boolean(), "2 more ego entries: goal_curvature (1/m), goal_yaw_rate (rad/s)"),
+        Option("plaza_position", False, Boolean(), "2 more ego entries: plaza_x, plaza_y (m from the plaza centre)"),
+    ))
+
+    def __init__(self, env: "SharedSpaceEnv", **options) -> None:
         super().__init__(env)
-        unknown = sorted(set(kwargs) - {"type"})
-        if unknown:
-            raise ValueError(f"config['observation']: unknown keys {unknown}; expected 'type', 'closest_approach', "
-                             "'goal_arc' and 'plaza_position'")
-        options = (("closest_approach", closest_approach), ("goal_arc", goal_arc), ("plaza_position", plaza_position))
-        for name, value in options:
-            if not isinstance(value, (bool, np.bool_)):
-                raise ValueError(f"config['observation'][{name!r}] must be true or false, got {value!r}")
-        cfg = env.config
-        self.num_pedestrians = int(cfg["max_pedestrians"])
-        self.num_vehicles = int(cfg["max_vehicles"])
-        self.covariance = bool(cfg["forecast_covariance"])
-        self.closest_approach = bool(closest_approach)
-        self.goal_arc = bool(goal_arc)
-        self.plaza_position = bool(plaza_position)
-        self.flatten = bool(cfg["flatten"])
+        options = self.SCHEMA.check({k: v for k, v in options.items() if k != "type"})
+        self.options = options
+        self.num_pedestrians = int(options["max_pedestrians"])
+        self.num_vehicles = int(options["max_vehicles"])
+        self.sensor_range = float(options["sensor_range"])
+        self.covariance = bool(options["forecast_covariance"])
+        self.closest_approach = bool(options["closest_approach"])
+        self.goal_arc = bool(options["goal_arc"])
+        self.plaza_position = bool(options["plaza_position"])
+        self.flatten = bool(options["flatten"])
         self.width = row_width(self.covariance, self.closest_approach)
         rlo, rhi = _row_bounds(self.covariance, self.closest_approach)
         self._row_lo, self._row_hi = rlo, rhi
@@ -227,7 +235,7 @@ OBSERVATION_TYPES = {"SharedSpaceObservation": SharedSpaceObservation}
 
 
 def make_observation_type(env, config: dict) -> ObservationType:
-    kind = config.get("type")
-    if kind not in OBSERVATION_TYPES:
-        raise ValueError(f"unknown observation type {kind!r}; expected one of {sorted(OBSERVATION_TYPES)}")
-    return OBSERVATION_TYPES[kind](env, **config)
+    """The observation type ``config["type"]`` with its options (checked by the type's ``SCHEMA``)."""
+    from .config import OBSERVATION
+
+    return OBSERVATION.type_of(config.get("type"), "config['observation']")(env, **config)

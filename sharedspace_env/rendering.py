@@ -4,11 +4,19 @@ Drawn: the plaza (highway-env's road graphics of the one wide lane), the ego's s
 observed pedestrian's forecast as dots fading with the horizon, pedestrians (orange), other cars
 (blue) and cyclists (purple) from the replayed road objects, the goal landmark and its radius,
 and the ego (highway-env's vehicle sprite, green); with ``render_reference_path`` also the
-recorded (human) car's path of the scenario, in white. Works headless with
-``SDL_VIDEODRIVER=offscreen`` (``dummy`` gives black frames).
+recorded (human) car's path of the scenario, in white; with ``render_legend`` (default) a legend
+of these colours in the bottom-left corner.
+
+Headless rendering: ``render_mode="rgb_array"`` with ``SDL_VIDEODRIVER=offscreen``. highway-env draws
+nothing under ``SDL_VIDEODRIVER=dummy`` (every frame black); this viewer switches a ``dummy`` driver
+to ``offscreen`` before pygame opens its display (and draws anyway if the display is already open),
+refuses ``render_mode="human"`` under ``dummy`` with the fix named, and raises if the first frame is
+still all black.
 """
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pygame
@@ -40,29 +48,90 @@ def _blend(color, towards, t: float):
     return tuple(int(round(c + (b - c) * t)) for c, b in zip(color, towards))
 
 
+def _font(size: int):
+    # a fresh font each frame: any viewer's close() calls pygame.quit(), which invalidates fonts
+    if not pygame.font.get_init():
+        pygame.font.init()
+    return pygame.font.Font(None, size)
+
+
+def headless_driver_fix(render_mode: str | None) -> None:
+    """Make ``SDL_VIDEODRIVER=dummy`` (black frames in highway-env) render: switch it to ``offscreen``
+    before pygame opens its display; refuse a human window under it with one line naming the fix."""
+    if os.environ.get("SDL_VIDEODRIVER") != "dummy":
+        return
+    if render_mode == "human":
+        raise RuntimeError("render_mode='human' needs a display, but SDL_VIDEODRIVER=dummy shows nothing: unset "
+                           "SDL_VIDEODRIVER, or render headless with render_mode='rgb_array' and "
+                           "SDL_VIDEODRIVER=offscreen")
+    if not pygame.display.get_init():
+        os.environ["SDL_VIDEODRIVER"] = "offscreen"
+
+
 class SharedSpaceViewer(EnvViewer):
-    """Fixed camera: the plaza fills the window; a one-line status at the top left."""
+    """Fixed camera: the plaza fills the window; a one-line status at the top left, a legend at the bottom left."""
 
     def _hud(self, surf) -> None:
         env = self.env
-        # a fresh font each frame: any viewer's close() calls pygame.quit(), which invalidates fonts
-        if not pygame.font.get_init():
-            pygame.font.init()
-        font = pygame.font.Font(None, 20)
+        font = _font(20)
         sc = env.scenario
         text = (
             f"scenario {sc.scenario_id} (car {sc.agent_id})  t = {env._step_count * env.data_dt:4.1f} s  "
-            f"v = {env.vehicle.speed:4.2f} m/s  d_ped = {env._min_distance:5.2f} m  forecaster {env.config['forecaster']}"
+            f"v = {env.vehicle.speed:4.2f} m/s  d_ped = {env._min_distance:5.2f} m  "
+            f"forecaster {env.forecaster_options['type']}"
         )
         surf.blit(font.render(text, True, (255, 255, 255)), (6, 18))
 
+    def legend_entries(self) -> list[tuple[str, tuple[int, int, int]]]:
+        """(label, colour) of every kind of thing this frame can show, in drawing order."""
+        env, cfg = self.env, self.env.config
+        entries = [("ego", EGO_COLOR), ("pedestrian", PEDESTRIAN_COLOR), ("observed pedestrian", OBSERVED_PEDESTRIAN_COLOR)]
+        if cfg["render_forecasts"] and env.forecaster.provides_forecasts:
+            entries.append(("forecast", FORECAST_COLOR))
+        entries += [("car", CAR_COLOR), ("cyclist", CYCLIST_COLOR), ("goal", GOAL_COLOR)]
+        if cfg["render_sensor_range"]:
+            entries.append(("sensor range", SENSOR_COLOR))
+        if cfg["render_reference_path"]:
+            entries.append(("recorded path", REFERENCE_PATH_COLOR))
+        return entries
+
+    def _legend(self, surf) -> None:
+        font = _font(16)
+        entries = self.legend_entries()
+        labels = [font.render(text, True, (255, 255, 255)) for text, _ in entries]
+        row, swatch, pad = max(lab.get_height() for lab in labels) + 2, 10, 4
+        width = pad * 3 + swatch + max(lab.get_width() for lab in labels)
+        height = pad * 2 + row * len(entries)
+        top = surf.get_height() - height - 4
+        box = pygame.Surface((width, height), pygame.SRCALPHA)
+        box.fill((0, 0, 0, 150))
+        surf.blit(box, (4, top))
+        for i, ((_, color), label) in enumerate(zip(entries, labels)):
+            y = top + pad + i * row
+            pygame.draw.rect(surf, color, (4 + pad, y + (row - swatch) // 2, swatch, swatch))
+            surf.blit(label, (4 + 2 * pad + swatch, y))
+
     def __init__(self, env, config: dict | None = None) -> None:
+        headless_driver_fix(env.render_mode)
         super().__init__(env, config)
+        # highway-env stops drawing under the dummy driver; rgb_array frames are drawn in memory anyway
+        self.enabled = True
+        self._frame_checked = False
         pygame.display.set_caption("SharedSpace-v0")
         lo, hi = env.plaza_bounds
         w, h = self.config["screen_width"], self.config["screen_height"]
         self.sim_surface.scaling = 0.98 * min(w / (hi[0] - lo[0]), h / (hi[1] - lo[1]))
         self.sim_surface.centering_position = [0.5, 0.5]
+
+    def check_frame(self, frame: np.ndarray | None) -> None:
+        """Refuse a first frame that is all black (a video driver that draws nothing), naming the fix."""
+        if self._frame_checked or frame is None:
+            return
+        self._frame_checked = True
+        if not frame.any():
+            driver = os.environ.get("SDL_VIDEODRIVER", "(unset)")
+            raise RuntimeError(f"the first rendered frame is all black (SDL_VIDEODRIVER={driver} draws nothing): "
+                               "render headless with SDL_VIDEODRIVER=offscreen")
 
     def window_position(self) -> np.ndarray:
         lo, hi = self.env.plaza_bounds
@@ -82,7 +151,8 @@ class SharedSpaceViewer(EnvViewer):
             pygame.draw.lines(surf, REFERENCE_PATH_COLOR, False, points, 2)
 
         if cfg["render_sensor_range"]:
-            pygame.draw.circle(surf, SENSOR_COLOR, surf.vec2pix(ego.position), max(surf.pix(cfg["sensor_range"]), 1), 1)
+            sensor_range = env.observation_type.sensor_range
+            pygame.draw.circle(surf, SENSOR_COLOR, surf.vec2pix(ego.position), max(surf.pix(sensor_range), 1), 1)
 
         goal = env.goal
         goal.hit = bool(env._success)  # highway-env draws a reached landmark green
@@ -113,6 +183,8 @@ class SharedSpaceViewer(EnvViewer):
             pygame.draw.circle(surf, EGO_COLOR, surf.vec2pix(ego.position), max(surf.pix(cfg["ego_radius"]), 2))
         VehicleGraphics.display(ego, surf, offscreen=self.offscreen)
         self._hud(surf)
+        if cfg["render_legend"]:
+            self._legend(surf)
 
         if not self.offscreen:
             self.screen.blit(surf, (0, 0))

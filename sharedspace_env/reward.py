@@ -25,23 +25,28 @@ from __future__ import annotations
 
 import numpy as np
 
-DEFAULT_REWARD_CONFIG = {
-    "goal": 10.0,
-    "collision": -20.0,
-    "vehicle_collision": -20.0,
-    "out_of_bounds": -20.0,
-    "intrusion_weight": 20.0,
-    "speed_dependent_intrusion": False,
-    "intrusion_max_speed": 15 / 3.6,
-    "progress_weight": 1.0,
-    "forecast_collision": -10.0,
-    "forecast_collision_distance": 2.3,
-    "forecast_collision_decay": 2.0,
-    "steering_weight": 0.1,
-    "reverse_penalty": 1.0,
-    "off_path_weight": 0.0,
-    "off_path_tolerance": 2.0,
-}
+from .config import Boolean, Number, Option, Schema
+
+#: ``config["reward"]``: every constant of the reward, with its type and range
+REWARD_SCHEMA = Schema("config['reward']", (
+    Option("goal", 10.0, Number(), "terminal reward for reaching the goal"),
+    Option("collision", -20.0, Number(), "terminal reward for a pedestrian collision"),
+    Option("vehicle_collision", -20.0, Number(), "terminal reward for a vehicle collision"),
+    Option("out_of_bounds", -20.0, Number(), "terminal reward for leaving the plaza"),
+    Option("intrusion_weight", 20.0, Number(0.0), "per step: intrusion_weight * (d - discomfort_distance), d < it",
+           "1/m"),
+    Option("speed_dependent_intrusion", False, Boolean(), "scale the intrusion term by 1 + |v| / intrusion_max_speed"),
+    Option("intrusion_max_speed", 15 / 3.6, Number(0.0, lo_open=True), "speed scale of the intrusion term", "m/s"),
+    Option("progress_weight", 1.0, Number(), "per step: progress_weight * (metres gained towards the goal)", "1/m"),
+    Option("forecast_collision", -10.0, Number(), "per step: this * decay^-(k-1) at the earliest forecast hit step k"),
+    Option("forecast_collision_distance", 2.3, Number(0.0), "a forecast centre this close to the ego is a hit", "m"),
+    Option("forecast_collision_decay", 2.0, Number(0.0, lo_open=True), "decay of the forecast term per horizon step"),
+    Option("steering_weight", 0.1, Number(0.0), "per step: -steering_weight * |steering action|"),
+    Option("reverse_penalty", 1.0, Number(0.0), "per step while the ego's speed is negative: -reverse_penalty"),
+    Option("off_path_weight", 0.0, Number(0.0), "per step: -off_path_weight * max(0, e - off_path_tolerance)", "1/m"),
+    Option("off_path_tolerance", 2.0, Number(0.0), "distance e from the recorded track that costs nothing", "m"),
+))
+DEFAULT_REWARD_CONFIG = REWARD_SCHEMA.defaults()
 
 
 def forecast_hit_step(forecast_world: np.ndarray, ego_position: np.ndarray, distance: float) -> int:

@@ -72,9 +72,9 @@ def test_hbs_splits_and_invalid_scenario_ids(hbs):
 def test_unknown_config_keys_are_rejected():
     with pytest.raises(KeyError, match="unknown config key 'sensor_rang'.*valid keys:.*sensor_range"):
         make_env(sensor_rang=10.0)
-    with pytest.raises(KeyError, match="unknown reward keys"):
+    with pytest.raises(KeyError, match=r"config\['reward'\]: unknown option 'gaol' \(did you mean 'goal'\?\)"):
         make_env(reward={"gaol": 1.0})
-    with pytest.raises(KeyError, match="unknown options"):
+    with pytest.raises(KeyError, match="unknown option 'acceleration_range'"):
         make_env(action={"type": "Unicycle", "acceleration_range": (-1, 1)})
     with pytest.raises(ValueError, match="unknown action type"):
         make_env(action={"type": "DiscreteMetaAction"})
