@@ -1,4 +1,5 @@
-"""Command line: ``python -m sharedspace_env human`` prints the human-driver table; ``scenarios`` lists splits."""
+"""Command line: ``python -m sharedspace_env human`` prints the human-driver table; ``scenarios`` lists splits;
+``config-reference`` writes the generated tables of ``docs/environment.md``."""
 
 from __future__ import annotations
 
@@ -37,6 +38,11 @@ def main(argv: list[str] | None = None) -> int:
     h.add_argument("--no-progress", action="store_true", help="no progress bar")
     s = sub.add_parser("scenarios", help="list the scenario ids of each split")
     s.add_argument("--data", default=None)
+    c = sub.add_parser("config-reference", help="write the generated tables (config keys, observation layout) of "
+                       "the environment reference")
+    c.add_argument("--out", default=None, help="markdown file whose generated blocks are rewritten in place (atomic), "
+                   "e.g. docs/environment.md; default: print the tables")
+    c.add_argument("--check", action="store_true", help="with --out: change nothing, exit 1 if the file is out of date")
     args = parser.parse_args(argv)
     from predictor.data.errors import user_errors
 
@@ -44,7 +50,39 @@ def main(argv: list[str] | None = None) -> int:
         return _run(args)
 
 
+def _config_reference(args) -> int:
+    from .config import reference_blocks, regenerate
+
+    if args.out is None:
+        for name, body in reference_blocks().items():
+            print(f"## {name}\n\n{body}")
+        return 0
+    path = Path(args.out)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SystemExit(f"error: {path}: cannot read it ({exc.strerror})") from None
+    try:
+        new = regenerate(text, str(path))
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    if args.check:
+        if new != text:
+            print(f"{path} is out of date: run python -m sharedspace_env config-reference --out {path}")
+            return 1
+        print(f"{path} is up to date")
+        return 0
+    if new != text:
+        from predictor.data.atomic import atomic_write_text
+
+        atomic_write_text(path, new)
+    print(f"wrote {path}")
+    return 0
+
+
 def _run(args) -> int:
+    if args.command == "config-reference":
+        return _config_reference(args)
     if args.command == "human":
         from .human import evaluate_human_driver
         from .metrics import format_table

@@ -157,7 +157,7 @@ class UnicycleAction(ActionType):
 
 
 class ReplayAction(ActionType):
-    """The ego replays the recorded car (the human-driver reference); actions (any finite ``(2,)`` array) are ignored."""
+    """The ego replays the recorded car (the human-driver reference); actions (finite ``(2,)`` arrays) are ignored."""
 
     SCHEMA = Schema("config['action']", ())
     OPTIONS = frozenset({"type"})

@@ -44,7 +44,11 @@ def did_you_mean(name: Any, valid: Iterable[str]) -> str:
     """``" (did you mean 'x'?)"`` for the closest valid name, or ``""``."""
     if not isinstance(name, str):
         return ""
-    close = difflib.get_close_matches(name, list(valid), n=1, cutoff=0.6)
+    valid = [v for v in valid if isinstance(v, str)]
+    close = difflib.get_close_matches(name, valid, n=1, cutoff=0.6)
+    prefixed = [v for v in valid if len(name) >= 2 and v.startswith(name)]
+    if not close and len(prefixed) == 1:  # "rgb" -> "rgb_array"
+        close = prefixed
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
@@ -79,10 +83,14 @@ class Kind:
     def describe(self) -> str:
         raise NotImplementedError
 
+    def hint(self, value: Any) -> str:
+        """A "did you mean" for a rejected value, or ``""``."""
+        return ""
+
     def check(self, value: Any, where: str) -> Any:
         """``value`` when accepted; else a :class:`ConfigError` naming ``where``."""
         if not self.accepts(value):
-            raise ConfigError(f"{where} = {value!r}: expected {self.describe()}")
+            raise ConfigError(f"{where} = {value!r}{self.hint(value)}: expected {self.describe()}")
         return value
 
     def update(self, current: Any, value: Any, where: str) -> Any:
@@ -158,11 +166,8 @@ class Choice(Kind):
     def describe(self) -> str:
         return "one of " + ", ".join(repr(c) for c in self.choices)
 
-    def check(self, value: Any, where: str) -> Any:
-        if not self.accepts(value):
-            hint = did_you_mean(value, [c for c in self.choices if isinstance(c, str)])
-            raise ConfigError(f"{where} = {value!r}{hint}: expected {self.describe()}")
-        return value
+    def hint(self, value: Any) -> str:
+        return did_you_mean(value, self.choices)
 
 
 @dataclass(frozen=True)
@@ -178,13 +183,8 @@ class Nullable(Kind):
     def describe(self) -> str:
         return f"None{f' ({self.none_means})' if self.none_means else ''} or {self.inner.describe()}"
 
-    def check(self, value: Any, where: str) -> Any:
-        if value is None:
-            return None
-        try:
-            return self.inner.check(value, where)
-        except ConfigError:
-            raise ConfigError(f"{where} = {value!r}: expected {self.describe()}") from None
+    def hint(self, value: Any) -> str:
+        return self.inner.hint(value)
 
 
 @dataclass(frozen=True)
@@ -263,7 +263,8 @@ class Schema:
 
     def unknown(self, key: Any, what: str = "option") -> UnknownConfigKey:
         valid = list(self.extra_keys) + self.names
-        return UnknownConfigKey(f"{self.where}: unknown {what} {key!r}{did_you_mean(key, valid)}; valid: {', '.join(valid)}")
+        hint = did_you_mean(key, valid)
+        return UnknownConfigKey(f"{self.where}: unknown {what} {key!r}{hint}; valid: {', '.join(valid)}")
 
     def check(self, values: Mapping, *, fill: bool = True) -> dict:
         """``values`` checked option by option (unknown names raise), then the cross checks; with
@@ -420,10 +421,8 @@ class RegisteredName(Kind):
     def describe(self) -> str:
         return "one of " + ", ".join(repr(c) for c in self.names())
 
-    def check(self, value: Any, where: str) -> Any:
-        if not self.accepts(value):
-            raise ConfigError(f"{where} = {value!r}{did_you_mean(value, self.names())}: expected {self.describe()}")
-        return value
+    def hint(self, value: Any) -> str:
+        return did_you_mean(value, self.names())
 
 
 def _env_cross_check(cfg: dict, where: str) -> None:
@@ -612,8 +611,9 @@ def _apply_deprecated(cfg: dict, key: str, value: Any, warn: bool) -> dict:
     if warn:
         place = f"config[{section!r}][{name!r}]" if section == "observation" else \
             f"config['forecaster'] = {{'type': ..., {name!r}: ...}}"
-        warnings.warn(f"config key {key!r} is deprecated and will be removed: use {place}"
-                      + (f" (ignored here: {ignored})" if ignored else ""), DeprecationWarning, stacklevel=_stacklevel())
+        note = f" (ignored here: {ignored})" if ignored else ""
+        warnings.warn(f"config key {key!r} is deprecated and will be removed: use {place}{note}", DeprecationWarning,
+                      stacklevel=_stacklevel())
     if not ignored:
         cfg[section] = kind.update(cfg[section], {name: value}, f"config[{key!r}] (now config[{section!r}][{name!r}])")
     return cfg
@@ -669,7 +669,7 @@ def config_reference() -> str:
     for title, strategy in sections:
         ref.lines += [f"#### {title}", ""]
         for name, cls in strategy.registry().items():
-            summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+            summary = (cls.__doc__ or "").strip().splitlines()[0].replace("``", "`") if cls.__doc__ else ""
             ref.lines += [f"`{{'type': '{name}'}}`: {_md(summary)}", ""]
             schema = strategy.schema(name)
             if schema.options:
@@ -690,3 +690,26 @@ def config_reference() -> str:
         ref.lines.append(f"| `{old}` | {place} |")
     ref.lines.append("")
     return "\n".join(ref.lines)
+
+
+#: the marks around each generated block of docs/environment.md
+BLOCK_BEGIN, BLOCK_END = "<!-- BEGIN GENERATED: {} (python -m sharedspace_env config-reference) -->", \
+    "<!-- END GENERATED: {} -->"
+
+
+def reference_blocks() -> dict[str, str]:
+    """Name -> generated markdown of every generated block of docs/environment.md."""
+    from .observation import layout_reference
+
+    return {"observation-layout": layout_reference(), "config-reference": config_reference()}
+
+
+def regenerate(text: str, source: str = "the document") -> str:
+    """``text`` with every generated block replaced by its current content (each block must be present)."""
+    for name, body in reference_blocks().items():
+        begin, end = BLOCK_BEGIN.format(name), BLOCK_END.format(name)
+        i, j = text.find(begin), text.find(end)
+        if i < 0 or j < i:
+            raise ValueError(f"{source}: no generated block {name!r} (a line {begin!r}, later {end!r})")
+        text = text[: i + len(begin)] + "\n" + body.rstrip("\n") + "\n" + text[j:]
+    return text

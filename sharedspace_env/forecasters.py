@@ -163,8 +163,8 @@ _CHECKPOINT = Option("checkpoint", "pv-cg-env-holdout",
                                _is_checkpoint),
                      "the PCG model; the default was trained without the env's test-scenario frames")
 _PREDICTOR = Option("predictor", None,
-                    Nullable(Described("an object with Predictor's interface (predict, obs_len, pred_len)", _is_predictor),
-                             "load checkpoint"),
+                    Nullable(Described("an object with Predictor's interface (predict, obs_len, pred_len)",
+                                       _is_predictor), "load checkpoint"),
                     "a predictor object used instead of loading checkpoint")
 
 

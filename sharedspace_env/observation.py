@@ -83,6 +83,55 @@ TIME_BOUND = 1.0e5
 CURVATURE_BOUND = 10.0  # 1/m: a 0.1 m radius; the arc to a goal under the ego's nose is clipped to it
 
 
+#: unit and meaning of every observation entry (the layout tables of docs/environment.md come from it)
+FEATURE_DOCS: dict[str, tuple[str, str]] = {
+    "speed": ("m/s", "ego speed (negative when reversing)"),
+    "cos_heading": ("", "cosine of the ego heading (world frame)"),
+    "sin_heading": ("", "sine of the ego heading"),
+    "goal_x": ("m", "goal centre, ego frame (x forward)"),
+    "goal_y": ("m", "goal centre, ego frame (y left)"),
+    "goal_distance": ("m", "centre distance to the goal"),
+    "time_left": ("s", "time before truncation"),
+    "goal_curvature": ("1/m", "with goal_arc: curvature of the arc along the heading through the goal (+ = left)"),
+    "goal_yaw_rate": ("rad/s", "with goal_arc: goal_curvature * speed"),
+    "plaza_x": ("m", "with plaza_position: ego x relative to the plaza centre (recording frame)"),
+    "plaza_y": ("m", "with plaza_position: ego y relative to the plaza centre"),
+    "rel_x": ("m", "agent position relative to the ego, ego frame"),
+    "rel_y": ("m", ""),
+    "rel_vx": ("m/s", "agent velocity minus the ego's, ego frame"),
+    "rel_vy": ("m/s", ""),
+    "x1, y1, ..., x6, y6": ("m", "forecast positions at 0.5, 1, ..., 3 s, ego frame (0 with forecaster 'none')"),
+    "var_x1, var_y1, cov_xy1, ..., cov_xy6": ("m^2", "with forecast_covariance: each step's covariance, ego frame"),
+    "cpa_distance": ("m", "with closest_approach: smallest distance of the forecast to the ego driven straight on"),
+    "cpa_time": ("s", "with closest_approach: when it occurs"),
+}
+
+
+def layout_reference() -> str:
+    """Markdown tables of the observation's entries (written into docs/environment.md)."""
+    lines = ['`"ego"`: one vector, in this order:', "", "| index | entry | unit | meaning |", "|---|---|---|---|"]
+    for i, name in enumerate(EGO_FEATURES + GOAL_ARC_FEATURES + PLAZA_POSITION_FEATURES):
+        unit, doc = FEATURE_DOCS[name]
+        lines.append(f"| {i} | `{name}` | {unit} | {doc} |")
+    lines += ["", "The goal-arc entries come only with `goal_arc`, the plaza ones only with `plaza_position` "
+              "(after the goal-arc ones when both are on).", "",
+              '`"pedestrians"` and `"vehicles"`: one row per agent, nearest first, padding rows all zero, '
+              "in this order:", "", "| columns | entries | unit | meaning |", "|---|---|---|---|"]
+    n_state, n_forecast = len(AGENT_STATE_FEATURES), len(FORECAST_FEATURES)
+    spans = [(str(i), name) for i, name in enumerate(AGENT_STATE_FEATURES)] + [
+        (f"{n_state}-{n_state + n_forecast - 1}", "x1, y1, ..., x6, y6"),
+        (f"{n_state + n_forecast}-{n_state + n_forecast + len(COVARIANCE_FEATURES) - 1}",
+         "var_x1, var_y1, cov_xy1, ..., cov_xy6"),
+        ("F-2", "cpa_distance"), ("F-1", "cpa_time")]  # the last two columns, after any covariance ones
+    for span, key in spans:
+        unit, doc = FEATURE_DOCS[key]
+        lines.append(f"| {span} | `{key}` | {unit} | {doc} |")
+    lines += ["", f"Row width F: {row_width(False)} (plain), {row_width(True)} (forecast_covariance), + "
+              f"{len(CLOSEST_APPROACH_FEATURES)} with closest_approach. Bounds: positions ±{POSITION_BOUND:g} m, "
+              f"velocities ±{VELOCITY_BOUND:g} m/s (values are clipped into the space).", ""]
+    return "\n".join(lines)
+
+
 def row_width(forecast_covariance: bool, closest_approach: bool = False) -> int:
     base = PEDESTRIAN_FEATURES_WITH_COVARIANCE if forecast_covariance else PEDESTRIAN_FEATURES
     return len(base) + (len(CLOSEST_APPROACH_FEATURES) if closest_approach else 0)

@@ -85,7 +85,8 @@ class SharedSpaceViewer(EnvViewer):
     def legend_entries(self) -> list[tuple[str, tuple[int, int, int]]]:
         """(label, colour) of every kind of thing this frame can show, in drawing order."""
         env, cfg = self.env, self.env.config
-        entries = [("ego", EGO_COLOR), ("pedestrian", PEDESTRIAN_COLOR), ("observed pedestrian", OBSERVED_PEDESTRIAN_COLOR)]
+        entries = [("ego", EGO_COLOR), ("pedestrian", PEDESTRIAN_COLOR),
+                   ("observed pedestrian", OBSERVED_PEDESTRIAN_COLOR)]
         if cfg["render_forecasts"] and env.forecaster.provides_forecasts:
             entries.append(("forecast", FORECAST_COLOR))
         entries += [("car", CAR_COLOR), ("cyclist", CYCLIST_COLOR), ("goal", GOAL_COLOR)]

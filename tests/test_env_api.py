@@ -30,7 +30,8 @@ def test_gymnasium_check_env():
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)  # the checker's warnings are failures here
         check_env(make_env(forecaster="constant_velocity"), skip_render_check=True)
-        check_env(make_env(flatten=True, forecast_covariance=True, forecaster="ground_truth", **PAPER_CONFIG), skip_render_check=True)
+        check_env(make_env(observation={"flatten": True, "forecast_covariance": True}, forecaster="ground_truth",
+                           **PAPER_CONFIG), skip_render_check=True)
 
 
 def test_sb3_check_env():
@@ -41,7 +42,7 @@ def test_sb3_check_env():
         # the set keys are (N, F) by design (the agents' extractor reads them as sets)
         warnings.filterwarnings("ignore", message=".*unconventional shape", category=UserWarning)
         check_env(make_env(), warn=True)
-        check_env(make_env(flatten=True), warn=True)
+        check_env(make_env(observation={"flatten": True}), warn=True)
 
 
 def test_make_by_id_and_by_module_id(hbs):
@@ -70,7 +71,7 @@ def test_hbs_splits_and_invalid_scenario_ids(hbs):
 
 
 def test_unknown_config_keys_are_rejected():
-    with pytest.raises(KeyError, match="unknown config key 'sensor_rang'.*valid keys:.*sensor_range"):
+    with pytest.raises(KeyError, match="unknown config key 'sensor_rang' .did you mean 'sensor_range'.*valid keys:"):
         make_env(sensor_rang=10.0)
     with pytest.raises(KeyError, match=r"config\['reward'\]: unknown option 'gaol' \(did you mean 'goal'\?\)"):
         make_env(reward={"gaol": 1.0})
@@ -122,7 +123,7 @@ def _same(a, b) -> bool:
 
 
 def test_determinism_bit_for_bit():
-    cfg = dict(forecaster="constant_velocity", forecast_covariance=True)
+    cfg = dict(forecaster="constant_velocity", observation={"forecast_covariance": True})
     a = _rollout(make_env(**cfg), seed=11)
     b = _rollout(make_env(**cfg), seed=11)
     assert len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
@@ -185,7 +186,7 @@ def test_closest_approach_columns_on_a_constructed_scene():
     env = make_env(b.build(), forecaster="none", **PAPER_CONFIG, **cpa)
     obs, _ = env.reset(options={"scenario_id": 0})
     np.testing.assert_allclose(obs["pedestrians"][:2, -2:], [[3.0, 0.5], [4.0, 1.5]], atol=1e-5)
-    cov = make_env(forecaster="constant_velocity", forecast_covariance=True, **cpa)
+    cov = make_env(forecaster="constant_velocity", observation={"closest_approach": True, "forecast_covariance": True})
     assert cov.observation_space["pedestrians"].shape[-1] == len(PEDESTRIAN_FEATURES_WITH_COVARIANCE) + 2
     with pytest.raises(ValueError, match="closest_aproach"):
         make_env(observation={"closest_aproach": True})
@@ -203,7 +204,8 @@ def test_closest_approach_function_handles_no_agents_and_reversing():
 
 
 def test_nearest_n_sorted_and_options():
-    env = make_env(max_pedestrians=5, max_vehicles=2, forecast_covariance=True, forecaster="constant_velocity")
+    env = make_env(observation={"max_pedestrians": 5, "max_vehicles": 2, "forecast_covariance": True},
+                   forecaster="constant_velocity")
     assert env.observation_space["pedestrians"].shape == (5, len(PEDESTRIAN_FEATURES_WITH_COVARIANCE))
     for seed in range(5):
         obs, _ = env.reset(seed=seed)
@@ -213,7 +215,7 @@ def test_nearest_n_sorted_and_options():
         d = np.hypot(*obs["pedestrians"][m, :2].T)
         assert np.all(np.diff(d) >= 0) and np.all(d <= 15.0 + 1e-5)
         assert obs in env.observation_space
-    flat = make_env(flatten=True)
+    flat = make_env(observation={"flatten": True})
     o, _ = flat.reset(seed=0)
     assert o.shape == flat.observation_space.shape == (7 + 60 * 16 + 60 + 10 * 16 + 10,)
 
@@ -235,7 +237,7 @@ def test_spaces_are_not_rebuilt_on_reset():
     env.reset(seed=1)
     env.reset(seed=2)
     assert env.observation_space is space and env.action_type is atype
-    env.reset(options={"config": {"max_pedestrians": 7}})
+    env.reset(options={"config": {"observation": {"max_pedestrians": 7}}})
     assert env.observation_space["pedestrians"].shape[0] == 7
 
 
@@ -306,7 +308,7 @@ def test_road_objects_mirror_the_crowd_when_synced():
 def test_default_env_on_hbs_uses_the_bundled_pcg_and_is_deterministic(hbs):
     from sharedspace_env.forecasters import PCGForecaster
 
-    cfg = {"recording": hbs, "forecast_covariance": True}
+    cfg = {"recording": hbs, "observation": {"forecast_covariance": True}}
     a, b = SharedSpaceEnv(config=cfg), SharedSpaceEnv(config=cfg)
     assert isinstance(a.forecaster, PCGForecaster)
     ra, rb = _rollout(a, seed=21, n=25), _rollout(b, seed=21, n=25)

@@ -82,7 +82,7 @@ def test_constant_velocity_and_ground_truth():
 
 def test_pcg_online_sees_the_ego_as_a_vehicle_and_is_deterministic():
     fake = FakePredictor()
-    env = make_env(forecaster="pcg", pcg_predictor=fake, forecast_covariance=True)
+    env = make_env(forecaster={"type": "pcg", "predictor": fake}, observation={"forecast_covariance": True})
     obs, _ = env.reset(options={"scenario_id": 0})
     positions, present, classes, targets = fake.calls[-1]
     assert positions.shape[0] == 1 and classes[0, -1] == 1 and present[0, :, -1].all()
@@ -105,7 +105,7 @@ def test_pcg_online_sees_the_ego_as_a_vehicle_and_is_deterministic():
 
 def test_pcg_cached_is_ego_independent_and_memoised():
     fake = FakePredictor()
-    env = make_env(forecaster="pcg_cached", pcg_predictor=fake, scenario_id=0)
+    env = make_env(forecaster={"type": "pcg_cached", "predictor": fake}, scenario_id=0)
     assert len(fake.calls) == 1  # the construction's reset: the first row, on first use
     env.reset(options={"scenario_id": 0})
     assert len(fake.calls) == 1  # memoised
@@ -124,7 +124,7 @@ def test_pcg_cached_is_ego_independent_and_memoised():
     assert len(fake.calls) == 4
     # precompute mode computes the whole episode at reset, with the same per-row calls
     fake2 = FakePredictor()
-    env2 = make_env(forecaster="pcg_cached", pcg_predictor=fake2, pcg_precompute=True, scenario_id=0)
+    env2 = make_env(forecaster={"type": "pcg_cached", "predictor": fake2, "precompute": True}, scenario_id=0)
     obs2_a, _ = env2.reset(options={"scenario_id": 0})
     w2 = env2.replay
     rows = range(w2.start_row, w2.start_row + env2.scenario.max_steps + 1)
@@ -137,16 +137,17 @@ def test_pcg_cached_is_ego_independent_and_memoised():
 
 def test_pcg_cached_memo_is_shared_by_envs_with_the_same_predictor():
     fake, rec = FakePredictor(), scene()
-    env_a = make_env(forecaster="pcg_cached", pcg_predictor=fake, recording=rec, scenario_id=0)
+    env_a = make_env(forecaster={"type": "pcg_cached", "predictor": fake}, recording=rec, scenario_id=0)
     for _ in range(3):
         env_a.step(np.zeros(2, dtype=np.float32))
     n = len(fake.calls)
-    env_b = make_env(forecaster="pcg_cached", pcg_predictor=fake, recording=rec, scenario_id=0)  # e.g. a second DummyVecEnv env
+    # e.g. a second DummyVecEnv env
+    env_b = make_env(forecaster={"type": "pcg_cached", "predictor": fake}, recording=rec, scenario_id=0)
     for _ in range(3):
         env_b.step(np.zeros(2, dtype=np.float32))
     assert len(fake.calls) == n  # rows computed by env_a are reused
     other = FakePredictor()  # a different model never sees another model's forecasts
-    make_env(forecaster="pcg_cached", pcg_predictor=other, recording=rec, scenario_id=0)
+    make_env(forecaster={"type": "pcg_cached", "predictor": other}, recording=rec, scenario_id=0)
     assert len(other.calls) == 1
 
 
@@ -154,7 +155,7 @@ def test_pcg_predictor_with_the_wrong_horizon_is_rejected():
     fake = FakePredictor()
     fake.pred_len = 12
     with pytest.raises(ValueError, match="pred_len=12"):
-        make_env(forecaster="pcg", pcg_predictor=fake).reset(options={"scenario_id": 0})
+        make_env(forecaster={"type": "pcg", "predictor": fake}).reset(options={"scenario_id": 0})
 
 
 def test_none_forecaster_gives_zero_forecast_columns():
@@ -166,7 +167,7 @@ def test_none_forecaster_gives_zero_forecast_columns():
 
 def test_missing_pcg_checkpoint_gives_a_clear_error(tmp_path):
     with pytest.raises(RuntimeError, match=r"could not load the checkpoint .*nope\.pt.*constant_velocity"):
-        make_env(forecaster="pcg", pcg_checkpoint=str(tmp_path / "nope.pt"))
+        make_env(forecaster={"type": "pcg", "checkpoint": str(tmp_path / "nope.pt")})
 
 
 def test_pcg_path_with_the_predictor_packages_constant_velocity_model():
@@ -175,7 +176,8 @@ def test_pcg_path_with_the_predictor_packages_constant_velocity_model():
     from predictor.inference import ConstantVelocityPredictor
 
     ours = make_env(forecaster="constant_velocity")
-    theirs = make_env(forecaster="pcg", pcg_predictor=ConstantVelocityPredictor(), forecast_covariance=True)
+    theirs = make_env(forecaster={"type": "pcg", "predictor": ConstantVelocityPredictor()},
+                      observation={"forecast_covariance": True})
     a, _ = ours.reset(options={"scenario_id": 0})
     b, _ = theirs.reset(options={"scenario_id": 0})
     for _ in range(4):  # the ego stands still (unicycle speed 0) while the walkers move

@@ -108,3 +108,93 @@ def test_closing_one_viewer_does_not_break_another():
     a.step(np.zeros(2, dtype=np.float32))
     assert a.render().std() > 0
     a.close()
+
+
+def _env(**config):
+    base = {"recording": scene(), "scenario_protocol": "all", "split": "all", "forecaster": "constant_velocity",
+            "screen_width": 400, "screen_height": 300}
+    return SharedSpaceEnv(config={**base, **config}, render_mode="rgb_array")
+
+
+def test_legend_is_drawn_in_its_corner_with_every_colour():
+    with_legend, without = _env(render_reference_path=True), _env(render_reference_path=True, render_legend=False)
+    for env in (with_legend, without):
+        env.reset(options={"scenario_id": 0})
+    a, b = with_legend.render(), without.render()
+    changed = np.nonzero((a != b).any(-1))
+    assert changed[0].size > 0
+    top, right = changed[0].min(), changed[1].max()
+    assert top > 300 // 2 and right < 400 // 2  # only the bottom-left corner differs
+    box = a[top:, : right + 1]
+    entries = with_legend.viewer.legend_entries()
+    labels = [label for label, _ in entries]
+    assert labels[:3] == ["ego", "pedestrian", "observed pedestrian"]
+    assert {"forecast", "goal", "sensor range", "recorded path"} <= set(labels)
+    for _, color in entries:
+        assert count(box, color, tol=0) >= 50, color  # a 10 x 10 swatch each (partly behind nothing)
+    plain = _env(forecaster="none")
+    plain.reset(options={"scenario_id": 0})
+    plain.render()
+    labels = [label for label, _ in plain.viewer.legend_entries()]
+    assert "forecast" not in labels and "recorded path" not in labels  # only what the frame can show
+
+
+def test_a_blank_first_frame_is_refused_with_the_fix():
+    import pytest
+
+    env = _env()
+    env.reset(options={"scenario_id": 0})
+    env.viewer = rendering.SharedSpaceViewer(env)
+    env.viewer.display = lambda: None  # a driver that draws nothing
+    with pytest.raises(RuntimeError, match="all black.*SDL_VIDEODRIVER=offscreen"):
+        env.render()
+
+
+def test_dummy_video_driver_frames_are_not_black_and_human_mode_is_refused():
+    """With SDL_VIDEODRIVER=dummy highway-env draws nothing; the viewer switches to offscreen (fresh process:
+    the driver is read when pygame opens its display)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, os\n"
+        "from tests.test_env_render import _env\n"
+        "env = _env(); env.reset(options={'scenario_id': 0})\n"
+        "frame = env.render(); print('std', float(frame.std()), os.environ['SDL_VIDEODRIVER'])\n"
+        "from sharedspace_env.env import SharedSpaceEnv\n"
+        "os.environ['SDL_VIDEODRIVER'] = 'dummy'\n"
+        "human = SharedSpaceEnv(config=env.config, render_mode='human')\n"
+    )
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root,
+                         env={**os.environ, "SDL_VIDEODRIVER": "dummy"}, timeout=120)
+    out = run.stdout.split()
+    assert out[0] == "std" and float(out[1]) > 5 and out[2] == "offscreen", run.stdout + run.stderr
+    assert run.returncode != 0
+    assert "RuntimeError: render_mode='human' needs a display, but SDL_VIDEODRIVER=dummy shows nothing" in run.stderr
+
+
+def test_record_video_gets_every_simulation_tick_at_the_simulation_rate(tmp_path):
+    import gymnasium as gym
+    from gymnasium.wrappers import RecordVideo
+
+    import sharedspace_env  # noqa: F401
+
+    for hz, fps in ((10, None), (20, None), (10, 5)):
+        config = {"recording": scene(), "scenario_protocol": "all", "split": "all", "forecaster": "constant_velocity",
+                  "screen_width": 160, "screen_height": 120, "simulation_frequency": hz}
+        env = gym.make("SharedSpace-v0", render_mode="rgb_array", config=config)
+        assert env.metadata["render_fps"] == hz
+        video = RecordVideo(env, str(tmp_path / f"{hz}_{fps}"), episode_trigger=lambda _: True, fps=fps)
+        assert video.frames_per_sec == (fps or hz)  # the simulation's rate unless the user chose one
+        video.reset(seed=0, options={"scenario_id": 0})
+        for _ in range(3):
+            video.step(np.zeros(2, dtype=np.float32))
+        frames = list(video.recorded_frames)
+        assert len(frames) == 1 + 3 * (hz // 2)  # the reset frame, then every tick of each 0.5 s decision
+        moved = [not np.array_equal(a, b) for a, b in zip(frames, frames[1:])]
+        assert sum(moved) > len(moved) / 2  # intermediate frames move (by less than a pixel at times)
+        assert video.frames_per_sec == (fps or hz)
+        video.close()
+        assert len(list((tmp_path / f"{hz}_{fps}").glob("*.mp4"))) == 1

@@ -202,7 +202,8 @@ def test_off_path_penalty_follows_the_distance_to_the_recorded_track():
         _, _, _, _, info = default.step(np.array([0.0, 1.0], dtype=np.float32))
     assert info["rewards"]["off_path"] == 0.0
     for bad in ({"off_path_weight": -1.0}, {"off_path_tolerance": float("nan")}, {"off_path_weight": "0.5"}):
-        with pytest.raises(ValueError, match=f"config\\['reward'\\]\\['{next(iter(bad))}'\\] = .*: expected a number >= 0"):
+        key = next(iter(bad))
+        with pytest.raises(ValueError, match=f"config\\['reward'\\]\\['{key}'\\] = .*: expected a number >= 0"):
             make_env(car_scene().build(), **PAPER_CONFIG, reward=bad)
 
 
@@ -250,7 +251,8 @@ def test_constant_speed_baseline_steers_on_the_bicycles_steering_range(steering)
 
 @pytest.mark.parametrize("bad", [-0.5, 5.0, True, "1"])
 def test_unicycle_bad_reverse_speed_is_named(bad):
-    with pytest.raises(ValueError, match=r"config\['action'\]\['max_reverse_speed'\] = .*: expected None .*(>= 0|\[0, max_speed = 4\.1)"):
+    expected = r"config\['action'\]\['max_reverse_speed'\] = .*: expected None .*(>= 0|\[0, max_speed = 4\.1)"
+    with pytest.raises(ValueError, match=expected):
         make_env(car_scene().build(), **{**PAPER_CONFIG, "action": {"type": "Unicycle", "max_reverse_speed": bad}})
 
 
