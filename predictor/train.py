@@ -20,6 +20,7 @@ import torch
 from .baselines import ConstantVelocityConfig, constant_velocity
 from .checkpoint import build_model, load_checkpoint, save_checkpoint
 from .data.atomic import atomic_write_text
+from .data.driving import FORECAST_HORIZON, HBS_PROTOCOL, reachable_frames, timeout_steps, windows_touching
 from .interaction import window_grids
 from .metrics import SIGMA_MASS, mahalanobis_sq, select, trajectory_metrics
 from .models import LEARNED_MODELS, ModelConfig, TrajectoryLSTM, bivariate_nll, position_nll
@@ -27,11 +28,12 @@ from .rollout import Protocol, rollout
 
 ALL_MODELS = ("linear", "constant-velocity") + LEARNED_MODELS
 
-#: the env's test scenarios (issue 4): cars ordered by agent id, last 20 dropped, these excluded.
-ENV_EXCLUDED_CARS = (23, 145, 193, 194, 220, 250, 251, 272, 273, 309)
-ENV_TEST_CARS = (248, 310)  # inclusive index range
-#: frames after a car's last recorded frame that its scenario may still run (truncation at L + 25 steps).
-ENV_TAIL_FRAMES = 25
+#: the env's HBS test scenarios, from the one driving protocol (predictor.data.driving.HBS_PROTOCOL)
+ENV_EXCLUDED_CARS = tuple(sorted(HBS_PROTOCOL.excluded))
+ENV_TEST_CARS = HBS_PROTOCOL.splits["test"]  # inclusive index range
+#: frames after a car's last recorded frame that its scenario can read: the 15 s timeout margin (30 frames
+#: at 2 Hz) and the forecast horizon of the last decision (predictor.data.driving.reach_end)
+ENV_TAIL_FRAMES = timeout_steps(0.5) + FORECAST_HORIZON
 
 
 @dataclass
@@ -81,23 +83,13 @@ class Tensors:
 
 
 def env_holdout_windows(recording, windows) -> np.ndarray:
-    """(W,) bool: windows overlapping the frames of the env's test scenarios.
+    """(W,) bool: windows overlapping the frames the env's HBS test scenarios can read.
 
-    A scenario spans its car's recorded frames plus :data:`ENV_TAIL_FRAMES` (the episode may run
-    on after the recorded drive). Cars are ordered by agent id, the last 20 dropped, the indices in
-    :data:`ENV_EXCLUDED_CARS` excluded; test = indices 248..310.
+    The frames come from the driving protocol (:func:`predictor.data.driving.reachable_frames`): a
+    test car's first frame to its last + the timeout margin + the forecast horizon.
     """
-    cars = np.nonzero(recording.agent_class == 1)[0]
-    cars = cars[np.argsort(recording.agent_ids[cars], kind="stable")]
-    cars = cars[: max(0, len(cars) - 20)]
-    idx = np.arange(len(cars))
-    keep = (idx >= ENV_TEST_CARS[0]) & (idx <= ENV_TEST_CARS[1]) & ~np.isin(idx, ENV_EXCLUDED_CARS)
-    cols = cars[keep]
-    first = recording.first_frame()[cols]
-    last = recording.last_frame()[cols] + ENV_TAIL_FRAMES
-    start = windows.start
-    end = start + windows.seq_len - 1
-    return ((start[:, None] <= last[None, :]) & (end[:, None] >= first[None, :])).any(1)
+    masks = reachable_frames(recording, HBS_PROTOCOL, "test")
+    return windows_touching(masks, windows.start, windows.seq_len, getattr(windows, "scene_index", None))
 
 
 def load_splits(holdout: str = "none", data: str | None = None):

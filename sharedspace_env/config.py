@@ -395,10 +395,12 @@ def _protocols():
     return PROTOCOLS
 
 
-def _is_recording_spec(value: Any) -> bool:
-    from predictor.data import Recording
+def _is_dataset_spec(value: Any) -> bool:
+    from predictor.data import Dataset, Recording
 
-    return value is None or isinstance(value, (str, os.PathLike, Recording))
+    if isinstance(value, (list, tuple)):
+        return bool(value) and all(isinstance(v, Recording) for v in value)
+    return isinstance(value, (str, os.PathLike, Recording, Dataset)) and (not isinstance(value, str) or bool(value))
 
 
 ACTION = Strategy("action type", _action_types,
@@ -445,12 +447,13 @@ def _o(group: str, name: str, default: Any, kind: Kind, unit: str, doc: str, fac
 
 ENV_OPTIONS: tuple[Option, ...] = (
     # data and scenarios
-    _o("data and scenarios", "recording", None,
-       Described("None (HBS via the data layer), a CSV path in the data layer's schema, or a Recording",
-                 _is_recording_spec),
-       "", "the recording whose cars become the scenarios"),
-    _o("data and scenarios", "scenario_protocol", "hbs", RegisteredName(_protocols), "",
-       "how cars become numbered scenarios and splits (sharedspace_env.scenarios.PROTOCOLS)"),
+    _o("data and scenarios", "dataset", "hbs",
+       Described("'hbs', 'dut', a registered dataset name, a CSV path in the data layer's schema, a Recording, "
+                 "a list of Recordings or a Dataset", _is_dataset_spec),
+       "", "the data whose cars become the scenarios (alias: 'recording'; None means 'hbs')"),
+    _o("data and scenarios", "scenario_protocol", None,
+       Nullable(RegisteredName(_protocols), "'scene' for a dataset split by scene, else 'hbs'"), "",
+       "how cars become numbered scenarios and splits (predictor.data.driving.PROTOCOLS)"),
     _o("data and scenarios", "split", None, Nullable(Choice(("train", "validation", "test", "all")),
                                                      "'train' if the protocol has it, else 'all'"), "",
        "the split reset() draws scenarios from"),
@@ -535,6 +538,8 @@ DEPRECATED_KEYS: dict[str, tuple[str, str]] = {
     "pcg_context_range": ("forecaster", "context_range"),
     "pcg_precompute": ("forecaster", "precompute"),
 }
+#: other names of keys (same meaning, no warning)
+ALIASES: dict[str, str] = {"recording": "dataset"}
 #: highway-env keys that SharedSpace-v0 does not have, and why
 REMOVED_KEYS: dict[str, str] = {
     "scaling": "the viewer fits the whole plaza into screen_width x screen_height",
@@ -574,6 +579,8 @@ def apply_config(current: Mapping, update: Any, schema: Schema = ENV_SCHEMA, *, 
     by_name = schema.by_name
     new = dict(current)
     moved = []
+    if schema is ENV_SCHEMA:
+        update = _resolve_aliases(update)
     for key, value in update.items():
         if key in DEPRECATED_KEYS:
             moved.append((key, value))
@@ -590,6 +597,20 @@ def apply_config(current: Mapping, update: Any, schema: Schema = ENV_SCHEMA, *, 
     if schema.cross_check is not None:
         schema.cross_check(new, schema.where)
     return new
+
+
+def _resolve_aliases(update: Mapping) -> dict:
+    """``update`` with alias keys under their key (``"recording"`` -> ``"dataset"``; ``None`` -> ``"hbs"``)."""
+    out = {}
+    for key, value in update.items():
+        name = ALIASES.get(key, key)
+        if name in out:
+            raise ConfigError(f"config[{key!r}] and config[{name!r}] name the same option ({key!r} is an alias): "
+                              f"give one of them")
+        if name == "dataset" and value is None:
+            value = "hbs"
+        out[name] = value
+    return out
 
 
 def _apply_deprecated(cfg: dict, key: str, value: Any, warn: bool) -> dict:
@@ -678,6 +699,8 @@ def config_reference() -> str:
                 ref.lines += ["No options.", ""]
     ref.lines += ["#### Reward (`config['reward']`)", ""]
     ref.table(_reward_schema().options)
+    ref.lines += ["#### Aliases", "", "Accepted under another name, with the same meaning: "
+                  + ", ".join(f"`{a}` = `{k}`" for a, k in ALIASES.items()) + ".", ""]
     ref.lines += ["#### Deprecated keys", "",
                   "Accepted for one release with a `DeprecationWarning`, and mapped onto their new place:", "",
                   "| old key | new place |", "|---|---|"]

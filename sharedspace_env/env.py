@@ -16,6 +16,7 @@ Clock: decisions at the data rate (``policy_frequency`` = 2 Hz = 1 / data dt), k
 
 from __future__ import annotations
 
+import os
 import sys
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -29,7 +30,8 @@ from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.objects import Landmark, Obstacle
 
-from predictor.data import AgentClass, Recording, load_csv, load_hbs
+from predictor.data import DATASETS, AgentClass, Dataset, Recording, check_rate, load_dataset
+from predictor.data.driving import timeout_steps
 
 from .action import make_action_type
 from .config import FORECASTER, OBSERVATION, ConfigError, apply_config, default_config, did_you_mean, merge_options
@@ -37,7 +39,7 @@ from .forecasters import FORECAST_HORIZON, make_forecaster
 from .observation import make_observation_type
 from .replay import ReplayWindow
 from .reward import forecast_hit_step, reward_terms
-from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline
+from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline, start_check
 
 
 #: the published benchmark's rules: unicycle ego, 1 m circle, other vehicles ignored
@@ -109,18 +111,61 @@ class Perception:
     vehicles: AgentGroup
 
 
+#: datasets loaded by name or path, once per process
 _RECORDINGS: dict = {}
 
 
+def resolve_dataset(spec) -> Dataset:
+    """The ``dataset`` config entry as a :class:`~predictor.data.Dataset`: ``"hbs"`` (or None), ``"dut"``, a
+    registered name, a CSV path (one or many ``scene_id``), a Recording, a list of Recordings or a Dataset;
+    names and paths are loaded once per process (raises the data layer's one-line errors)."""
+    if isinstance(spec, (Dataset, Recording)) or (isinstance(spec, (list, tuple)) and spec):
+        return load_dataset(spec)
+    key = "hbs" if spec is None else os.fspath(spec)
+    if key.strip().lower() not in DATASETS:
+        key = str(Path(key).expanduser())
+    if key not in _RECORDINGS:
+        _RECORDINGS[key] = load_dataset(key)
+    return _RECORDINGS[key]
+
+
 def resolve_recording(spec) -> Recording:
-    """The ``recording`` config entry as a :class:`Recording`: None = HBS, a path = a CSV in the data
-    layer's schema, or a Recording; loaded once per process (raises the data layer's errors)."""
+    """The recording of a single-scene ``dataset`` / ``recording`` config entry (None = HBS, a CSV path, a
+    Recording); a dataset of several scenes is a ``ValueError`` (use :func:`resolve_dataset`)."""
     if isinstance(spec, Recording):
         return spec
-    key = None if spec is None else str(Path(spec).expanduser())
-    if key not in _RECORDINGS:
-        _RECORDINGS[key] = load_hbs() if key is None else load_csv(key)
-    return _RECORDINGS[key]
+    ds = resolve_dataset(spec)
+    if len(ds) != 1:
+        raise ValueError(f"{ds.name} has {len(ds)} scenes; resolve_recording needs one (use resolve_dataset)")
+    return ds.scenes[0]
+
+
+def start_check_of(config: dict):
+    """The degenerate-start rule (:func:`sharedspace_env.scenarios.start_check`) with the env's ego
+    outline, pedestrian radius and goal radius."""
+    shape = EGO_SHAPES[config["ego_shape"]]
+
+    def clearance(points: np.ndarray, position: np.ndarray, heading: float) -> np.ndarray:
+        return shape(points - position, heading, config)
+
+    return start_check(config["goal_radius"], clearance, config["pedestrian_radius"])
+
+
+#: the config keys a ScenarioSet depends on (rebuilt when one changes)
+SCENARIO_KEYS = ("scenario_protocol", "timeout_margin", "goal_radius", "ego_shape", "ego_length", "ego_width",
+                 "ego_radius", "pedestrian_radius", "policy_frequency")
+
+
+def build_scenarios(config: dict, dataset: Dataset | None = None) -> ScenarioSet:
+    """The :class:`ScenarioSet` an env with ``config`` uses (``config["dataset"]`` unless ``dataset`` is
+    given): the data-rate check, the protocol, the timeout margin and the degenerate-start rule."""
+    ds = resolve_dataset(config["dataset"]) if dataset is None else dataset
+    pf = config["policy_frequency"]
+    check_rate(ds.dt, 1.0 / pf, what=f"SharedSpace-v0 (policy_frequency {pf} Hz: one decision per data frame)",
+               source=f"dataset {ds.name}")
+    protocol = config["scenario_protocol"] or ("scene" if ds.split_mode == "scene" else "hbs")
+    return ScenarioSet(ds, protocol, timeout_margin_steps=timeout_steps(ds.dt, config["timeout_margin"]),
+                       check_start=start_check_of(config))
 
 
 class SharedSpaceEnv(AbstractEnv):
@@ -201,31 +246,41 @@ class SharedSpaceEnv(AbstractEnv):
     # ------------------------------------------------------------------ scenarios
     def _ensure_scenarios(self) -> None:
         cfg = self.config
-        key = (id(cfg["recording"]) if isinstance(cfg["recording"], Recording) else cfg["recording"], cfg["scenario_protocol"], cfg["timeout_margin"])
+        spec = cfg["dataset"]
+        data_key = id(spec) if isinstance(spec, (Dataset, Recording, list, tuple)) else spec
+        key = (data_key, *(repr(cfg[k]) for k in SCENARIO_KEYS))
         if key == self._scenario_key:
             return
-        rec = resolve_recording(cfg["recording"])
-        if abs(rec.dt * cfg["policy_frequency"] - 1.0) > 1e-9:
-            raise ValueError(f"policy_frequency must equal the data rate 1/dt = {1 / rec.dt:g} Hz, got {cfg['policy_frequency']}")
-        self.recording = rec
-        self.scenarios = ScenarioSet(rec, cfg["scenario_protocol"], timeout_margin_steps=int(round(cfg["timeout_margin"] / rec.dt)))
-        self.data_dt = float(rec.dt)
-        pts = rec.positions[rec.present]
-        lo, hi = pts.min(0) - cfg["plaza_margin"], pts.max(0) + cfg["plaza_margin"]
-        self.plaza_bounds = np.stack([lo, hi])  # (2, 2): [[xmin, ymin], [xmax, ymax]]
-        mid = 0.5 * (lo[1] + hi[1])
-        lane = StraightLane([lo[0], mid], [hi[0], mid], width=float(hi[1] - lo[1]), line_types=(LineType.CONTINUOUS, LineType.CONTINUOUS), speed_limit=15 / 3.6)
-        self._network = RoadNetwork()
-        self._network.add_lane("plaza_west", "plaza_east", lane)
+        self.dataset = resolve_dataset(spec)
+        self.scenarios = build_scenarios(cfg, self.dataset)
+        self.data_dt = float(self.dataset.dt)
+        self._plazas: dict[int, tuple] = {}
+        self._use_scene(0)
         self._windows.clear()
         self._scenario_key = key
+
+    def _use_scene(self, index: int) -> None:
+        """Make scene ``index`` of the dataset the current one: its recording, plaza bounds and road network."""
+        if index not in self._plazas:
+            rec = self.dataset.scenes[index]
+            pts = rec.positions[rec.present]
+            margin = self.config["plaza_margin"]
+            lo, hi = pts.min(0) - margin, pts.max(0) + margin
+            mid = 0.5 * (lo[1] + hi[1])
+            lane = StraightLane([lo[0], mid], [hi[0], mid], width=float(hi[1] - lo[1]),
+                                line_types=(LineType.CONTINUOUS, LineType.CONTINUOUS), speed_limit=15 / 3.6)
+            network = RoadNetwork()
+            network.add_lane("plaza_west", "plaza_east", lane)
+            self._plazas[index] = (rec, np.stack([lo, hi]), network)
+        # plaza_bounds (2, 2) m: [[xmin, ymin], [xmax, ymax]]
+        self.recording, self.plaza_bounds, self._network = self._plazas[index]
 
     def _window(self, scenario) -> ReplayWindow:
         sid = scenario.scenario_id
         if sid in self._windows:
             self._windows.move_to_end(sid)
             return self._windows[sid]
-        w = ReplayWindow.build(self.recording, scenario, FORECAST_HORIZON)
+        w = ReplayWindow.build(self.dataset.scenes[scenario.scene_index], scenario, FORECAST_HORIZON)
         self._windows[sid] = w
         while len(self._windows) > 64:
             self._windows.popitem(last=False)
@@ -259,12 +314,13 @@ class SharedSpaceEnv(AbstractEnv):
         cfg = self.config
         sid = self._requested_scenario if self._requested_scenario is not None else cfg["scenario_id"]
         if sid is None:
-            split = cfg["split"] or ("train" if "train" in self.scenarios.protocol.splits else "all")
+            split = cfg["split"] or ("train" if "train" in self.scenarios.split_names else "all")
             ids = self.scenarios.split_ids(split)
             if len(ids) == 0:
-                raise ValueError(f"split {split!r} has no scenarios in {self.recording.source}")
+                raise ValueError(f"split {split!r} has no scenarios in {self.dataset.name}")
             sid = int(ids[self.np_random.integers(len(ids))])
         sc = self.scenarios[sid]
+        self._use_scene(sc.scene_index)
         start = sc.check_start(self._requested_start if self._requested_start is not None else self._draw_start(sc))
         self.scenario = sc
         self.start_frame = start  # index into the car's track where the ego takes over
@@ -504,6 +560,7 @@ class SharedSpaceEnv(AbstractEnv):
         sc = self.scenario
         return {
             "scenario_id": sc.scenario_id,
+            "scene_id": sc.scene_id,
             "agent_id": sc.agent_id,
             "split": sc.split,
             "start_frame": self.start_frame,

@@ -44,18 +44,24 @@ def run_episode(env, policy, scenario_id: int, seed: int = 0) -> EpisodeRecord:
     return EpisodeRecord.from_infos(infos, env.unwrapped.data_dt)
 
 
-def evaluate_human_driver(split: str = "test", recording=None, progress: bool = False, extra_config: dict | None = None):
-    """Replay every scenario of ``split``; returns ``(summary dict, list of EpisodeRecord)``."""
+def evaluate_human_driver(split: str = "test", recording=None, progress: bool = False, extra_config: dict | None = None,
+                          *, dataset=None):
+    """Replay every scenario of ``split``; returns ``(summary dict, list of EpisodeRecord)``.
+
+    ``dataset`` (or its alias ``recording``): any ``config["dataset"]`` value (default HBS)."""
     import gymnasium as gym
 
     from . import register
     from .env import HUMAN_REPLAY_CONFIG
 
+    if dataset is not None and recording is not None:
+        raise ValueError("give dataset or its alias recording, not both")
     register()
-    config = {**HUMAN_REPLAY_CONFIG, "recording": recording, "split": split, **(extra_config or {})}
+    data = dataset if dataset is not None else recording
+    config = {**HUMAN_REPLAY_CONFIG, "dataset": "hbs" if data is None else data, "split": split, **(extra_config or {})}
     env = gym.make("SharedSpace-v0", config=config)
     try:
-        ids = env.unwrapped.scenarios.split_ids(split) if hasattr(env.unwrapped, "scenarios") else None
+        ids = env.unwrapped.scenarios.split_ids(split)
         policy = HumanDriver(env)
         iterator = ids
         if progress:

@@ -176,7 +176,8 @@ def format_table(summary: dict, title: str = "") -> str:
     for label, key in rows:
         m, s = summary[key]
         lines.append(f"{label:<28}{m:.2f} ± {s:.2f}")
-    lines.append(f"{'collisions below ' + str(STANDING_SPEED) + ' m/s':<28}{summary['collisions_standing']}/{summary['collision']['count']}")
-    lines.append(f"{'collisions reversing':<28}{summary['collisions_reversing']}/{summary['collision']['count']}")
-    lines.append(f"{'collisions, ped. just appeared':<28}{summary['collisions_appeared']}/{summary['collision']['count']}")
+    collisions = summary["collision"]["count"]
+    lines.append(f"{'collisions below ' + str(STANDING_SPEED) + ' m/s':<28}{summary['collisions_standing']}/{collisions}")
+    lines.append(f"{'collisions reversing':<28}{summary['collisions_reversing']}/{collisions}")
+    lines.append(f"{'collisions, ped. appeared':<28}{summary['collisions_appeared']}/{collisions}")
     return "\n".join(lines)

@@ -1,58 +1,47 @@
-"""Driving scenarios extracted from a recording: one per recorded car, the ego replaces that car.
+"""Driving scenarios extracted from a dataset: one per recorded car, the ego replaces that car.
 
-Protocol (the published HBS driving benchmark, Golchoubian et al., IEEE T-IV 2024):
+The protocol (which cars are scenarios, their numbers and splits, how far an episode reaches) is
+defined once in :mod:`predictor.data.driving` and shared with the predictor's env-holdout training:
 
-- cars are ordered by agent id and numbered 0, 1, ...; the last ``drop_last`` (20) are dropped;
-- ids in ``excluded`` are skipped; the remaining ids keep their numbers (they are not renumbered);
-- splits by id: validation 0-48, train 49-247, test 248-310 (48 / 195 / 58 scenarios on HBS);
-- the ego starts at the car's 6th recorded frame (index 5; frames 0-5 are its history) with the
-  recorded position, heading and speed; its goal is the car's last recorded position;
-- an episode lasts at most ``(L - 6) + timeout_margin`` steps for a car recorded over L frames
-  (the recorded drive's L - 6 steps plus 15 s = 30 steps).
+- ``"hbs"`` (the published HBS driving benchmark, Golchoubian et al., IEEE T-IV 2024): cars
+  ordered by agent id and numbered 0, 1, ...; the last 20 dropped; 10 ids excluded (they keep
+  their numbers); validation 0-48, train 49-247, test 248-310 (48 / 195 / 58 scenarios on HBS);
+- ``"all"``: every car with at least ``HISTORY_FRAMES + 1`` frames, in one split ``"all"``;
+- ``"scene"``: like ``"all"``, each scenario in its scene's split (DUT's published clip split).
 
-Any recording loaded by the data layer yields scenarios the same way; with ``protocol="all"``
-every vehicle with at least ``HISTORY_FRAMES + 1`` frames is a scenario and the only split is
-"all".
+The ego starts at the car's 6th recorded frame (index 5; frames 0-5 are its history) with the
+recorded position, heading and speed; its goal is the car's last recorded position; an episode
+lasts at most ``(L - 6) + timeout_margin`` steps for a car recorded over L frames (the recorded
+drive's L - 6 steps plus 15 s = 30 steps). Over several scenes the scenarios are numbered scene by
+scene (ids unique across scenes); each knows its scene.
+
+Degenerate scenarios, whose ego starts inside the goal radius or overlapping a pedestrian (under the
+env's ego outline), are left out of the extracted protocols and counted in
+:attr:`ScenarioSet.excluded` with their reason; the published ``"hbs"`` list keeps them
+(:attr:`ScenarioSet.degenerate_kept` says which).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Mapping
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
-from predictor.data import AgentClass, Recording
-
-#: frames of the car's recording used as history before the ego takes over (indices 0-5)
-HISTORY_FRAMES = 6
-
-
-@dataclass(frozen=True)
-class ScenarioProtocol:
-    """How cars become numbered scenarios and how the numbers are split."""
-
-    name: str
-    drop_last: int = 0
-    excluded: frozenset[int] = frozenset()
-    splits: Mapping[str, tuple[int, int]] = field(default_factory=dict)  # name -> [lo, hi] inclusive
-
-    def split_of(self, scenario_id: int) -> str | None:
-        for name, (lo, hi) in self.splits.items():
-            if lo <= scenario_id <= hi:
-                return name
-        return None
-
-
-HBS_PROTOCOL = ScenarioProtocol(
-    name="hbs",
-    drop_last=20,
-    excluded=frozenset({23, 145, 193, 194, 220, 250, 251, 272, 273, 309}),
-    splits={"validation": (0, 48), "train": (49, 247), "test": (248, 310)},
+from predictor.data import AgentClass, DataError, Dataset, Recording, as_dataset
+from predictor.data.driving import (
+    ALL_PROTOCOL,
+    HBS_PROTOCOL,
+    HISTORY_FRAMES,
+    PROTOCOLS,
+    SCENE_PROTOCOL,
+    ScenarioProtocol,
+    get_protocol,
+    scenario_cars,
 )
-ALL_PROTOCOL = ScenarioProtocol(name="all", splits={"all": (0, 10**9)})
-#: registry of scenario protocols, by the name used in the env config ("scenario_protocol")
-PROTOCOLS: dict[str, ScenarioProtocol] = {"hbs": HBS_PROTOCOL, "all": ALL_PROTOCOL}
+
+__all__ = ["ALL_PROTOCOL", "HBS_PROTOCOL", "HISTORY_FRAMES", "PROTOCOLS", "SCENE_PROTOCOL", "Excluded", "Scenario",
+           "ScenarioProtocol", "ScenarioSet", "StartCheck", "distance_to_polyline"]
 
 
 def distance_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -71,14 +60,15 @@ def distance_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """One drive: the ego replaces recorded vehicle ``agent_id`` (column ``column``).
+    """One drive: the ego replaces recorded vehicle ``agent_id`` (column ``column`` of scene ``scene_id``).
 
     Attributes:
         track: (L, 2) metres, the car's recorded positions over its frames (gaps interpolated).
-        first_frame / last_frame: recording frame indices of the car's first / last frame.
+        first_frame / last_frame: frame indices in its scene's recording of the car's first / last frame.
         start_frame: ``first_frame + HISTORY_FRAMES - 1``, where the ego takes over.
         goal: (2,) metres, the car's last recorded position.
         max_steps: decision steps before truncation.
+        scene_index / scene_id: the scene (index into the dataset's scenes, and its id).
     """
 
     scenario_id: int
@@ -89,6 +79,8 @@ class Scenario:
     last_frame: int
     track: np.ndarray
     max_steps: int
+    scene_index: int = 0
+    scene_id: str = "0"
 
     @property
     def start_frame(self) -> int:
@@ -124,45 +116,122 @@ class Scenario:
         return self.max_steps - (start - (HISTORY_FRAMES - 1))
 
 
-class ScenarioSet:
-    """The scenarios of one recording under one protocol, addressable by scenario id."""
+@dataclass(frozen=True)
+class Excluded:
+    """A scenario left out of a :class:`ScenarioSet` (``reason`` in words), or kept with a degenerate start."""
 
-    def __init__(self, recording: Recording, protocol: ScenarioProtocol | str = "hbs", *, timeout_margin_steps: int = 30):
-        if isinstance(protocol, str):
-            if protocol not in PROTOCOLS:
-                raise ValueError(f"unknown scenario protocol {protocol!r}; expected one of {sorted(PROTOCOLS)}")
-            protocol = PROTOCOLS[protocol]
-        self.recording = recording
-        self.protocol = protocol
-        cols = np.nonzero(recording.is_class(AgentClass.VEHICLE))[0]
-        cols = cols[np.argsort(recording.agent_ids[cols], kind="stable")]
-        if protocol.drop_last:
-            cols = cols[: max(len(cols) - protocol.drop_last, 0)]
-        first, last = recording.first_frame(), recording.last_frame()
+    scenario_id: int
+    scene_id: str
+    agent_id: int
+    split: str | None
+    reason: str
+
+
+#: (scenario, its scene's recording) -> why its start is degenerate, or None
+StartCheck = Callable[[Scenario, Recording], "str | None"]
+
+
+def start_check(goal_radius: float = 2.0,
+                clearance: Callable[[np.ndarray, np.ndarray, float], np.ndarray] | None = None,
+                pedestrian_radius: float = 0.3) -> StartCheck:
+    """The degenerate-start rule: the ego starts within ``goal_radius`` m of the goal, or overlaps a
+    pedestrian present at the start frame. ``clearance(points (M, 2), ego position (2,), heading)``
+    gives the ego outline's signed distance to points (default: a 1 m circle); a pedestrian overlaps
+    when it is below ``pedestrian_radius``."""
+
+    def check(scenario: Scenario, recording: Recording) -> str | None:
+        pos, heading, _ = scenario.start_state(recording.dt)
+        goal_distance = float(np.hypot(*(scenario.goal - pos)))
+        if goal_distance <= goal_radius:
+            return f"starts {goal_distance:.2f} m from its goal (inside the {goal_radius:g} m goal radius)"
+        frame = scenario.start_frame
+        peds = recording.present[frame] & (recording.agent_class == int(AgentClass.PEDESTRIAN))
+        if peds.any():
+            points = recording.positions[frame, peds]
+            d = clearance(points, pos, heading) if clearance else np.hypot(*(points - pos).T) - 1.0
+            gap = float(d.min()) - pedestrian_radius
+            if gap < 0:
+                return f"starts overlapping a pedestrian ({-gap:.2f} m)"
+        return None
+
+    return check
+
+
+class ScenarioSet:
+    """The scenarios of a dataset (one or many scenes) under one protocol, addressable by scenario id.
+
+    Args:
+        data: a :class:`~predictor.data.Dataset` or one :class:`~predictor.data.Recording`.
+        protocol: a :class:`ScenarioProtocol` or its name in :data:`PROTOCOLS`.
+        timeout_margin_steps: decision steps after the recorded drive before truncation.
+        check_start: the degenerate-start rule (:func:`start_check`); ``None``: no start is checked.
+
+    Attributes:
+        dataset: the dataset; ``recording`` its first scene (the only one of a single recording).
+        excluded: scenarios left out, with their reason (cars too short; degenerate starts except
+            under a published protocol).
+        degenerate_kept: the published protocol's scenarios whose start is degenerate (kept).
+    """
+
+    def __init__(self, data: "Dataset | Recording", protocol: ScenarioProtocol | str = "hbs", *,
+                 timeout_margin_steps: int = 30, check_start: StartCheck | None = None):
+        self.dataset = as_dataset(data)
+        self.protocol = get_protocol(protocol)
+        self.recording = self.dataset.scenes[0]
         self._by_id: dict[int, Scenario] = {}
-        for sid, col in enumerate(cols):
-            if sid in protocol.excluded:
-                continue
-            f0, f1 = int(first[col]), int(last[col])
-            length = f1 - f0 + 1
-            if length < HISTORY_FRAMES + 1:
-                continue
-            self._by_id[sid] = Scenario(
-                scenario_id=sid,
-                agent_id=int(recording.agent_ids[col]),
-                column=int(col),
-                split=protocol.split_of(sid),
-                first_frame=f0,
-                last_frame=f1,
-                track=_filled_track(recording, col, f0, f1),
-                max_steps=(length - HISTORY_FRAMES) + timeout_margin_steps,
+        self.excluded: list[Excluded] = []
+        self.degenerate_kept: list[Excluded] = []
+        cars = scenario_cars(self.dataset, self.protocol)
+        kept = {(c.scene_index, c.column) for c in cars}
+        self._count_short(kept)
+        for car in cars:
+            rec = self.dataset.scenes[car.scene_index]
+            sc = Scenario(
+                scenario_id=car.scenario_id,
+                agent_id=car.agent_id,
+                column=car.column,
+                split=car.split,
+                first_frame=car.first_frame,
+                last_frame=car.last_frame,
+                track=_filled_track(rec, car.column, car.first_frame, car.last_frame),
+                max_steps=(car.length - HISTORY_FRAMES) + timeout_margin_steps,
+                scene_index=car.scene_index,
+                scene_id=car.scene_id,
             )
+            reason = check_start(sc, rec) if check_start is not None else None
+            if reason is not None:
+                note = Excluded(sc.scenario_id, sc.scene_id, sc.agent_id, sc.split, reason)
+                if self.protocol.published:
+                    self.degenerate_kept.append(note)
+                else:
+                    self.excluded.append(note)
+                    continue
+            self._by_id[sc.scenario_id] = sc
         if not self._by_id:
-            raise ValueError(
-                f"{recording.source}: no vehicle with at least {HISTORY_FRAMES + 1} frames, so no driving scenario"
+            raise DataError(
+                self.dataset.name, f"no driving scenario under protocol {self.protocol.name!r} (a scenario needs a "
+                f"vehicle with at least {HISTORY_FRAMES + 1} frames and a start that is not degenerate; "
+                f"{len(self.excluded)} left out)"
             )
         self._ids = np.array(sorted(self._by_id), dtype=np.int64)
         self._split_cache: dict[str, np.ndarray] = {}
+
+    def _count_short(self, kept: set) -> None:
+        """Cars the protocol would number but that are too short for a history and one step."""
+        if self.protocol.excluded or self.protocol.drop_last:
+            return  # the published protocol's own exclusions are its definition, not a defect
+        sid = 0
+        for index, rec in enumerate(self.dataset.scenes):
+            cols = np.nonzero(rec.is_class(AgentClass.VEHICLE))[0]
+            cols = cols[np.argsort(rec.agent_ids[cols], kind="stable")]
+            for col in cols:
+                if (index, int(col)) not in kept:
+                    frames = int(rec.last_frame()[col] - rec.first_frame()[col] + 1)
+                    split = self.protocol.split_of(sid, self.dataset.split_of(rec.scene_id)
+                                                   if self.protocol.by_scene else None)
+                    self.excluded.append(Excluded(sid, rec.scene_id, int(rec.agent_ids[col]), split,
+                                                  f"recorded over {frames} frames (needs {HISTORY_FRAMES + 1})"))
+                sid += 1
 
     def __len__(self) -> int:
         return len(self._by_id)
@@ -171,21 +240,52 @@ class ScenarioSet:
     def ids(self) -> np.ndarray:
         return self._ids.copy()
 
+    @property
+    def split_names(self) -> tuple[str, ...]:
+        return self.protocol.split_names
+
     def split_ids(self, split: str) -> np.ndarray:
         """Scenario ids of a split ("train", "validation", "test"; "all" = every scenario)."""
         if split == "all":
             return self.ids
-        if split not in self.protocol.splits:
-            raise ValueError(f"unknown split {split!r}; expected one of {sorted(self.protocol.splits) + ['all']}")
+        if split not in self.split_names:
+            raise ValueError(f"unknown split {split!r}; expected one of {sorted(self.split_names) + ['all']}")
         if split not in self._split_cache:
-            self._split_cache[split] = np.array([s for s in self._ids if self._by_id[int(s)].split == split], dtype=np.int64)
+            ids = [s for s in self._ids if self._by_id[int(s)].split == split]
+            self._split_cache[split] = np.array(ids, dtype=np.int64)
         return self._split_cache[split].copy()
+
+    def excluded_counts(self) -> dict[str, int]:
+        """Left-out scenarios by kind of reason (``"degenerate: inside the goal radius"``, ...)."""
+        counts: dict[str, int] = {}
+        for e in self.excluded:
+            kind = ("inside the goal radius" if "goal radius" in e.reason else
+                    "overlapping a pedestrian" if "pedestrian" in e.reason else "too short")
+            counts[kind] = counts.get(kind, 0) + 1
+        return counts
+
+    def summary(self) -> str:
+        """Scenarios per split, and every left-out (or degenerate kept) scenario with its reason."""
+        lines = [f"{self.dataset.name}: {len(self)} scenarios under protocol {self.protocol.name!r} "
+                 f"({len(self.dataset)} scene{'s' if len(self.dataset) != 1 else ''})"]
+        for split in self.split_names:
+            ids = self.split_ids(split)
+            lines.append(f"{split}: {len(ids)} scenarios: {ids.tolist()}")
+        if self.excluded:
+            counts = ", ".join(f"{n} {k}" for k, n in self.excluded_counts().items())
+            lines.append(f"left out: {len(self.excluded)} ({counts})")
+            lines += [f"  {e.scenario_id} (scene {e.scene_id}, car {e.agent_id}, {e.split}): {e.reason}"
+                      for e in self.excluded]
+        for e in self.degenerate_kept:
+            lines.append(f"kept (published list): {e.scenario_id} (scene {e.scene_id}, car {e.agent_id}, {e.split}) "
+                         f"{e.reason}")
+        return "\n".join(lines)
 
     def __getitem__(self, scenario_id: int) -> Scenario:
         try:
             return self._by_id[int(scenario_id)]
         except (KeyError, ValueError, TypeError):
-            excl = sorted(self.protocol.excluded)
+            excl = sorted(self.protocol.excluded | {e.scenario_id for e in self.excluded})
             raise KeyError(
                 f"scenario id {scenario_id!r} does not exist: valid ids are {int(self._ids[0])}..{int(self._ids[-1])}"
                 + (f" except the excluded {excl}" if excl else "")

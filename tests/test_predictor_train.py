@@ -9,7 +9,15 @@ from predictor.data import build_windows
 from predictor.data.synthetic import random_plaza
 from predictor.metrics import gaussian_metrics
 from predictor.models import ModelConfig, TrajectoryLSTM
-from predictor.train import ENV_EXCLUDED_CARS, Tensors, env_holdout_windows, fit_variance_scale, load_splits, predict_tensors
+from predictor.train import (
+    ENV_EXCLUDED_CARS,
+    ENV_TAIL_FRAMES,
+    Tensors,
+    env_holdout_windows,
+    fit_variance_scale,
+    load_splits,
+    predict_tensors,
+)
 
 
 def test_env_holdout_excludes_the_env_test_cars(hbs):
@@ -23,10 +31,12 @@ def test_env_holdout_excludes_the_env_test_cars(hbs):
     _, tr, va, te, note = load_splits("env-test")
     for part in (tr, va):
         s, e = part.start, part.start + part.seq_len - 1
-        assert not ((s[:, None] <= last[None, :] + 25) & (e[:, None] >= first[None, :])).any()
+        # a test episode reads up to the car's last frame + 30 (timeout margin) + 6 (forecast horizon)
+        assert ENV_TAIL_FRAMES == 36
+        assert not ((s[:, None] <= last[None, :] + ENV_TAIL_FRAMES) & (e[:, None] >= first[None, :])).any()
     assert tr.start.max() + tr.seq_len <= va.start.min()  # train ends before validation starts
     assert len(te) == 1081 and "env-test holdout" in note
-    assert drop.sum() > 0 and len(tr) > 1000 and len(va) > 50
+    assert drop.sum() > 0 and len(tr) > 900 and len(va) > 50
 
 
 def test_default_splits_are_the_papers(hbs):
