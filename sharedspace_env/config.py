@@ -592,6 +592,7 @@ def apply_config(current: Mapping, update: Any, schema: Schema = ENV_SCHEMA, *, 
             raise UnknownConfigKey(f"unknown config key {key!r}{did_you_mean(key, list(valid) + list(DEPRECATED_KEYS))}"
                                    f"; valid keys: {', '.join(valid)}")
         new[key] = by_name[key].kind.update(new.get(key), value, f"config[{key!r}]")
+    moved.sort(key=lambda item: item[0] == "pcg_checkpoint")  # as before: a checkpoint path beats pcg_name
     for key, value in moved:
         new = _apply_deprecated(new, key, value, warn)
     if schema.cross_check is not None:
@@ -680,7 +681,8 @@ def config_reference() -> str:
     ref = _Reference()
     ref.lines += ["All keys of `SharedSpaceEnv.default_config()`, by topic. Option dicts (`action`, `observation`, "
                   "`forecaster`, `reward`) merge into the current options when they keep the type (or name none) "
-                  "and replace them when they name another type.", ""]
+                  "and replace them when they name another type; a plain forecaster name is that forecaster with "
+                  "its default options.", ""]
     for group, options in option_groups().items():
         ref.lines += [f"#### {group[0].upper() + group[1:]}", ""]
         ref.table(options)

@@ -34,7 +34,8 @@ from predictor.data import DATASETS, AgentClass, Dataset, Recording, check_rate,
 from predictor.data.driving import timeout_steps
 
 from .action import make_action_type
-from .config import FORECASTER, OBSERVATION, ConfigError, apply_config, default_config, did_you_mean, merge_options
+from .config import FORECASTER, OBSERVATION, ConfigError, apply_config, default_config, did_you_mean
+from .config import merge_options  # noqa: F401  (public here: agents.config imports it from this module)
 from .forecasters import FORECAST_HORIZON, make_forecaster
 from .observation import make_observation_type
 from .replay import ReplayWindow

@@ -326,3 +326,9 @@ def test_reference_check_fails_on_a_stale_file(tmp_path, capsys):
     (tmp_path / "none.md").write_text("no blocks\n")
     with pytest.raises(SystemExit, match="no generated block 'observation-layout'"):
         main(["config-reference", "--out", str(tmp_path / "none.md")])
+
+
+def test_a_deprecated_checkpoint_path_still_beats_the_bundled_name():
+    with pytest.warns(DeprecationWarning):
+        cfg = apply_config(default_config(), {"pcg_checkpoint": "/x/m.pt", "pcg_name": "pv-cg"})
+    assert cfg["forecaster"]["checkpoint"] == "/x/m.pt"
