@@ -137,3 +137,15 @@ def test_is_vehicle_means_cars_and_cyclists_for_arrays_and_tensors():
     assert is_vehicle(np.array(codes, np.int8)).tolist() == expected
     assert is_vehicle(torch.tensor(codes, dtype=torch.int8)).tolist() == expected
     assert is_vehicle(torch.tensor([codes, codes]).long()).shape == (2, 4)
+
+
+def test_velocity_known_follows_a_replaced_presence():
+    from dataclasses import replace
+
+    rec = straight_walkers(n=2, num_frames=8)
+    present = rec.present.copy()
+    present[3:, 1] = False
+    other = replace(rec, present=present)
+    assert not other.velocity_known[3:, 1].any() and other.velocity_known[1:3, 1].all()
+    part = rec.slice_frames(2, 8).slice_frames(0, 4)  # a slice of a slice keeps its source's status
+    assert part.velocity_known[0].all()

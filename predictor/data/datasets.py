@@ -64,9 +64,6 @@ def default_scene_splits(
     }
 
 
-_did_you_mean = did_you_mean
-
-
 @dataclass(frozen=True, eq=False)
 class Dataset:
     """Scenes sharing one frame rate, with the rule that splits their windows.
@@ -106,14 +103,14 @@ class Dataset:
             seen.add(sid)
         if self.split_mode not in SPLIT_MODES:
             raise DataError(
-                self.name, f"unknown split_mode {self.split_mode!r}{_did_you_mean(self.split_mode, SPLIT_MODES)}; "
+                self.name, f"unknown split_mode {self.split_mode!r}{did_you_mean(self.split_mode, SPLIT_MODES)}; "
                 f"expected one of: {', '.join(SPLIT_MODES)}"
             )
         splits = {str(k): tuple(str(s) for s in v) for k, v in dict(self.scene_splits).items()}
         for key in splits:
             if key not in SPLIT_NAMES:
                 raise DataError(
-                    self.name, f"unknown split {key!r} in scene_splits{_did_you_mean(key, SPLIT_NAMES)}; "
+                    self.name, f"unknown split {key!r} in scene_splits{did_you_mean(key, SPLIT_NAMES)}; "
                     f"expected: {', '.join(SPLIT_NAMES)}"
                 )
         if self.split_mode == "scene":
@@ -123,7 +120,7 @@ class Dataset:
                     if sid not in seen:
                         raise DataError(
                             self.name, f"scene_splits[{key!r}] names scene {sid!r}, which is not in the dataset"
-                            f"{_did_you_mean(sid, ids)}; scenes: {', '.join(ids)}"
+                            f"{did_you_mean(sid, ids)}; scenes: {', '.join(ids)}"
                         )
                     if sid in owner:
                         raise DataError(self.name, f"scene {sid!r} is in both {owner[sid]!r} and {key!r}")
@@ -181,7 +178,7 @@ class Dataset:
                 return i
         ids = self.scene_ids
         raise DataError(
-            self.name, f"no scene {sid!r}{_did_you_mean(sid, ids)}; scenes: {', '.join(ids)}", column="scene_id"
+            self.name, f"no scene {sid!r}{did_you_mean(sid, ids)}; scenes: {', '.join(ids)}", column="scene_id"
         )
 
     def scene(self, scene_id: str) -> Recording:
@@ -319,7 +316,7 @@ def _from_scenes(
         sid = str(scene)
         if sid not in ids:
             raise DataError(
-                name, f"no scene {sid!r}{_did_you_mean(sid, ids)}; scenes: {', '.join(ids)}", column="scene_id"
+                name, f"no scene {sid!r}{did_you_mean(sid, ids)}; scenes: {', '.join(ids)}", column="scene_id"
             )
         scenes = [scenes[ids.index(sid)]]
         splits = {k: tuple(s for s in v if s == sid) for k, v in splits.items()}
@@ -401,7 +398,7 @@ def load_dataset(
             path = Path(text).expanduser()
             if path.exists() or any(c in text for c in "/\\") or text.lower().endswith(".csv"):
                 return _load_path(path, label_map, scene, resample_hz)
-            raise DataError(text, f"unknown dataset{_did_you_mean(key, sorted(DATASETS))}; expected {_spec_help()}")
+            raise DataError(text, f"unknown dataset{did_you_mean(key, sorted(DATASETS))}; expected {_spec_help()}")
     else:
         raise TypeError(f"load_dataset: cannot make a dataset from a {type(spec).__name__}")
     if scene is not None:

@@ -90,9 +90,7 @@ class Recording:
         if np.isnan(self._dt):
             dt = float(self.times[1] - self.times[0]) if T > 1 else 1.0
             object.__setattr__(self, "_dt", dt)
-        if self._velocity_known is None:
-            object.__setattr__(self, "_velocity_known", velocity_known(self.present))
-        elif self._velocity_known.shape != (T, N):
+        if self._velocity_known is not None and self._velocity_known.shape != (T, N):
             raise ValueError(f"Recording._velocity_known has shape {self._velocity_known.shape}, expected {(T, N)}")
 
     # ------------------------------------------------------------------ basic facts
@@ -152,7 +150,8 @@ class Recording:
         and ``t-1``). False at the first frame of each presence run, where the velocity is unknown
         and 0. A slice (:meth:`slice_frames`) keeps the values of the recording it was cut from, so
         its first frame's velocities may be known from the frame before the slice."""
-        return self._velocity_known
+        # derived unless cut from a longer recording, so dataclasses.replace(present=...) stays right
+        return velocity_known(self.present) if self._velocity_known is None else self._velocity_known
 
     def heading(self) -> np.ndarray:
         """(T, N) radians, direction of the velocity (0 where absent or still)."""
@@ -196,7 +195,10 @@ class Recording:
             velocities=self.velocities[frames][:, agents],
             present=self.present[frames][:, agents],
             _dt=self.dt,
-            _velocity_known=self._velocity_known[frames][:, agents],
+            _velocity_known=(
+                None if frames.start in (None, 0) and self._velocity_known is None
+                else self.velocity_known[frames][:, agents]
+            ),
         )
 
     # ------------------------------------------------------------------ construction
