@@ -16,7 +16,8 @@ Clock: decisions at the data rate (``policy_frequency`` = 2 Hz = 1 / data dt), k
 
 from __future__ import annotations
 
-import copy
+import os
+import sys
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,19 +30,17 @@ from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.objects import Landmark, Obstacle
 
-from predictor.data import AgentClass, Recording, load_csv, load_hbs
+from predictor.data import DATASETS, AgentClass, Dataset, Recording, check_rate, load_dataset
+from predictor.data.driving import timeout_steps
 
-from .action import ACTION_TYPES, make_action_type
-from .forecasters import DEFAULT_FORECASTER, FORECAST_HORIZON, make_forecaster
+from .action import make_action_type
+from .config import FORECASTER, OBSERVATION, ConfigError, apply_config, default_config, did_you_mean
+from .config import merge_options  # noqa: F401  (public here: agents.config imports it from this module)
+from .forecasters import FORECAST_HORIZON, make_forecaster
 from .observation import make_observation_type
 from .replay import ReplayWindow
-from .reward import DEFAULT_REWARD_CONFIG, forecast_hit_step, reward_terms
-from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline
-
-
-def _is_real(value) -> bool:
-    """A real number (Python or numpy), not a bool or a string."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+from .reward import forecast_hit_step, reward_terms
+from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline, start_check
 
 
 #: the published benchmark's rules: unicycle ego, 1 m circle, other vehicles ignored
@@ -63,16 +62,6 @@ HUMAN_REPLAY_CONFIG = {
 
 
 EGO_COLOR = VehicleGraphics.EGO_COLOR
-
-
-def merge_options(current: dict, update: dict) -> dict:
-    """Options dict ``update`` on top of ``current`` (e.g. ``config["action"]``): merged when it keeps
-    ``current``'s ``"type"`` (or names none), replacing ``current`` when it names another type."""
-    kind = update.get("type", current.get("type"))
-    merged = {**(current if kind == current.get("type") else {}), **update}
-    if kind is not None:
-        merged["type"] = kind
-    return merged
 
 
 def circle_distance(rel: np.ndarray, heading, cfg: dict) -> np.ndarray:
@@ -123,18 +112,61 @@ class Perception:
     vehicles: AgentGroup
 
 
+#: datasets loaded by name or path, once per process
 _RECORDINGS: dict = {}
 
 
+def resolve_dataset(spec) -> Dataset:
+    """The ``dataset`` config entry as a :class:`~predictor.data.Dataset`: ``"hbs"`` (or None), ``"dut"``, a
+    registered name, a CSV path (one or many ``scene_id``), a Recording, a list of Recordings or a Dataset;
+    names and paths are loaded once per process (raises the data layer's one-line errors)."""
+    if isinstance(spec, (Dataset, Recording)) or (isinstance(spec, (list, tuple)) and spec):
+        return load_dataset(spec)
+    key = "hbs" if spec is None else os.fspath(spec)
+    if key.strip().lower() not in DATASETS:
+        key = str(Path(key).expanduser())
+    if key not in _RECORDINGS:
+        _RECORDINGS[key] = load_dataset(key)
+    return _RECORDINGS[key]
+
+
 def resolve_recording(spec) -> Recording:
-    """The ``recording`` config entry as a :class:`Recording`: None = HBS, a path = a CSV in the data
-    layer's schema, or a Recording; loaded once per process (raises the data layer's errors)."""
+    """The recording of a single-scene ``dataset`` / ``recording`` config entry (None = HBS, a CSV path, a
+    Recording); a dataset of several scenes is a ``ValueError`` (use :func:`resolve_dataset`)."""
     if isinstance(spec, Recording):
         return spec
-    key = None if spec is None else str(Path(spec).expanduser())
-    if key not in _RECORDINGS:
-        _RECORDINGS[key] = load_hbs() if key is None else load_csv(key)
-    return _RECORDINGS[key]
+    ds = resolve_dataset(spec)
+    if len(ds) != 1:
+        raise ValueError(f"{ds.name} has {len(ds)} scenes; resolve_recording needs one (use resolve_dataset)")
+    return ds.scenes[0]
+
+
+def start_check_of(config: dict):
+    """The degenerate-start rule (:func:`sharedspace_env.scenarios.start_check`) with the env's ego
+    outline, pedestrian radius and goal radius."""
+    shape = EGO_SHAPES[config["ego_shape"]]
+
+    def clearance(points: np.ndarray, position: np.ndarray, heading: float) -> np.ndarray:
+        return shape(points - position, heading, config)
+
+    return start_check(config["goal_radius"], clearance, config["pedestrian_radius"])
+
+
+#: the config keys a ScenarioSet depends on (rebuilt when one changes)
+SCENARIO_KEYS = ("scenario_protocol", "timeout_margin", "goal_radius", "ego_shape", "ego_length", "ego_width",
+                 "ego_radius", "pedestrian_radius", "policy_frequency")
+
+
+def build_scenarios(config: dict, dataset: Dataset | None = None) -> ScenarioSet:
+    """The :class:`ScenarioSet` an env with ``config`` uses (``config["dataset"]`` unless ``dataset`` is
+    given): the data-rate check, the protocol, the timeout margin and the degenerate-start rule."""
+    ds = resolve_dataset(config["dataset"]) if dataset is None else dataset
+    pf = config["policy_frequency"]
+    check_rate(ds.dt, 1.0 / pf, what=f"SharedSpace-v0 (policy_frequency {pf} Hz: one decision per data frame)",
+               source=f"dataset {ds.name}")
+    protocol = config["scenario_protocol"] or ("scene" if ds.split_mode == "scene" else "hbs")
+    return ScenarioSet(ds, protocol, timeout_margin_steps=timeout_steps(ds.dt, config["timeout_margin"]),
+                       check_start=start_check_of(config))
 
 
 class SharedSpaceEnv(AbstractEnv):
@@ -148,80 +180,22 @@ class SharedSpaceEnv(AbstractEnv):
     for the reward.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+    #: render_fps: frames of a human window and of gymnasium's RecordVideo come at every simulation tick
+    #: (see :meth:`update_metadata`)
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     @classmethod
     def default_config(cls) -> dict:
-        config = super().default_config()
-        config.pop("other_vehicles_type", None)
-        config.update(
-            {
-                # data and scenarios
-                "recording": None,  # None = HBS via the data layer; or a CSV path; or a Recording
-                "scenario_protocol": "hbs",  # "hbs" (published splits) or "all"
-                "split": None,  # "train" | "validation" | "test" | "all"; None: "train" if the protocol has it, else "all"
-                "scenario_id": None,  # fixed scenario for every reset (reset options override)
-                # training augmentation: > 0 draws the take-over frame uniformly from 5..5+n (capped by
-                # the car's track) when reset gets no start_frame; 0 = the published start, frame 5
-                "random_start_frames": 0,
-                "timeout_margin": 15.0,  # s after the recorded drive's end
-                "goal_radius": 2.0,  # m, centre distance
-                # training aid: the goal counts only within goal_radius - goal_margin, so a policy learns
-                # to aim inside the region rather than at its edge; 0 = the published rule
-                "goal_margin": 0.0,  # m
-                "plaza_margin": 5.0,  # m around the recorded area before "out of bounds"
-                # clock
-                "simulation_frequency": 10,  # Hz, kinematics and collision checks
-                "policy_frequency": 2,  # Hz, must equal 1 / data dt
-                # ego
-                "action": {"type": "ContinuousAction", "acceleration_range": (-3.0, 3.0), "steering_range": (-np.pi / 4, np.pi / 4), "speed_range": (0.0, 15 / 3.6)},
-                "ego_shape": "rectangle",  # "rectangle" (ego_length x ego_width) or "circle" (ego_radius)
-                "ego_length": 4.5,
-                "ego_width": 1.8,
-                "ego_radius": 1.0,
-                # other agents
-                "pedestrian_radius": 0.3,
-                "vehicle_radius": 1.0,  # other cars as circles
-                "cyclist_radius": 0.5,
-                "other_vehicles": "collide",  # "collide" | "observe" (visible, no collisions) | "ignore"
-                "pedestrian_overlap": "collision",  # "collision" | "intrusion" (human-replay rule)
-                "discomfort_distance": 1.0,  # m surface distance: intrusion below it
-                # observation
-                # closest_approach: two more columns per row; goal_arc, plaza_position: two more ego entries each
-                # (see sharedspace_env.observation)
-                "observation": {"type": "SharedSpaceObservation", "closest_approach": False, "goal_arc": False,
-                                "plaza_position": False},
-                "sensor_range": 15.0,
-                "max_pedestrians": 60,
-                "max_vehicles": 10,
-                "forecast_covariance": False,
-                "flatten": False,
-                # forecasts
-                "forecaster": DEFAULT_FORECASTER,  # "pcg" (see sharedspace_env.forecasters for all and why)
-                # the checkpoint trained without the env's test-scenario frames, so test episodes do not
-                # see forecasts from a model that was fitted on their own pedestrians' futures
-                "pcg_name": "pv-cg-env-holdout",
-                "pcg_checkpoint": None,
-                "pcg_predictor": None,  # an object with Predictor's interface (overrides loading)
-                "pcg_context_range": 30.0,  # m: agents the PCG model sees around the ego
-                "pcg_precompute": False,  # pcg_cached: forecast every row of the episode at reset
-                # reward
-                "reward": dict(DEFAULT_REWARD_CONFIG),
-                # rendering
-                "screen_width": 800,
-                "screen_height": 600,
-                "render_forecasts": True,
-                "render_sensor_range": True,
-                "render_reference_path": False,  # draw the recorded (human) car's path of the scenario
-                # highway-env road objects of the crowd: written at every rendered frame; with this
-                # switch at every sub-step too (for code that reads road.objects; slower)
-                "sync_road_objects": False,
-            }
-        )
-        return config
+        """Every config key's default, generated from :data:`sharedspace_env.config.ENV_SCHEMA`
+        (``docs/environment.md`` lists them with types, ranges and units)."""
+        return default_config()
 
     # ------------------------------------------------------------------ construction and config
     def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
+        modes = type(self).metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
+            raise ConfigError(f"render_mode = {render_mode!r}{did_you_mean(render_mode, modes)}: expected None or one "
+                              f"of {', '.join(repr(m) for m in modes)}")
         self.metadata = dict(type(self).metadata)  # highway-env writes render_fps into it
         self._space_key = None
         self._forecaster_key = None
@@ -235,77 +209,33 @@ class SharedSpaceEnv(AbstractEnv):
         super().__init__(config, render_mode)
 
     def configure(self, config: dict | None) -> None:
-        """Merge ``config`` into the current config; unknown keys raise ``KeyError`` listing the valid ones."""
+        """Apply ``config`` on top of the current config, every value checked
+        (:func:`sharedspace_env.config.apply_config`): a bad value raises
+        :class:`~sharedspace_env.config.ConfigError` (a ``ValueError``), an unknown key
+        :class:`~sharedspace_env.config.UnknownConfigKey` (a ``KeyError``), each naming the key."""
         if config:
-            new = copy.copy(self.config)
-            for key, value in config.items():
-                if key not in new:
-                    raise KeyError(f"unknown config key {key!r}; valid keys: {sorted(new)}")
-                if key == "reward":
-                    unknown = set(value) - set(DEFAULT_REWARD_CONFIG)
-                    if unknown:
-                        raise KeyError(f"unknown reward keys {sorted(unknown)}; valid: {sorted(DEFAULT_REWARD_CONFIG)}")
-                    new["reward"] = {**new["reward"], **value}
-                elif key == "action":
-                    kind = value.get("type", new["action"]["type"])
-                    if kind not in ACTION_TYPES:
-                        raise ValueError(f"unknown action type {kind!r}; expected one of {sorted(ACTION_TYPES)}")
-                    valid = ACTION_TYPES[kind].OPTIONS
-                    unknown = set(value) - valid
-                    if unknown:
-                        raise KeyError(f"unknown options {sorted(unknown)} for action {kind!r}; valid: {sorted(valid)}")
-                    new["action"] = merge_options(new["action"], value)
-                elif key == "observation":  # options of the same type merge, like the action's
-                    new["observation"] = merge_options(new["observation"], value)
-                else:
-                    new[key] = value
-            self._validate(new)
-            self.config = new
+            self.config = apply_config(self.config, config)
         super().configure(None)
 
-    @staticmethod
-    def _validate(cfg: dict) -> None:
-        choices = {
-            "ego_shape": tuple(EGO_SHAPES),
-            "other_vehicles": ("collide", "observe", "ignore"),
-            "pedestrian_overlap": ("collision", "intrusion"),
-        }
-        for key, allowed in choices.items():
-            if cfg[key] not in allowed:
-                raise ValueError(f"config[{key!r}] = {cfg[key]!r}; expected one of {allowed}")
-        n = cfg["random_start_frames"]
-        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 0:
-            raise ValueError(f"config['random_start_frames'] must be an integer >= 0 (frames), got {n!r}")
-        sim, pol = cfg["simulation_frequency"], cfg["policy_frequency"]
-        if not (isinstance(sim, int) and isinstance(pol, int) and sim > 0 and pol > 0 and sim % pol == 0):
-            raise ValueError(f"simulation_frequency ({sim}) must be a positive integer multiple of policy_frequency ({pol})")
-        for key in ("sensor_range", "goal_radius", "pedestrian_radius", "ego_radius", "ego_length", "ego_width"):
-            if not (np.isfinite(cfg[key]) and cfg[key] > 0):
-                raise ValueError(f"config[{key!r}] must be a positive number, got {cfg[key]!r}")
-        margin = cfg["goal_margin"]
-        if not (_is_real(margin) and 0.0 <= margin < cfg["goal_radius"]):
-            raise ValueError(f"config['goal_margin'] must be a number in [0, goal_radius = {cfg['goal_radius']!r}) "
-                             f"(metres), got {margin!r}")
-        for key in ("off_path_weight", "off_path_tolerance"):
-            value = cfg["reward"][key]
-            if not (_is_real(value) and np.isfinite(value) and value >= 0):
-                raise ValueError(f"config['reward'][{key!r}] must be a number >= 0, got {value!r}")
-        for key in ("max_pedestrians", "max_vehicles"):
-            if not (isinstance(cfg[key], (int, np.integer)) and cfg[key] >= 1):
-                raise ValueError(f"config[{key!r}] must be an integer >= 1, got {cfg[key]!r}")
+    def update_metadata(self, video_real_time_ratio: int = 1) -> None:
+        """``render_fps`` = ``simulation_frequency``: a human window and a recording video wrapper get a
+        frame at every simulation tick (real time; ``video_real_time_ratio`` > 1 plays faster)."""
+        self.metadata["render_fps"] = video_real_time_ratio * self.config["simulation_frequency"]
+
+    @property
+    def observation_options(self) -> dict:
+        """The observation's complete options (``config["observation"]``, defaults filled)."""
+        return OBSERVATION.options(self.config["observation"])
+
+    @property
+    def forecaster_options(self) -> dict:
+        """The forecaster's complete options: ``{"type": name, **options}`` (a name in the config is the type
+        with its default options)."""
+        return FORECASTER.options(self.config["forecaster"])
 
     def define_spaces(self) -> None:
         """Build the observation and action types and spaces, only when their config changed."""
-        key = repr(
-            (
-                self.config["observation"],
-                self.config["action"],
-                self.config["max_pedestrians"],
-                self.config["max_vehicles"],
-                self.config["forecast_covariance"],
-                self.config["flatten"],
-            )
-        )
+        key = repr((self.config["observation"], self.config["action"]))
         if key == self._space_key:
             return
         self.observation_type = make_observation_type(self, self.config["observation"])
@@ -317,41 +247,51 @@ class SharedSpaceEnv(AbstractEnv):
     # ------------------------------------------------------------------ scenarios
     def _ensure_scenarios(self) -> None:
         cfg = self.config
-        key = (id(cfg["recording"]) if isinstance(cfg["recording"], Recording) else cfg["recording"], cfg["scenario_protocol"], cfg["timeout_margin"])
+        spec = cfg["dataset"]
+        data_key = id(spec) if isinstance(spec, (Dataset, Recording, list, tuple)) else spec
+        key = (data_key, *(repr(cfg[k]) for k in SCENARIO_KEYS))
         if key == self._scenario_key:
             return
-        rec = resolve_recording(cfg["recording"])
-        if abs(rec.dt * cfg["policy_frequency"] - 1.0) > 1e-9:
-            raise ValueError(f"policy_frequency must equal the data rate 1/dt = {1 / rec.dt:g} Hz, got {cfg['policy_frequency']}")
-        self.recording = rec
-        self.scenarios = ScenarioSet(rec, cfg["scenario_protocol"], timeout_margin_steps=int(round(cfg["timeout_margin"] / rec.dt)))
-        self.data_dt = float(rec.dt)
-        pts = rec.positions[rec.present]
-        lo, hi = pts.min(0) - cfg["plaza_margin"], pts.max(0) + cfg["plaza_margin"]
-        self.plaza_bounds = np.stack([lo, hi])  # (2, 2): [[xmin, ymin], [xmax, ymax]]
-        mid = 0.5 * (lo[1] + hi[1])
-        lane = StraightLane([lo[0], mid], [hi[0], mid], width=float(hi[1] - lo[1]), line_types=(LineType.CONTINUOUS, LineType.CONTINUOUS), speed_limit=15 / 3.6)
-        self._network = RoadNetwork()
-        self._network.add_lane("plaza_west", "plaza_east", lane)
+        self.dataset = resolve_dataset(spec)
+        self.scenarios = build_scenarios(cfg, self.dataset)
+        self.data_dt = float(self.dataset.dt)
+        self._plazas: dict[int, tuple] = {}
+        self._use_scene(0)
         self._windows.clear()
         self._scenario_key = key
+
+    def _use_scene(self, index: int) -> None:
+        """Make scene ``index`` of the dataset the current one: its recording, plaza bounds and road network."""
+        if index not in self._plazas:
+            rec = self.dataset.scenes[index]
+            pts = rec.positions[rec.present]
+            margin = self.config["plaza_margin"]
+            lo, hi = pts.min(0) - margin, pts.max(0) + margin
+            mid = 0.5 * (lo[1] + hi[1])
+            lane = StraightLane([lo[0], mid], [hi[0], mid], width=float(hi[1] - lo[1]),
+                                line_types=(LineType.CONTINUOUS, LineType.CONTINUOUS), speed_limit=15 / 3.6)
+            network = RoadNetwork()
+            network.add_lane("plaza_west", "plaza_east", lane)
+            self._plazas[index] = (rec, np.stack([lo, hi]), network)
+        # plaza_bounds (2, 2) m: [[xmin, ymin], [xmax, ymax]]
+        self.recording, self.plaza_bounds, self._network = self._plazas[index]
 
     def _window(self, scenario) -> ReplayWindow:
         sid = scenario.scenario_id
         if sid in self._windows:
             self._windows.move_to_end(sid)
             return self._windows[sid]
-        w = ReplayWindow.build(self.recording, scenario, FORECAST_HORIZON)
+        w = ReplayWindow.build(self.dataset.scenes[scenario.scene_index], scenario, FORECAST_HORIZON)
         self._windows[sid] = w
         while len(self._windows) > 64:
             self._windows.popitem(last=False)
         return w
 
     def _ensure_forecaster(self) -> None:
-        cfg = self.config
-        key = (cfg["forecaster"], cfg["pcg_name"], cfg["pcg_checkpoint"], id(cfg["pcg_predictor"]), cfg["pcg_context_range"], cfg["pcg_precompute"])
+        options = self.forecaster_options
+        key = repr({k: (id(v) if k == "predictor" and v is not None else v) for k, v in options.items()})
         if key != self._forecaster_key:
-            self.forecaster = make_forecaster(cfg)
+            self.forecaster = make_forecaster(self.config)
             self._forecaster_key = key
 
     # ------------------------------------------------------------------ reset
@@ -375,12 +315,13 @@ class SharedSpaceEnv(AbstractEnv):
         cfg = self.config
         sid = self._requested_scenario if self._requested_scenario is not None else cfg["scenario_id"]
         if sid is None:
-            split = cfg["split"] or ("train" if "train" in self.scenarios.protocol.splits else "all")
+            split = cfg["split"] or ("train" if "train" in self.scenarios.split_names else "all")
             ids = self.scenarios.split_ids(split)
             if len(ids) == 0:
-                raise ValueError(f"split {split!r} has no scenarios in {self.recording.source}")
+                raise ValueError(f"split {split!r} has no scenarios in {self.dataset.name}")
             sid = int(ids[self.np_random.integers(len(ids))])
         sc = self.scenarios[sid]
+        self._use_scene(sc.scene_index)
         start = sc.check_start(self._requested_start if self._requested_start is not None else self._draw_start(sc))
         self.scenario = sc
         self.start_frame = start  # index into the car's track where the ego takes over
@@ -552,16 +493,17 @@ class SharedSpaceEnv(AbstractEnv):
         time_left = (self.max_steps - self._step_count) * self.data_dt
         ego_features = np.array([ego.speed, c, s, goal_rel[0], goal_rel[1], self._goal_distance, time_left])
 
+        sensing = self.observation_type
         idx = self._crowd_idx
         rel = self._crowd_pos - ego.position  # (m, 2), present agents only
         d2 = (rel * rel).sum(1)
-        in_range = d2 <= cfg["sensor_range"] ** 2
+        in_range = d2 <= sensing.sensor_range ** 2
         is_ped = w.is_pedestrian[idx]
-        ped_sel = self._select(in_range & is_ped, d2, cfg["max_pedestrians"])
+        ped_sel = self._select(in_range & is_ped, d2, sensing.num_pedestrians)
         if cfg["other_vehicles"] == "ignore":
             veh_sel = ped_sel[:0]
         else:
-            veh_sel = self._select(in_range & ~is_ped, d2, cfg["max_vehicles"])
+            veh_sel = self._select(in_range & ~is_ped, d2, sensing.num_vehicles)
         sel = np.concatenate([ped_sel, veh_sel])
         cols = idx[sel]
         ped_cols = cols[: len(ped_sel)]
@@ -619,6 +561,7 @@ class SharedSpaceEnv(AbstractEnv):
         sc = self.scenario
         return {
             "scenario_id": sc.scenario_id,
+            "scene_id": sc.scene_id,
             "agent_id": sc.agent_id,
             "split": sc.split,
             "start_frame": self.start_frame,
@@ -665,7 +608,14 @@ class SharedSpaceEnv(AbstractEnv):
             from .rendering import SharedSpaceViewer
 
             self.viewer = SharedSpaceViewer(self)
-        return super().render()
+        if self._record_video_wrapper is None and self.render_mode == "rgb_array":
+            wrapper = _calling_video_recorder(self)
+            if wrapper is not None:  # gymnasium's RecordVideo: hand it every simulation tick too
+                self._record_video_wrapper = wrapper  # its fps (render_fps at its construction) stays
+        frame = super().render()
+        if self.viewer is not None:
+            self.viewer.check_frame(frame)
+        return frame
 
     def _automatic_rendering(self) -> None:
         """Intermediate frames only while a RecordVideo wrapper records (or in a human window)."""
@@ -677,6 +627,36 @@ class SharedSpaceEnv(AbstractEnv):
                 wrapper._capture_frame()
         elif self.render_mode == "human":
             self.render()
+
+
+def _calling_video_recorder(env) -> object | None:
+    """The gymnasium ``RecordVideo`` wrapper of ``env`` whose frame capture is calling ``render()``, if any.
+
+    gymnasium's wrapper renders once per step; highway-env's hook (``set_record_video_wrapper``) lets
+    the env hand it the frames between decisions too. Attaching the hook when the wrapper first
+    captures a frame gives every recording the simulation's frame rate without user code."""
+    try:
+        from gymnasium.wrappers import RecordVideo
+    except ImportError:  # pragma: no cover - gymnasium without the wrapper
+        return None
+    frame = sys._getframe(2)
+    for _ in range(16):  # the wrapper's _capture_frame, through any wrappers in between
+        if frame is None:
+            return None
+        caller = frame.f_locals.get("self")
+        if isinstance(caller, RecordVideo) and caller.unwrapped is env:
+            return caller
+        frame = frame.f_back
+    return None
+
+
+class SharedSpacePaperEnv(SharedSpaceEnv):
+    """``SharedSpacePaper-v0``: ``SharedSpace-v0`` under the published benchmark's rules (:data:`PAPER_CONFIG`:
+    unicycle ego, 1 m circle, other vehicles ignored), highway-env's variant convention."""
+
+    @classmethod
+    def default_config(cls) -> dict:
+        return apply_config(super().default_config(), PAPER_CONFIG)
 
 
 def make(**config) -> gym.Env:
