@@ -36,10 +36,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if command not in COMMANDS:
         print(f"sharedspace: unknown command {command!r}; expected one of: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
-    from predictor.data.errors import user_errors
+    from agents.errors import cli_errors
 
     module, function = COMMANDS[command]
-    with user_errors():
+    with cli_errors():
         result = getattr(importlib.import_module(module), function)(rest)
     return result if isinstance(result, int) else 0
 

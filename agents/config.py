@@ -18,20 +18,45 @@ DEFAULT_ENV_ID = "sharedspace_env:SharedSpace-v0"
 RULES = ("paper", "highway")
 
 
+def merge_env_config(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    """``update`` on top of ``base``: option dicts (``"action"``, ``"observation"``, ``"reward"``, a
+    ``{"type": ...}`` forecaster) merge as in ``SharedSpaceEnv.configure`` (``{"action": {"allow_reverse":
+    false}}`` keeps the base's unicycle; another ``"type"`` replaces it), other entries are replaced."""
+    if not any(isinstance(base.get(k), dict) and isinstance(v, dict) for k, v in update.items()):
+        return {**base, **update}
+    from sharedspace_env.env import merge_options
+
+    merged = {key: merge_options(base[key], value) if isinstance(base.get(key), dict) and isinstance(value, dict) else value
+              for key, value in update.items()}
+    return {**base, **merged}
+
+
 def resolve_env_config(rules: str, env_config: dict[str, Any], split: str) -> dict[str, Any]:
     """Env config for ``rules`` with ``env_config`` on top (option dicts merged) and ``split`` last."""
     if rules not in RULES:
         raise ValueError(f"unknown rules {rules!r}; expected one of {RULES}")
     if rules == "highway":  # the env's own defaults: nothing to merge onto
         return {**env_config, "split": split}
-    from sharedspace_env.env import PAPER_CONFIG, merge_options
+    from sharedspace_env.env import PAPER_CONFIG
 
-    # option dicts merge onto the rules' as in SharedSpaceEnv.configure ({"action": {"allow_reverse":
-    # false}} keeps the paper's unicycle; another "type" replaces it)
     base = {k: (dict(v) if isinstance(v, dict) else v) for k, v in PAPER_CONFIG.items()}  # callers may mutate
-    merged = {key: merge_options(base[key], value) if isinstance(base.get(key), dict) and isinstance(value, dict) else value
-              for key, value in env_config.items()}
-    return {**base, **merged, "split": split}
+    return {**merge_env_config(base, env_config), "split": split}
+
+
+def forecaster_name(value: Any) -> str | None:
+    """The forecaster's name in an env config's ``"forecaster"`` entry: a plain name, or the ``"type"`` of
+    a ``{"type": name, ...options}`` dict; None when the entry is absent."""
+    if isinstance(value, dict):
+        return value.get("type")
+    return value
+
+
+def with_forecaster(env_config: dict[str, Any], name: str, keep_options: bool = False) -> dict[str, Any]:
+    """``env_config`` with forecaster ``name``; ``keep_options`` keeps the options of a
+    ``{"type": ..., options}`` entry (for a forecaster that stands in for the same model)."""
+    current = env_config.get("forecaster")
+    value: Any = {**current, "type": name} if keep_options and isinstance(current, dict) else name
+    return {**env_config, "forecaster": value}
 
 
 #: env options that only shape training episodes; evaluation switches them off

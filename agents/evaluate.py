@@ -1,13 +1,23 @@
 """Evaluate a driving policy on every scenario of a SharedSpace-v0 split and print the benchmark table.
 
-    python -m agents.evaluate --policy runs/ppo/best --split test
+    python -m agents.evaluate --policy ppo_paper_pcg                 # the bundled policy, as it was trained
+    python -m agents.evaluate --policy runs/my_run --split test      # agents.train's run (its best/)
+    python -m agents.evaluate --policy ppo_sharedspace.zip           # an SB3 save (+ _vecnormalize.pkl, _env.json)
     python -m agents.evaluate --policy human --split test
-    python -m agents.evaluate --policy constant-speed --split test --start-offsets 5,10,15
+    python -m agents.evaluate --policy constant-speed --start-offsets 5,10,15
+
+A trained policy runs on the env it was trained on (env id, rules, env config: its ``config.json`` or
+``<stem>_env.json``) with its observation normalisation; a policy trained with ``pcg_cached`` (the
+memoised ego-independent PCG forecasts, for training speed) is tested with the online ``pcg`` it
+stands in for. ``--rules``, ``--env-config`` and ``--forecaster`` change that; the header printed
+before the episodes says what ran. A policy that does not say which env it was trained on, or whose
+normalisation statistics are missing, is refused (the error names the flags that say it).
 
 Protocol: one deterministic episode per scenario of the split (the paper's protocol, 58 test
 scenarios), in scenario-id order; with ``--start-offsets`` also the larger protocol, one episode per
 scenario and start offset. Trained policies act deterministically (the mean action).
-Results go to ``results/agents/<name>_<split>[_offsets].{json,csv,md}``.
+Results go to ``<out-dir>/<name>_<split>[_offsets].{json,csv,md}`` (default ``outputs/agents/``, outside
+the committed ``results/``; ``<name>``: the policy's); a result file of another policy is never overwritten.
 """
 
 from __future__ import annotations
@@ -17,16 +27,24 @@ import csv
 import io
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from agents.config import DEFAULT_ENV_ID, RULES, TrainConfig, evaluation_env_config, resolve_env_config
+from agents.config import (DEFAULT_ENV_ID, RULES, evaluation_env_config, forecaster_name, merge_env_config,
+                           resolve_env_config, with_forecaster)
+from agents.errors import ArgumentParser, UserError, check_choice, cli_errors, did_you_mean, exception_message
+from agents.policy import (BASELINES, ConstantActionPolicy, ConstantSpeedPolicy, HumanPolicy, Policy,  # noqa: F401
+                           StoppedPolicy, TrainedPolicy, bundled_policies, human_env_config, load_policy,
+                           resolve_policy_path)
 from predictor.data.atomic import atomic_write_text
 
-RESULTS_DIR = Path("results/agents")
+#: the default --out-dir: outside the committed results/ (the studies pass --out-dir results/agents)
+OUTPUT_DIR = Path("outputs/agents")
+#: the scenario splits of SharedSpace-v0
+SPLITS = ("train", "validation", "test", "all")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -67,197 +85,6 @@ def _outcome(info: dict[str, Any]) -> str:
         if info.get(key):
             return name
     return "other"
-
-
-# ---------------------------------------------------------------------------------------------
-# Policies
-# ---------------------------------------------------------------------------------------------
-class Policy:
-    """A driving policy: ``reset`` at the start of an episode, then ``act`` every step."""
-
-    name = "policy"
-
-    def reset(self, env, obs: dict[str, np.ndarray], info: dict[str, Any]) -> None:  # noqa: D401
-        pass
-
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        raise NotImplementedError
-
-
-class ConstantActionPolicy(Policy):
-    """Always the same action (for tests and sanity checks)."""
-
-    def __init__(self, action: Sequence[float], name: str = "constant-action"):
-        self.action = np.asarray(action, dtype=np.float32)
-        self.name = name
-
-    def act(self, obs):
-        return self.action.copy()
-
-
-class ConstantSpeedPolicy(Policy):
-    """Keep the starting speed and turn toward the goal; ignores everyone (a lower bound on safety).
-
-    Reads the action semantics from the env (``config["action"]`` and its action type): with ``"Unicycle"`` action[0]
-    commands a speed on the action type's ``speed_range`` (m/s) and action[1] a heading change of
-    ``action[1] * max_heading_change`` per step; with ``"ContinuousAction"`` (bicycle) action[0] is
-    an acceleration (0 holds the speed) and action[1] the steering angle on ``steering_range``.
-    """
-
-    name = "constant-speed"
-
-    def reset(self, env, obs, info):
-        action_cfg = dict((getattr(env.unwrapped, "config", {}) or {}).get("action", {}) or {})
-        self.kind = action_cfg.get("type", "ContinuousAction")
-        speed = self.start_speed(obs)
-        if self.kind == "Unicycle":
-            action_type = env.unwrapped.action_type
-            self.speed_action = float(np.clip(action_type.speed_action(speed), -1, 1))
-            self.turn_scale = action_type.max_heading_change
-        elif hasattr(env.unwrapped, "speed_to_action"):  # the test stand-in
-            self.speed_action = float(env.unwrapped.speed_to_action(speed))
-            self.turn_scale = 0.1
-        else:
-            self.speed_action = 0.0  # zero acceleration holds the speed
-            steering = env.unwrapped.action_type.steering_range  # rad
-            self.turn_scale = float(max(abs(steering[0]), abs(steering[1])))
-
-    def start_speed(self, obs) -> float:
-        """The speed (m/s) this policy holds: the ego's speed at the start."""
-        return float(obs["ego"][0])
-
-    def act(self, obs):
-        bearing = math.atan2(float(obs["ego"][4]), float(obs["ego"][3]))  # goal direction in the ego frame
-        return np.array([self.speed_action, np.clip(bearing / self.turn_scale, -1.0, 1.0)], dtype=np.float32)
-
-
-class StoppedPolicy(ConstantSpeedPolicy):
-    """Stop at the first decision and stay put: how often the replayed pedestrians, who do not react
-    to the ego, walk into a car that does nothing (a diagnostic, not a driver: it never arrives).
-
-    Unicycle: speed 0 at once; bicycle: full braking (its speed range stops at 0)."""
-
-    name = "stopped"
-
-    def start_speed(self, obs) -> float:
-        return 0.0
-
-    def reset(self, env, obs, info):
-        super().reset(env, obs, info)
-        if self.kind != "Unicycle" and not hasattr(env.unwrapped, "speed_to_action"):
-            self.speed_action = -1.0
-
-    def act(self, obs):
-        return np.array([self.speed_action, 0.0], dtype=np.float32)
-
-
-class SB3Policy(Policy):
-    """A trained PPO policy directory: ``model.zip`` (full PPO save, as agents.train writes it) or
-    ``policy.zip`` (the policy network only, as bundled), plus ``normalization.json`` and ``config.json``."""
-
-    def __init__(self, path: str | Path, observation_space=None):
-        path = Path(path)
-        directory = path if path.is_dir() else path.parent
-        if path.is_dir():
-            model_path = next((directory / n for n in ("model.zip", "policy.zip") if (directory / n).exists()), None)
-        else:
-            model_path = path if path.exists() else None
-        if model_path is None:
-            raise FileNotFoundError(f"no trained policy at {path} (expected a directory with model.zip or policy.zip "
-                                    "and normalization.json, as written by agents.train)")
-        if model_path.name == "policy.zip":
-            from stable_baselines3.common.policies import MultiInputActorCriticPolicy
-
-            self.model = MultiInputActorCriticPolicy.load(str(model_path), device="cpu")
-        else:
-            from stable_baselines3 import PPO
-
-            self.model = PPO.load(model_path, device="cpu")
-        self.name = directory.name
-        self.directory = directory
-        self.config = TrainConfig.load(directory / "config.json") if (directory / "config.json").exists() else None
-        stats_path = directory / "normalization.json"
-        self.normalizer = None
-        if stats_path.exists():
-            from agents.normalize import ObservationNormalizer
-
-            space = observation_space if observation_space is not None else self.model.observation_space
-            self.normalizer = ObservationNormalizer(json.loads(stats_path.read_text()), space, source=str(stats_path))
-
-    @classmethod
-    def from_model(cls, model, normalizer=None, name: str = "policy") -> "SB3Policy":
-        """Wrap an in-memory model (used for validation during training)."""
-        policy = cls.__new__(cls)
-        policy.model, policy.normalizer, policy.name, policy.directory, policy.config = model, normalizer, name, None, None
-        return policy
-
-    def act(self, obs):
-        if self.normalizer is not None:
-            obs = self.normalizer(obs)
-        action, _ = self.model.predict(obs, deterministic=True)
-        return action
-
-
-class HumanPolicy(Policy):
-    """The recorded driver: SharedSpace-v0's ``"Replay"`` action type moves the ego along the
-    recorded car's track and ignores the action. Must run under ``human_env_config()``."""
-
-    name = "human"
-
-    def reset(self, env, obs, info):
-        kind = (getattr(env.unwrapped, "config", {}) or {}).get("action", {}).get("type")
-        if kind != "Replay":
-            raise RuntimeError(f"--policy human needs the env's Replay action (HUMAN_REPLAY_CONFIG), got action type {kind!r}")
-
-    def act(self, obs):
-        return np.zeros(2, dtype=np.float32)
-
-
-def human_env_config() -> dict[str, Any]:
-    """The human-driver reference rules (replayed car, 1 m circle, overlaps are intrusions)."""
-    from sharedspace_env.env import HUMAN_REPLAY_CONFIG
-
-    return dict(HUMAN_REPLAY_CONFIG)
-
-
-def bundled_policies() -> list[str]:
-    """Names of the trained policies shipped in ``agents/policies/`` (each a directory)."""
-    from importlib.resources import files
-
-    root = files("agents") / "policies"
-    if not root.is_dir():
-        return []
-    return sorted(p.name for p in root.iterdir() if p.is_dir() and ((p / "policy.zip").is_file() or (p / "model.zip").is_file()))
-
-
-def resolve_policy_path(spec: str) -> Path:
-    """A policy directory from a path, a run directory (its ``best/``) or a bundled policy's name."""
-    from importlib.resources import files
-
-    path = Path(spec)
-    if (path / "model.zip").is_file() or (path / "policy.zip").is_file() or path.suffix == ".zip":
-        return path
-    if (path / "best" / "model.zip").is_file():
-        return path / "best"
-    if spec in bundled_policies():
-        return Path(str(files("agents") / "policies" / spec))
-    raise FileNotFoundError(f"no trained policy at {spec!r}: expected a directory with model.zip and normalization.json "
-                            f"(agents.train's best/ or final/), a run directory, or a bundled policy {bundled_policies()}")
-
-
-#: policies that need no trained model, by their --policy name
-BASELINES = ("human", "constant-speed", "stopped")
-
-
-def load_policy(spec: str, observation_space=None) -> Policy:
-    """``human``, ``constant-speed``, ``stopped``, a bundled policy's name or a path to a trained policy."""
-    if spec == "human":
-        return HumanPolicy()
-    if spec == "constant-speed":
-        return ConstantSpeedPolicy()
-    if spec == "stopped":
-        return StoppedPolicy()
-    return SB3Policy(resolve_policy_path(spec), observation_space)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -427,9 +254,33 @@ def episodes_csv(episodes: Sequence[Episode]) -> str:
     return buf.getvalue()
 
 
+def result_owner(path: Path) -> str | None:
+    """The ``--policy`` that wrote the result file ``path`` (None: no such file, or it does not say)."""
+    try:
+        return json.loads(path.read_text())["protocol"]["policy"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def check_result_stem(out_stem: Path, policy: str | None) -> None:
+    """A :class:`UserError` when ``<stem>.json`` holds the results of a policy other than ``policy``
+    (result files are never overwritten by another policy's)."""
+    path = out_stem.with_name(out_stem.name + ".json")
+    owner = result_owner(path)
+    if policy is not None and owner is not None and _same_policy(owner, policy) is False:
+        raise UserError(f"{path} holds the results of policy {owner!r}; not overwriting them with {policy!r}'s "
+                        "(pass --name NAME or --out-dir DIR)")
+
+
+def _same_policy(a: str, b: str) -> bool:
+    return a.rstrip("/") == b.rstrip("/")
+
+
 def write_results(out_stem: Path, name: str, protocol: dict[str, Any], episodes: Sequence[Episode]) -> dict[str, Any]:
     """Write ``<stem>.json``, ``<stem>.csv`` and ``<stem>.md`` atomically; return the JSON payload.
-    The suffixes are appended, so a stem with dots (``margin0.3_test``) keeps its whole name."""
+    The suffixes are appended, so a stem with dots (``margin0.3_test``) keeps its whole name. Files that
+    hold another policy's results (``protocol["policy"]``) are not overwritten (:func:`check_result_stem`)."""
+    check_result_stem(out_stem, protocol.get("policy"))
     table = benchmark_table(episodes)
     payload = {"policy": name, "protocol": protocol, "metrics": "sharedspace_env.metrics.summarize", "table": table,
                "episodes": [e.to_dict() for e in episodes]}
@@ -578,16 +429,175 @@ def seeds_markdown(stats: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n" + notes + "\n".join(pooled) + "\n"
 
 
-def write_video(frames: list[np.ndarray], path: Path, fps: int) -> None:
-    import imageio.v2 as imageio
+# ---------------------------------------------------------------------------------------------
+# What an evaluation runs: the env a policy was trained on, unless told otherwise
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class EvaluationSetup:
+    """The env an evaluation runs: ``gymnasium.make(env_id, config=env_config)`` (split included, training-only
+    augmentations off). ``forecaster``: the forecaster's name (None: the env's default); ``notes``: how the
+    setup differs from what the policy was trained with."""
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    if path.suffix == ".gif":
-        imageio.mimsave(tmp, frames, duration=1000 / fps, loop=0)
+    env_id: str
+    rules: str
+    env_config: dict[str, Any]
+    forecaster: str | None
+    trained_forecaster: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def check_forecaster(name: str, option: str = "--forecaster") -> str:
+    """``name`` if SharedSpace-v0 has a forecaster of that name; else a :class:`UserError` listing them."""
+    from sharedspace_env.forecasters import FORECASTERS
+
+    return check_choice(option, name, sorted(FORECASTERS))
+
+
+def evaluation_setup(policy: Policy, split: str, *, env_id: str | None = None, rules: str | None = None,
+                     env_config: dict[str, Any] | None = None, forecaster: str | None = None) -> EvaluationSetup:
+    """The env to evaluate ``policy`` on.
+
+    A trained policy runs on the env it was trained on (``policy.trained_on``) with its training env
+    config, except that a training-only forecaster is replaced by the one it stands in for
+    (``sharedspace_env.forecasters.evaluation_forecaster``: ``pcg_cached`` -> ``pcg``). ``rules`` /
+    ``env_id`` replace the policy's, ``env_config`` is merged on top (option dicts merged), then
+    ``forecaster``. A trained policy that does not say which env it was trained on needs ``rules``
+    (:class:`UserError` otherwise). ``human`` runs under the human-replay rules; the other baselines under
+    ``rules`` (default ``"paper"``)."""
+    from sharedspace_env.forecasters import evaluation_forecaster
+
+    user = dict(env_config or {})
+    notes: list[str] = []
+    trained_fc = None
+    if isinstance(policy, HumanPolicy):
+        env_id, rules, extra = env_id or DEFAULT_ENV_ID, "human-replay", merge_env_config(human_env_config(), user)
+    elif isinstance(policy, TrainedPolicy):
+        trained_on = policy.trained_on
+        if trained_on is None and rules is None:
+            raise UserError(f"policy {policy.name} ({policy.model_path}) does not say which env it was trained on (no "
+                            "config.json beside it, no <stem>_env.json); pass the rules and env config it was trained "
+                            "with: --rules paper|highway [--env-config JSON] [--env-id ID]")
+        base = dict(trained_on.env_config) if trained_on else {}
+        trained_fc = forecaster_name(base.get("forecaster"))
+        if trained_fc is not None:
+            tested_fc = evaluation_forecaster(trained_fc)
+            if tested_fc != trained_fc:
+                base = with_forecaster(base, tested_fc, keep_options=True)
+                notes.append(f"trained with {trained_fc}, tested with {tested_fc} (the model it stands in for)")
+        if trained_on is not None and rules is not None and rules != trained_on.rules:
+            notes.append(f"rules {rules}, the policy was trained under {trained_on.rules}")
+        env_id = env_id or (trained_on.env_id if trained_on else DEFAULT_ENV_ID)
+        rules = rules or trained_on.rules  # type: ignore[union-attr]
+        extra = merge_env_config(base, user)
     else:
-        imageio.mimsave(tmp, frames, fps=fps)
-    tmp.replace(path)
+        env_id, rules, extra = env_id or DEFAULT_ENV_ID, rules or "paper", user
+    if forecaster is not None:
+        extra = with_forecaster(extra, check_forecaster(forecaster))
+    if rules == "human-replay":
+        full = {**extra, "split": split}
+    else:
+        full = resolve_env_config(rules, extra, split)
+    fc = forecaster_name(full.get("forecaster"))
+    if trained_fc is not None and fc != evaluation_forecaster(trained_fc) and fc != trained_fc:
+        notes.append(f"forecaster {fc}, the policy was trained with {trained_fc}")
+    return EvaluationSetup(env_id, rules, evaluation_env_config(full), fc, trained_fc, notes)
+
+
+def make_setup_env(setup: EvaluationSetup, render: bool = False, safety_filter: dict[str, Any] | None = None,
+                   render_mode: str | None = None):
+    """:func:`make_eval_env` for ``setup``; an env config the env refuses is a :class:`UserError`."""
+    from predictor.data.errors import USER_ERRORS
+
+    try:
+        return make_eval_env(setup.env_id, setup.env_config, render=render, safety_filter=safety_filter)
+    except USER_ERRORS:
+        raise
+    except (KeyError, ValueError, TypeError) as exc:
+        raise UserError(f"env config (the policy's, --rules, --env-config): {exception_message(exc)}") from None
+    except Exception as exc:  # gymnasium.error.Error: an unknown env id and its kin
+        if type(exc).__module__.startswith("gymnasium"):
+            raise UserError(f"--env-id {setup.env_id}: {exc}") from None
+        raise
+
+
+def check_scenarios(requested: Sequence[int] | None, available: Sequence[int], split: str,
+                    option: str = "--scenarios") -> list[int]:
+    """``requested`` (default: every scenario of the split) if every id is in the split's ``available``."""
+    if not requested:
+        return list(available)
+    missing = [s for s in requested if s not in set(available)]
+    if missing:
+        span = f"{min(available)}-{max(available)}" if available else "none"
+        raise UserError(f"{option}: scenario {', '.join(map(str, missing))} not in the {split} split "
+                        f"({len(available)} scenarios, ids {span})")
+    return list(requested)
+
+
+def forecaster_description(config: dict[str, Any]) -> str:
+    """``"pcg (bundled checkpoint pv-cg-env-holdout)"``, ``"constant_velocity"``, ... from an env config."""
+    value = config.get("forecaster")
+    name = forecaster_name(value)
+    if name is None:
+        return "the env's default"
+    if name not in ("pcg", "pcg_cached"):
+        return name
+    options = value if isinstance(value, dict) else config
+    path = options.get("pcg_checkpoint") or options.get("checkpoint")
+    if options.get("pcg_predictor") or options.get("predictor"):
+        return f"{name} (a predictor object passed in the config)"
+    if path:
+        return f"{name} (checkpoint {path})"
+    bundled = options.get("pcg_name") or options.get("name")
+    return f"{name} (bundled checkpoint {bundled})" if bundled else name
+
+
+def display_path(path: str | Path) -> str:
+    """``path`` relative to the working directory when it lies below it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def action_type_name(env) -> str:
+    """The env's action type (``config["action"]["type"]``), ``"?"`` when it does not say."""
+    action = (getattr(env.unwrapped, "config", {}) or {}).get("action")
+    return str(action.get("type", "?")) if isinstance(action, dict) else "?"
+
+
+def evaluation_header(policy: Policy, setup: EvaluationSetup, env, n_scenarios: int, split: str,
+                      device: str | None = None) -> str:
+    """What an evaluation runs, printed before its episodes."""
+    config = getattr(env.unwrapped, "config", {}) or {}
+    action = action_type_name(env)
+    if isinstance(policy, TrainedPolicy):
+        source = f" ({display_path(policy.model_path)})"
+        trained = display_path(policy.trained_on.source) if policy.trained_on else "not recorded: --rules given"
+        stats = display_path(policy.normalization_path) if policy.normalization_path else "none (raw observations)"
+    else:
+        source, trained, stats = " (baseline)", "-", "-"
+    lines = [f"policy         {policy.name}{source}",
+             f"trained on     {trained}",
+             f"env            {setup.env_id}, rules {setup.rules}, action {action}",
+             f"forecaster     {forecaster_description(config)}",
+             f"normalization  {stats}",
+             f"split          {split}, {n_scenarios} scenario{'s' if n_scenarios != 1 else ''}, deterministic policy"]
+    if device is not None:
+        lines.append(f"device         {device}")
+    lines += [f"note           {n}" for n in setup.notes]
+    return "\n".join(lines)
+
+
+def default_result_name(policy: Policy, setup: EvaluationSetup, safety: dict[str, Any] | None) -> str:
+    """The policy's name, ``_eval-<forecaster>`` when the forecaster is not the one it is tested with by
+    default, ``-filtered`` behind the safety filter."""
+    from sharedspace_env.forecasters import evaluation_forecaster
+
+    name = policy.name
+    if isinstance(policy, TrainedPolicy) and setup.trained_forecaster and setup.forecaster:
+        if setup.forecaster != evaluation_forecaster(setup.trained_forecaster):
+            name += f"_eval-{setup.forecaster}"
+    return name + ("-filtered" if safety is not None else "")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -598,26 +608,55 @@ def _jsonable(value: Any) -> Any:
     return json.loads(json.dumps(value, default=repr))
 
 
-def _int_list(text: str) -> list[int]:
+def int_list(text: str) -> list[int]:
+    """argparse type: ``"5,10,15"`` -> ``[5, 10, 15]``."""
     try:
         return [int(t) for t in text.split(",") if t.strip()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
-def _json_dict(text: str, flag: str) -> dict[str, Any]:
+def json_dict(text: str, flag: str) -> dict[str, Any]:
+    """``text`` as a JSON object; a :class:`UserError` naming ``flag`` otherwise."""
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise SystemExit(f"{flag}: not valid JSON ({exc}): {text!r}") from None
+        raise UserError(f"{flag}: not valid JSON ({exc.msg} at column {exc.colno}): {text!r}") from None
     if not isinstance(value, dict):
-        raise SystemExit(f"{flag}: expected a JSON object, got {text!r}")
+        raise UserError(f"{flag}: expected a JSON object, got {text!r}")
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_policy_arguments(p) -> None:
+    """The options that say how to load a trained policy (``agents.evaluate`` and ``sharedspace demo``)."""
+    p.add_argument("--normalization", default=None, metavar="FILE",
+                   help="observation statistics to use (normalization.json or a VecNormalize .pkl) instead of the ones "
+                   "beside the model")
+    p.add_argument("--no-normalization", action="store_true",
+                   help="run a policy that has no statistics on raw observations (only if it was trained on them)")
+    p.add_argument("--device", default="cpu", help="torch device for the policy: cpu (default, one thread) or cuda")
+
+
+def check_device(device: str) -> str:
+    """``device`` if torch can use it (``cpu``, ``cuda``, ``cuda:N``, ``mps``); a :class:`UserError` otherwise."""
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise UserError(f"--device {device!r}: {exc}; expected cpu or cuda") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise UserError(f"--device {device}: CUDA is not available here (torch {torch.__version__}); use --device cpu")
+    if dev.type not in ("cpu", "cuda", "mps"):
+        raise UserError(f"--device {device}: expected cpu or cuda")
+    return device
+
+
+def build_parser():
+    from agents.datasets import add_data_arguments
+
+    p = ArgumentParser(prog="python -m agents.evaluate", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--summarize", nargs="+", metavar="RESULT_JSON", default=None,
                    help="instead of evaluating: print (and with --out write) one markdown table of these result files "
                    "beside the published T-IV 2024 table")
@@ -625,32 +664,38 @@ def build_parser() -> argparse.ArgumentParser:
                    help="instead of evaluating: mean ± std over training seeds of result files (one per seed), "
                    "one row per LABEL; with --out write the markdown (and a .json beside it)")
     p.add_argument("--out", default=None, help="with --summarize or --seeds: markdown file to write")
-    p.add_argument("--policy", default=None, help="a trained policy: its directory (model.zip + normalization.json), "
-                   "a run directory (uses best/) or a bundled policy's name; or 'human' (recorded driver) or "
-                   "'constant-speed' (keeps its speed, steers at the goal, ignores everyone) or 'stopped' (stands still from the "
-                   "first decision: how often the non-reacting replayed pedestrians walk into a car)")
-    p.add_argument("--split", default="test", help="scenario split: train, validation or test (default test)")
+    p.add_argument("--policy", default=None, help="a trained policy: a bundled policy's name, agents.train's run "
+                   "directory (uses best/) or policy directory, or an SB3 model .zip; or 'human' (recorded driver), "
+                   "'constant-speed' (keeps its speed, steers at the goal, ignores everyone) or 'stopped' (stands "
+                   "still from the first decision: how often the non-reacting replayed pedestrians walk into a car)")
+    p.add_argument("--split", default="test", help=f"scenario split: {', '.join(SPLITS)} (default test)")
     p.add_argument("--env-id", default=None, help=f"Gymnasium id (default: the policy's, else {DEFAULT_ENV_ID})")
-    p.add_argument("--rules", default=None, choices=list(RULES), help="'paper' (published benchmark rules: unicycle "
-                   "ego, 1 m circle, other vehicles ignored) or 'highway' (env defaults); default: the policy's, else paper. "
+    p.add_argument("--rules", default=None, help="'paper' (published benchmark rules: unicycle ego, 1 m circle, "
+                   "other vehicles ignored) or 'highway' (env defaults); default: the policy's, else paper. "
                    "--policy human always uses the human-replay rules")
-    p.add_argument("--env-config", default=None, help="JSON dict of env config entries on top of the rules (default: "
-                   "the policy's training env_config), e.g. '{\"forecaster\": \"ground_truth\"}'")
-    p.add_argument("--scenarios", type=_int_list, default=None, help="only these scenario ids (default: all of the split)")
-    p.add_argument("--start-offsets", type=_int_list, default=None,
+    p.add_argument("--env-config", default=None, help="JSON dict of env config entries merged onto the policy's "
+                   "training env config (option dicts merged), e.g. '{\"forecaster\": \"ground_truth\"}'")
+    p.add_argument("--forecaster", default=None, help="the forecaster to test with (default: the policy's; "
+                   "pcg for a policy trained with pcg_cached)")
+    add_data_arguments(p)
+    add_policy_arguments(p)
+    p.add_argument("--scenarios", type=int_list, default=None, help="only these scenario ids (default: all of the split)")
+    p.add_argument("--start-offsets", type=int_list, default=None,
                    help="also run the larger protocol: every scenario from each of these start frames, e.g. 5,10,15")
-    p.add_argument("--video", type=_int_list, default=[], help="record these scenario ids (GIF/MP4, see --video-format)")
+    p.add_argument("--video", type=int_list, default=[], help="record these scenario ids (GIF/MP4, see --video-format)")
     p.add_argument("--video-format", default="gif", choices=["gif", "mp4"])
     p.add_argument("--safety-filter", default=None, metavar="JSON",
                    help="run the policy behind sharedspace_env.safety.ForecastSafetyFilter (Unicycle ego only): a JSON "
                    "dict of its options, '{}' for the defaults, e.g. '{\"margin\": 0.3, \"horizon\": 1.0}'")
-    p.add_argument("--out-dir", default=str(RESULTS_DIR))
+    p.add_argument("--out-dir", default=str(OUTPUT_DIR), help=f"where the result files go (default {OUTPUT_DIR}; "
+                   "the committed results are in results/agents)")
     p.add_argument("--name", default=None, help="name of the result files (default: the policy's name)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """Run the command; returns the results (raises :class:`UserError` on bad input, see :func:`cli`)."""
     import torch
 
     torch.set_num_threads(1)
@@ -679,65 +724,71 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if not args.policy:
         parser.error("--policy is required (or --summarize RESULT_JSON ... or --seeds LABEL=JSON,...)")
 
-    trained_config: TrainConfig | None = None
-    if args.policy not in BASELINES:
-        try:
-            policy_dir = resolve_policy_path(args.policy)
-        except FileNotFoundError as exc:
-            raise SystemExit(str(exc)) from None
-        policy_dir = policy_dir if policy_dir.is_dir() else policy_dir.parent
-        if (policy_dir / "config.json").exists():
-            trained_config = TrainConfig.load(policy_dir / "config.json")
-    env_id = args.env_id or (trained_config.env_id if trained_config else DEFAULT_ENV_ID)
-    rules = args.rules or (trained_config.rules if trained_config else "paper")
-    extra = dict(trained_config.env_config) if trained_config else {}
-    if args.env_config:
-        extra.update(_json_dict(args.env_config, "--env-config"))
-    if args.policy == "human":
-        rules, env_config = "human-replay", {**human_env_config(), **extra, "split": args.split}
-    else:
-        env_config = resolve_env_config(rules, extra, args.split)
-    env_config = evaluation_env_config(env_config)  # so the protocol written below says so
+    from agents.datasets import data_env_config
 
+    check_choice("--split", args.split, SPLITS)
+    if args.rules is not None:
+        check_choice("--rules", args.rules, RULES)
+    device = check_device(args.device)
+    user_config = {**data_env_config(args), **(json_dict(args.env_config, "--env-config") if args.env_config else {})}
     safety = None
     if args.safety_filter is not None:
         from sharedspace_env.safety import safety_options
 
         try:
-            safety = safety_options(_json_dict(args.safety_filter, "--safety-filter"))
+            safety = safety_options(json_dict(args.safety_filter, "--safety-filter"))
         except (KeyError, ValueError) as exc:
-            raise SystemExit(f"--safety-filter: {exc.args[0]}") from None
-    env = make_eval_env(env_id, env_config, safety_filter=safety)
-    policy = load_policy(args.policy, env.observation_space)
-    name = args.name or (args.policy if args.policy in bundled_policies() else policy.name)
-    scenario_ids = args.scenarios or split_scenario_ids(env, args.split)
-    out_dir = Path(args.out_dir)
+            raise UserError(f"--safety-filter: {exception_message(exc)}") from None
+    if args.video and args.video_format == "mp4":
+        from agents.video import require_writer
 
-    forecaster = (getattr(env.unwrapped, "config", {}) or {}).get("forecaster")
-    protocol = {"env_id": env_id, "rules": rules, "forecaster": forecaster, "env_config": _jsonable(env_config),
-                "split": args.split, "scenarios": len(scenario_ids),
+        require_writer("x.mp4", option="--video-format mp4")
+    policy = load_policy(args.policy, normalization=args.normalization, no_normalization=args.no_normalization,
+                         device=device)
+    setup = evaluation_setup(policy, args.split, env_id=args.env_id, rules=args.rules, env_config=user_config,
+                             forecaster=args.forecaster)
+    env = make_setup_env(setup, safety_filter=safety)
+    if isinstance(policy, TrainedPolicy):
+        policy.check_observation_space(env.observation_space)
+    scenario_ids = check_scenarios(args.scenarios, split_scenario_ids(env, args.split), args.split)
+    video_ids = check_scenarios(args.video, split_scenario_ids(env, args.split), args.split, "--video") if args.video else []
+    name = args.name or default_result_name(policy, setup, safety)
+    out_dir = Path(args.out_dir)
+    stems = [out_dir / f"{name}_{args.split}"] + ([out_dir / f"{name}_{args.split}_offsets"] if args.start_offsets else [])
+    for stem in stems:  # before any episode: a refusal costs nothing
+        check_result_stem(stem, args.policy)
+    print(evaluation_header(policy, setup, env, len(scenario_ids), args.split, device), flush=True)
+
+    protocol = {"env_id": setup.env_id, "rules": setup.rules, "action": action_type_name(env), "forecaster": setup.forecaster,
+                "env_config": _jsonable(setup.env_config), "split": args.split, "scenarios": len(scenario_ids),
                 "start_offsets": None, "deterministic": True, "policy": args.policy,
                 "safety_filter": None if safety is None else _jsonable(safety)}
+    if isinstance(policy, TrainedPolicy):
+        protocol["normalization"] = None if policy.normalization_path is None else str(policy.normalization_path)
+        protocol["trained_forecaster"] = setup.trained_forecaster
     episodes = run_protocol(env, policy, scenario_ids, progress=not args.no_progress)
-    results = {"paper": write_results(out_dir / f"{name}_{args.split}", name, protocol, episodes)}
-    rows = [table_row(f"{name} ({len(episodes)} episodes)", results["paper"]["table"])]
+    results = {"paper": write_results(stems[0], name, protocol, episodes)}
+    label = f"{name}, forecaster {setup.forecaster or '-'}"
+    rows = [table_row(f"{label} ({len(episodes)} episodes)", results["paper"]["table"])]
 
     if args.start_offsets:
         protocol_l = {**protocol, "start_offsets": args.start_offsets}
         episodes_l = run_protocol(env, policy, scenario_ids, args.start_offsets, progress=not args.no_progress)
-        results["offsets"] = write_results(out_dir / f"{name}_{args.split}_offsets", name, protocol_l, episodes_l)
-        rows.append(table_row(f"{name}, offsets {args.start_offsets} ({len(episodes_l)} episodes)",
+        results["offsets"] = write_results(stems[1], name, protocol_l, episodes_l)
+        rows.append(table_row(f"{label}, offsets {args.start_offsets} ({len(episodes_l)} episodes)",
                               results["offsets"]["table"]))
     env.close()
 
-    if args.video:
-        venv = make_eval_env(env_id, env_config, render=True, safety_filter=safety)
-        for sid in args.video:
+    if video_ids:
+        from agents.video import write_video
+
+        venv = make_setup_env(setup, render=True, safety_filter=safety)
+        for sid in video_ids:
             frames: list[np.ndarray] = []
             record = run_episode(venv, policy, sid, frames=frames)
             path = out_dir / "videos" / f"{name}_{args.split}_{sid}.{args.video_format}"
-            write_video(frames, path, fps=int(policy_frequency(venv)))
-            print(f"video of scenario {sid} ({record.outcome}, {record.steps} steps): {path}")
+            written = write_video(frames, path, fps=int(policy_frequency(venv)))
+            print(f"video of scenario {sid} ({record.outcome}, {record.steps} steps): {path} ({written} frames)")
         venv.close()
 
     print(f"\nSplit {args.split!r}, deterministic policy, one episode per scenario"
@@ -746,15 +797,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     for note in (collision_note(result["table"]) for result in results.values()):
         if note:
             print(note.strip())
-    print(f"results written to {out_dir}/{name}_{args.split}.{{json,csv,md}}")
+    print(f"results written to {stems[0]}.{{json,csv,md}}" + (f" and {stems[1].name}.*" if len(stems) > 1 else ""))
     return results
 
 
 def cli() -> int:
     """Console-script entry point (``main`` returns results for programmatic use; this returns 0)."""
-    from predictor.data.errors import user_errors
-
-    with user_errors():
+    with cli_errors():
         main()
     return 0
 

@@ -142,6 +142,7 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
 
     from agents import evaluate as ev
     from agents.normalize import ObservationNormalizer
+    from agents.policy import TrainedPolicy
 
     run_dir = Path(cfg.run_dir)
 
@@ -176,7 +177,7 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
 
         def validate(self) -> dict[str, Any]:
             normalizer = ObservationNormalizer(self.training_env.stats_dict(), self.env.observation_space)
-            policy = ev.SB3Policy.from_model(self.model, normalizer, name="validation")  # frozen statistics snapshot
+            policy = TrainedPolicy.from_model(self.model, normalizer, name="validation")  # frozen statistics snapshot
             episodes = ev.run_protocol(self.env, policy, self.scenario_ids, start_offsets=cfg.eval_start_offsets, progress=False)
             table = ev.benchmark_table(episodes)
             collisions = table["collision"]["count"] + table["vehicle_collision"]["count"]

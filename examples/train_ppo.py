@@ -4,6 +4,10 @@
 
 This is the loop to copy into your own experiments. The full training command, with validation-based
 model selection, checkpoints and --resume, is ``python -m agents.train --help``.
+
+It saves what an evaluation needs beside the model: ``<out>.zip`` (the model),
+``<out>_vecnormalize.pkl`` (the observation statistics) and ``<out>_env.json`` (the env it was trained
+on), so that ``python -m agents.evaluate --policy <out>.zip`` runs it as it was trained.
 """
 
 from __future__ import annotations
@@ -27,12 +31,14 @@ def main(argv: list[str] | None = None) -> None:
 
     from agents.extractor import SharedSpaceExtractor
     from agents.normalize import MaskedVecNormalize
+    from agents.policy import save_policy_env
 
     torch.set_num_threads(1)  # one thread per process: more makes PPO much slower on small machines
 
     # 1. vectorised envs; the "module:id" form registers the env inside each worker process
-    env_kwargs = {"config": {"forecaster": args.forecaster, "split": "train"}}
-    venv = make_vec_env("sharedspace_env:SharedSpace-v0", n_envs=args.n_envs, seed=0, env_kwargs=env_kwargs,
+    env_id, env_config = "sharedspace_env:SharedSpace-v0", {"forecaster": args.forecaster}  # the env's default rules
+    env_kwargs = {"config": {**env_config, "split": "train"}}
+    venv = make_vec_env(env_id, n_envs=args.n_envs, seed=0, env_kwargs=env_kwargs,
                         vec_env_cls=SubprocVecEnv if args.n_envs > 1 else None)
     # 2. normalise observations and rewards, but leave the 0/1 masks alone
     venv = MaskedVecNormalize(venv, norm_obs=True, norm_reward=True)
@@ -51,11 +57,12 @@ def main(argv: list[str] | None = None) -> None:
     )
     model.learn(total_timesteps=args.timesteps)  # verbose=1 logs every rollout
 
-    # 4. save the model and the normalisation statistics
+    # 4. save the model, the normalisation statistics and the env it was trained on
     model.save(args.out)
     venv.save(args.out + "_vecnormalize.pkl")
+    save_policy_env(args.out + ".zip", env_id, "highway", env_config)  # "highway": the env's default rules
     venv.close()
-    print("saved", args.out + ".zip")
+    print("saved", args.out + ".zip", "(evaluate it with: python -m agents.evaluate --policy", args.out + ".zip)")
 
 
 if __name__ == "__main__":

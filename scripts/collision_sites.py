@@ -64,7 +64,7 @@ def sites_of(path: str, all_steps: bool) -> tuple[list[Site], np.ndarray, object
     protocol, rows = load_result(Path(path))["protocol"], _episode_rows(path)
     env = make_eval_env(protocol.get("env_id", "sharedspace_env:SharedSpace-v0"), protocol["env_config"],
                         safety_filter=protocol.get("safety_filter"))
-    policy = load_policy(protocol["policy"], env.observation_space)
+    policy = load_policy(protocol["policy"])
     sites, steps = [], []
     for line, row in enumerate(rows, start=2):
         try:

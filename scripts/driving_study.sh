@@ -46,7 +46,7 @@ for job in $JOBS; do
   eval_fcs=$fc; [ "$tested_fc" = "$fc" ] || eval_fcs="$tested_fc $fc"
   for eval_fc in $eval_fcs; do
     $PY -m agents.evaluate --policy "runs/$name" --name "${name}_eval-${eval_fc}" --split test --rules "$RULES" \
-      --env-config "{\"forecaster\":\"$eval_fc\"}" --start-offsets 5,10,15 --no-progress
+      --env-config "{\"forecaster\":\"$eval_fc\"}" --start-offsets 5,10,15 --no-progress --out-dir results/agents
   done
 done
 

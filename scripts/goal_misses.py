@@ -36,7 +36,7 @@ def main(argv=None) -> None:
     if args.forecaster:
         config = config.replace(env_config={**config.env_config, "forecaster": args.forecaster})
     env = make_eval_env(config.env_id, config.env_kwargs_config("test"))
-    policy = load_policy(args.run, env.observation_space)
+    policy = load_policy(args.run)
     print("scenario | outcome | closest to goal m | at step | speed m/s | steps")
     for sid in failed:
         distance, speed = [], []

@@ -54,7 +54,7 @@ for stage in $STAGES; do
       chosen=$($PY -c 'import json; print(json.dumps(json.load(open("results/agents/safety_filter_validation.json"))["chosen"]))')
       # a run trained with another forecaster is tested with it, and the filter checks its forecasts
       for run in $RUNS; do
-        fc=$(eval_forecaster "$run"); evaluate "$run" test "${run}_eval-${fc}-filtered" "$fc" --safety-filter "$chosen"
+        fc=$(eval_forecaster "$run"); evaluate "$run" test "${run}_eval-${fc}-filtered" "$fc" --safety-filter "$chosen" --out-dir results/agents
       done ;;
     *) echo "unknown stage $stage (validation, select, test)" >&2; exit 1 ;;
   esac

@@ -154,3 +154,154 @@ def test_seeds_summary_gives_mean_std_min_max_over_seed_files(episodes, tmp_path
         ev.main(["--seeds", f"ppo={tmp_path / 's0.json'},{tmp_path / 'odd.json'}"])
     with pytest.raises(SystemExit):
         ev.main(["--seeds", "no-equals-sign"])
+
+
+# ---------------------------------------------------------------------------------------------
+# An evaluation that cannot silently mismatch: what a trained policy carries, and every refusal
+# ---------------------------------------------------------------------------------------------
+TINY_TRAIN = ["--env-id", ENV_ID, "--rules", "highway", "--env-config", '{"n_pedestrians": 8}', "--n-envs", "1",
+              "--n-steps", "128", "--batch-size", "128", "--n-epochs", "1", "--embed-dim", "16", "--n-heads", "2",
+              "--features-dim", "32", "--net-arch", "32", "--eval-freq", "0", "--checkpoint-freq", "128",
+              "--total-timesteps", "128"]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A 128-step agents.train run on the stand-in env (final/ holds the policy)."""
+    from agents.train import main as train_main
+
+    run = tmp_path_factory.mktemp("tiny") / "tiny_run"
+    train_main(TINY_TRAIN + ["--run-dir", str(run)])
+    return run
+
+
+def _copy_policy(tiny_run, dest, drop=()):
+    import shutil
+
+    shutil.copytree(tiny_run / "final", dest)
+    for name in drop:
+        (dest / name).unlink()
+    return dest
+
+
+def _evaluate(*argv, out=None):
+    return ev.main(["--policy", *argv, "--split", "test", "--no-progress", "--out-dir", str(out)])
+
+
+def test_a_policy_runs_on_the_env_it_was_trained_on_and_says_so(tiny_run, tmp_path, capsys):
+    policy = _copy_policy(tiny_run, tmp_path / "mine")
+    results = _evaluate(str(policy), out=tmp_path / "res")
+    header = capsys.readouterr().out
+    assert f"env            {ENV_ID}, rules highway, action Unicycle" in header
+    assert "normalization  " in header and "mine/normalization.json" in header and "mine/config.json" in header
+    assert results["paper"]["protocol"]["rules"] == "highway" and results["paper"]["protocol"]["policy"] == str(policy)
+    assert results["paper"]["protocol"]["normalization"].endswith("mine/normalization.json")
+
+
+def test_a_policy_that_does_not_say_its_env_is_refused_naming_the_flags(tiny_run, tmp_path):
+    policy = _copy_policy(tiny_run, tmp_path / "noconfig", drop=["config.json"])
+    with pytest.raises(ev.UserError, match=r"does not say which env it was trained on .*--rules paper\|highway \[--env-config"):
+        _evaluate(str(policy), out=tmp_path / "res")
+    # told which env, it runs
+    results = _evaluate(str(policy), "--env-id", ENV_ID, "--rules", "highway", out=tmp_path / "res")
+    assert results["paper"]["table"]["episodes"] == 4
+
+
+def test_a_policy_without_its_normalisation_is_refused_unless_told(tiny_run, tmp_path, capsys):
+    policy = _copy_policy(tiny_run, tmp_path / "nostats", drop=["normalization.json"])
+    with pytest.raises(ev.UserError, match=r"no observation statistics at .*normalization.json.*--no-normalization"):
+        _evaluate(str(policy), out=tmp_path / "res")
+    results = _evaluate(str(policy), "--no-normalization", out=tmp_path / "res")
+    assert "normalization  none (raw observations)" in capsys.readouterr().out
+    assert results["paper"]["protocol"]["normalization"] is None
+    # --normalization FILE points at statistics elsewhere
+    results = _evaluate(str(policy), "--normalization", str(tiny_run / "final" / "normalization.json"), out=tmp_path / "r2")
+    assert results["paper"]["protocol"]["normalization"].endswith("final/normalization.json")
+
+
+def _sb3_save(tiny_run, tmp_path, env_file=True, stats=True):
+    """The tiny policy saved as an SB3 user saves it: ppo.zip, ppo_vecnormalize.pkl, ppo_env.json."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.normalize import MaskedVecNormalize
+    from agents.policy import save_policy_env
+    from test_agents_standin_env import StandInEnv
+
+    model = PPO.load(tiny_run / "final" / "model.zip", device="cpu")
+    model.save(tmp_path / "ppo")
+    if stats:
+        venv = MaskedVecNormalize(DummyVecEnv([StandInEnv]))
+        venv.load_stats_dict(json.loads((tiny_run / "final" / "normalization.json").read_text()))
+        venv.save(str(tmp_path / "ppo_vecnormalize.pkl"))
+    if env_file:
+        save_policy_env(tmp_path / "ppo.zip", ENV_ID, "highway", {"n_pedestrians": 8})
+    return tmp_path / "ppo.zip"
+
+
+def test_an_sb3_zip_with_its_vecnormalize_pickle_acts_like_the_run_it_came_from(tiny_run, tmp_path, capsys):
+    zipped = _sb3_save(tiny_run, tmp_path)
+    results = _evaluate(str(zipped), out=tmp_path / "res")
+    assert "ppo_vecnormalize.pkl" in capsys.readouterr().out and (tmp_path / "res" / "ppo_test.json").is_file()
+    same = _evaluate(str(tiny_run / "final"), out=tmp_path / "res")
+    assert results["paper"]["episodes"] == same["paper"]["episodes"]
+    assert _evaluate(str(tmp_path / "ppo"), "--name", "nosuffix", out=tmp_path / "res")["paper"]["episodes"] == \
+        same["paper"]["episodes"]  # SB3's "ppo" for "ppo.zip"
+
+
+def test_an_sb3_zip_without_env_file_or_statistics_is_refused(tiny_run, tmp_path):
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    zipped = _sb3_save(tiny_run, bare, env_file=False, stats=False)
+    with pytest.raises(ev.UserError, match=r"no observation statistics at .*ppo_vecnormalize.pkl \(VecNormalize.save\)"):
+        _evaluate(str(zipped), out=tmp_path / "res")
+    with pytest.raises(ev.UserError, match="does not say which env it was trained on"):
+        _evaluate(str(zipped), "--no-normalization", out=tmp_path / "res")
+
+
+def test_a_policy_trained_on_other_observations_is_refused(tiny_run, tmp_path):
+    policy = _copy_policy(tiny_run, tmp_path / "p")
+    with pytest.raises(ev.UserError, match=r"trained on observations of shapes .*differs in \{'pedestrians'"):
+        _evaluate(str(policy), "--env-config", '{"n_pedestrians": 4}', out=tmp_path / "res")
+
+
+def test_result_files_are_named_after_the_policy_and_never_overwrite_another_policys(tiny_run, tmp_path):
+    out = tmp_path / "res"
+    a, b = _copy_policy(tiny_run, tmp_path / "a" / "best"), _copy_policy(tiny_run, tmp_path / "b" / "best")
+    _evaluate(str(tmp_path / "a"), out=out)  # a run directory: its best/, named after the run
+    _evaluate(str(b), out=out)
+    assert sorted(p.name for p in out.glob("*.json")) == ["a_test.json", "b_test.json"]
+    before = (out / "a_test.json").read_text()
+    with pytest.raises(ev.UserError, match=r"a_test.json holds the results of policy .*a'; not overwriting them .*--name"):
+        _evaluate(str(b), "--name", "a", out=out)
+    assert (out / "a_test.json").read_text() == before
+    _evaluate(str(tmp_path / "a"), out=out)  # the same policy again: its own files are refreshed
+    from agents.policy import policy_name
+
+    assert policy_name("x", tiny_run / "final" / "model.zip") == "tiny_run_final"
+
+
+def test_the_default_output_is_outside_the_committed_results(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ev.main(["--policy", "constant-speed", "--env-id", ENV_ID, "--rules", "highway", "--no-progress"])
+    assert (tmp_path / "outputs" / "agents" / "constant-speed_test.json").is_file() and not (tmp_path / "results").exists()
+
+
+def test_evaluation_setup_tests_pcg_cached_policies_with_online_pcg_and_merges_overrides():
+    from agents.policy import PolicyEnv, TrainedPolicy
+
+    trained = {"forecaster": "pcg_cached", "observation": {"closest_approach": True}, "random_start_frames": 15}
+    policy = TrainedPolicy(None, trained_on=PolicyEnv("sharedspace_env:SharedSpace-v0", "paper", trained, "config.json"))
+    setup = ev.evaluation_setup(policy, "test")
+    assert setup.forecaster == "pcg" and setup.trained_forecaster == "pcg_cached"
+    assert setup.env_config["action"]["type"] == "Unicycle" and setup.env_config["random_start_frames"] == 0
+    assert setup.notes == ["trained with pcg_cached, tested with pcg (the model it stands in for)"]
+    # an option dict merges onto the training one; --forecaster replaces the forecaster
+    setup = ev.evaluation_setup(policy, "test", env_config={"observation": {"goal_arc": True}}, forecaster="none")
+    assert setup.env_config["observation"] == {"closest_approach": True, "goal_arc": True}
+    assert setup.forecaster == "none" and "forecaster none, the policy was trained with pcg_cached" in setup.notes
+    # the {"type": ...} form keeps its options when pcg_cached becomes pcg
+    policy.trained_on.env_config = {"forecaster": {"type": "pcg_cached", "context_range": 20.0}}
+    assert ev.evaluation_setup(policy, "test").env_config["forecaster"] == {"type": "pcg", "context_range": 20.0}
+    with pytest.raises(ev.UserError, match=r"--forecaster 'pgc': expected one of .*\(did you mean 'pcg'\?\)"):
+        ev.evaluation_setup(policy, "test", forecaster="pgc")

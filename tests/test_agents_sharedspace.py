@@ -36,7 +36,7 @@ def test_smoke_training_on_the_real_env_saves_reloads_and_evaluates(hbs, tmp_pat
     episodes = results["paper"]["episodes"]
     assert [e["scenario_id"] for e in episodes] == [248, 249]
     assert results["paper"]["protocol"]["env_config"]["split"] == "test"
-    gif = tmp_path / "res" / "videos" / "best_test_248.gif"
+    gif = tmp_path / "res" / "videos" / "run_test_248.gif"  # named after the run
     import imageio.v2 as imageio
 
     frames = np.asarray(imageio.mimread(gif))
@@ -54,13 +54,23 @@ def test_bundled_policy_reproduces_its_recorded_test_outcomes(hbs, tmp_path):
     assert results["paper"]["protocol"]["forecaster"] == "constant_velocity"
 
 
-def test_bundled_pcg_policy_reproduces_its_recorded_test_outcomes(hbs, tmp_path):
+def test_bundled_pcg_policy_evaluated_by_default_reproduces_its_readme_row(hbs, tmp_path, capsys):
+    # no flags: the policy's own env config, with the online pcg it was trained to stand in for
     from pathlib import Path
 
+    root = Path(__file__).resolve().parents[1]
     assert "ppo_paper_pcg" in ev.bundled_policies()
-    results = ev.main(["--policy", "ppo_paper_pcg", "--split", "test", "--env-config", '{"forecaster": "pcg"}',
-                       "--out-dir", str(tmp_path), "--no-progress"])
-    recorded = json.loads((Path(__file__).resolve().parents[1] / "results/agents/ppo_paper_pcg_test.json").read_text())
+    results = ev.main(["--policy", "ppo_paper_pcg", "--out-dir", str(tmp_path), "--no-progress"])
+    out = capsys.readouterr().out
+    assert "forecaster     pcg (bundled checkpoint pv-cg-env-holdout)" in out
+    assert "trained with pcg_cached, tested with pcg" in out and "| ppo_paper_pcg, forecaster pcg (58 episodes) |" in out
+    recorded = json.loads((root / "results/agents/ppo_paper_pcg_test.json").read_text())
     got = [(e["scenario_id"], e["outcome"], e["steps"]) for e in results["paper"]["episodes"]]
     assert got == [(e["scenario_id"], e["outcome"], e["steps"]) for e in recorded["episodes"]]
     assert results["paper"]["protocol"]["forecaster"] == "pcg"
+    table = results["paper"]["table"]
+    readme_row = next(line for line in (root / "README.md").read_text().splitlines()
+                      if line.startswith("| ") and "`ppo_paper_pcg`" in line)
+    cells = [c.strip() for c in readme_row.strip("| ").split(" | ")][1:7]
+    assert cells == ev.headline_cells(table)  # success, collision, timeout, nav time, path, intrusion
+    assert (tmp_path / "ppo_paper_pcg_test.json").is_file()

@@ -28,6 +28,17 @@ HAND_SCENES = {
 }
 
 
+class StandInUnicycle:
+    """The part of SharedSpace-v0's ``Unicycle`` action type that the baseline policies read: action[0]
+    commands a speed on [0, V_MAX] m/s, action[1] turns by ``action[1] * max_heading_change`` rad."""
+
+    max_heading_change = 0.1
+
+    @staticmethod
+    def speed_action(speed: float) -> float:
+        return 2.0 * speed / V_MAX - 1.0
+
+
 class StandInScenarios:
     """The part of SharedSpace-v0's ScenarioSet that the evaluation uses."""
 
@@ -39,7 +50,8 @@ class StandInEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None):
-        cfg = {"split": "train", "n_pedestrians": 8, "n_vehicles": 2, "forecast_covariance": False}
+        cfg = {"split": "train", "n_pedestrians": 8, "n_vehicles": 2, "forecast_covariance": False,
+               "action": {"type": "Unicycle"}}
         unknown = set(config or {}) - set(cfg)
         if unknown:
             raise ValueError(f"unknown config keys {sorted(unknown)}; valid: {sorted(cfg)}")
@@ -47,6 +59,7 @@ class StandInEnv(gym.Env):
         self.config = cfg
         self.render_mode = render_mode
         self.scenarios = StandInScenarios()
+        self.action_type = StandInUnicycle()
         width = 34 if cfg["forecast_covariance"] else 16
         n, nv = cfg["n_pedestrians"], cfg["n_vehicles"]
         big = 1e3
@@ -98,10 +111,6 @@ class StandInEnv(gym.Env):
         self.t = 0
         self.travelled = 0.0
         return self._obs(), self._info(False, False, False)
-
-    @staticmethod
-    def speed_to_action(speed: float) -> float:
-        return 2.0 * speed / V_MAX - 1.0
 
     def _ped_positions(self, t: float) -> np.ndarray:
         return self.peds[:, :2] + self.peds[:, 2:] * t * DT
@@ -161,7 +170,7 @@ class StandInEnv(gym.Env):
     def step(self, action):
         action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         self.speed = (action[0] + 1.0) / 2.0 * V_MAX
-        self.heading += 0.1 * action[1]
+        self.heading += StandInUnicycle.max_heading_change * action[1]
         before = np.linalg.norm(self.goal - self.pos)
         step = self.speed * DT * np.array([np.cos(self.heading), np.sin(self.heading)])
         self.pos = self.pos + step

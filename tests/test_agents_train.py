@@ -11,6 +11,7 @@ import torch
 from agents import evaluate as ev
 from agents.config import TrainConfig
 from agents.machine import cpu_model
+from agents.policy import load_trained_policy
 from agents.train import main as train_main
 from test_agents_standin_env import ENV_ID
 
@@ -36,8 +37,8 @@ def test_smoke_run_saves_reloads_and_evaluates(tmp_path):
     table = results["paper"]["table"]
     assert table["episodes"] == 4 and results["paper"]["protocol"]["split"] == "test"
     assert sum(table[k]["count"] for k in ("success", "collision", "vehicle_collision", "out_of_bounds", "timeout", "other")) == 4
-    assert (out / "best_test.md").exists() and (out / "best_test.csv").exists()
-    assert (out / "videos" / "best_test_17.gif").stat().st_size > 0
+    assert (out / "run_test.md").exists() and (out / "run_test.csv").exists()  # named after the run
+    assert (out / "videos" / "run_test_17.gif").stat().st_size > 0
     # the reloaded policy acts like the policy evaluated during training (same stats, deterministic)
     again = ev.main(["--policy", str(run / "best"), "--split", "test", "--out-dir", str(out), "--no-progress"])
     assert again["paper"]["episodes"] == results["paper"]["episodes"]
@@ -171,13 +172,13 @@ def test_policy_only_bundle_acts_like_the_full_model(tmp_path):
     train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "256", "--vec-env", "dummy", "--eval-freq", "0"])
     from agents.bundle import main as bundle_main
 
-    full = ev.SB3Policy(run / "final")
+    full = load_trained_policy(str(run / "final"))
     bundle = tmp_path / "policies" / "tiny"
     assert bundle_main([str(run / "final"), "--name", "tiny", "--out-root", str(tmp_path / "policies")]) == 0
     assert sorted(p.name for p in bundle.iterdir()) == ["config.json", "normalization.json", "policy.zip"]  # no validation ran
     with pytest.raises(SystemExit, match="exists"):
         bundle_main([str(run / "final"), "--name", "tiny", "--out-root", str(tmp_path / "policies")])
-    small = ev.SB3Policy(bundle)
+    small = load_trained_policy(str(bundle))
     assert (bundle / "policy.zip").stat().st_size < (run / "final" / "model.zip").stat().st_size
     env = StandInEnv({"split": "test"})
     obs, _ = env.reset(options={"scenario_id": 17})

@@ -82,6 +82,13 @@ def test_train_ppo(hbs, tmp_path):
     model = PPO.load(str(out) + ".zip", device="cpu")
     assert model.num_timesteps >= 256
     assert (tmp_path / "ppo_vecnormalize.pkl").is_file()
+    # evaluated as it was trained: the env's default rules (bicycle), constant-velocity forecasts, its statistics
+    from agents import evaluate as ev
+
+    results = ev.main(["--policy", str(out) + ".zip", "--scenarios", "248", "--out-dir", str(tmp_path / "res"), "--no-progress"])
+    protocol = results["paper"]["protocol"]
+    assert protocol["rules"] == "highway" and protocol["forecaster"] == "constant_velocity"
+    assert protocol["action"] == "ContinuousAction" and protocol["normalization"].endswith(".pkl")
 
 
 def test_demo(hbs, tmp_path, capsys):
@@ -104,8 +111,10 @@ def test_demo_human_and_bad_policy(hbs, tmp_path, capsys):
     lines = capsys.readouterr().out.splitlines()
     human_rows = [line for line in lines if line.startswith("human (replay)") or line.startswith("recorded human driver")]
     assert len(human_rows) == 2 and human_rows[0].split()[2:] == human_rows[1].split()[3:]  # same drive, same numbers
-    assert main(["--policy", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.gif")]) == 2
-    assert "no trained policy" in capsys.readouterr().err
+    from agents.cli import main as sharedspace
+
+    with pytest.raises(SystemExit, match="^error: no trained policy at .*nothing"):
+        sharedspace(["demo", "--policy", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.gif")])
 
 
 def test_sharedspace_command_dispatch(capsys):
