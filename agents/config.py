@@ -5,6 +5,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,6 +15,8 @@ from typing import Any
 from predictor.data.atomic import atomic_write_bytes
 
 DEFAULT_ENV_ID = "sharedspace_env:SharedSpace-v0"
+#: the scenario splits of SharedSpace-v0
+SPLITS = ("train", "validation", "test", "all")
 #: "paper": unicycle ego, 1 m circle, other vehicles ignored (sharedspace_env.env.PAPER_CONFIG), for
 #: comparison with Golchoubian et al. (IEEE T-IV 2024); "highway": the env's defaults (highway-env
 #: kinematic bicycle, rectangle ego, other cars and cyclists collide).
@@ -89,6 +94,9 @@ class TrainConfig:
     total_timesteps: int = 1_000_000
     seed: int = 0
     run_dir: str = "runs/ppo"
+    # hardware: "cpu" (one torch thread, what the tests and CI assume), "cuda" / "cuda:N", or "auto"
+    # (cuda when torch sees a GPU); not part of a recipe, so a resumed run may change it
+    device: str = "cpu"
     checkpoint_freq: int = 50_000  # env steps between checkpoints
     eval_freq: int = 50_000  # env steps between validation evaluations (0: never)
     eval_max_scenarios: int = 0  # 0: every scenario of the validation split
@@ -121,25 +129,52 @@ class TrainConfig:
     clip_reward: float = 10.0
 
     def __post_init__(self) -> None:
+        self._check_types()
         checks = [
-            (self.vec_env in ("subproc", "dummy"), "vec_env must be 'subproc' or 'dummy'"),
-            (self.rules in RULES, f"rules must be one of {RULES}"),
-            (self.lr_schedule in ("constant", "linear"), "lr_schedule must be 'constant' or 'linear'"),
-            (self.n_envs >= 1, "n_envs must be >= 1"),
-            (self.total_timesteps > 0, "total_timesteps must be > 0"),
-            (self.n_steps * self.n_envs >= self.batch_size >= 2, "batch_size must be in [2, n_steps * n_envs]"),
-            (self.embed_dim % self.n_heads == 0, "embed_dim must be divisible by n_heads"),
-            (self.checkpoint_freq > 0, "checkpoint_freq must be > 0"),
-            (self.eval_freq >= 0, "eval_freq must be >= 0"),
-            (isinstance(self.env_config, dict), "env_config must be a dict"),
-            (isinstance(self.eval_start_offsets, list) and len(self.eval_start_offsets) > 0
-             and all(o is None or (isinstance(o, int) and o >= 0) for o in self.eval_start_offsets),
-             "eval_start_offsets must be a non-empty list of null or non-negative integers"),
-            ("split" not in self.env_config, "set the split with train_split / val_split, not env_config['split']"),
+            (self.vec_env in ("subproc", "dummy"), "vec_env must be 'subproc' or 'dummy'", ["vec_env"]),
+            (self.rules in RULES, f"rules must be one of {RULES}", ["rules"]),
+            (self.lr_schedule in ("constant", "linear"), "lr_schedule must be 'constant' or 'linear'", ["lr_schedule"]),
+            (self.n_envs >= 1, "n_envs must be >= 1", ["n_envs"]),
+            (self.total_timesteps > 0, "total_timesteps must be > 0", ["total_timesteps"]),
+            (self.n_steps * self.n_envs >= self.batch_size >= 2, "batch_size must be in [2, n_steps * n_envs]",
+             ["batch_size", "n_steps", "n_envs"]),
+            (self.embed_dim % self.n_heads == 0, "embed_dim must be divisible by n_heads", ["embed_dim", "n_heads"]),
+            (self.checkpoint_freq > 0, "checkpoint_freq must be > 0", ["checkpoint_freq"]),
+            (self.eval_freq >= 0, "eval_freq must be >= 0", ["eval_freq"]),
+            (len(self.eval_start_offsets) > 0
+             and all(o is None or (isinstance(o, int) and not isinstance(o, bool) and o >= 0) for o in self.eval_start_offsets),
+             "eval_start_offsets must be a non-empty list of null or non-negative integers", ["eval_start_offsets"]),
+            ("split" not in self.env_config, "set the split with train_split / val_split, not env_config['split']",
+             ["env_config"]),
+            (self.train_split in SPLITS and self.val_split in SPLITS, f"train_split and val_split must be one of {SPLITS}",
+             ["train_split", "val_split"]),
+            (re.fullmatch(r"cpu|auto|cuda(:\d+)?|mps", self.device) is not None, "device must be cpu, cuda, cuda:N or auto",
+             ["device"]),
         ]
-        for ok, message in checks:
+        for ok, message, names in checks:
             if not ok:
-                raise ValueError(f"TrainConfig: {message} (got {self._summary()})")
+                got = ", ".join(f"{n}={getattr(self, n)!r}" for n in names)
+                raise ValueError(f"TrainConfig: {message} (got {got})")
+
+    def _check_types(self) -> None:
+        """Every field holds its annotated type (an int where a float is expected is fine; a bool is not a number)."""
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):
+            value, kind = getattr(self, f.name), hints[f.name]
+            options = typing.get_args(kind) if typing.get_origin(kind) in (typing.Union, types.UnionType) else (kind,)
+            ok = False
+            for option in options:
+                base = typing.get_origin(option) or option
+                if option is type(None):
+                    ok = ok or value is None
+                elif base is float:
+                    ok = ok or (isinstance(value, (int, float)) and not isinstance(value, bool))
+                elif base is int:
+                    ok = ok or (isinstance(value, int) and not isinstance(value, bool))
+                else:
+                    ok = ok or isinstance(value, base)
+            if not ok:
+                raise ValueError(f"TrainConfig: {f.name} must be {getattr(kind, '__name__', kind)}, got {value!r}")
 
     def _summary(self) -> str:
         return ", ".join(f"{k}={v!r}" for k, v in dataclasses.asdict(self).items())
@@ -153,7 +188,10 @@ class TrainConfig:
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> "TrainConfig":
         unknown = sorted(set(data) - set(cls.field_names()))
         if unknown:
-            raise ValueError(f"{source}: unknown keys {unknown}; valid keys: {cls.field_names()}")
+            from agents.errors import did_you_mean
+
+            hints = "".join(did_you_mean(k, cls.field_names()) for k in unknown)
+            raise ValueError(f"{source}: unknown keys {unknown}{hints}; valid keys: {cls.field_names()}")
         return cls(**data)
 
     @classmethod

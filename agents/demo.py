@@ -97,7 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import torch
 
     from agents.datasets import data_env_config
-    from agents.evaluate import (HumanPolicy, TrainedPolicy, check_device, check_forecaster, check_scenarios,
+    from agents.machine import resolve_device
+    from agents.evaluate import (HumanPolicy, TrainedPolicy, check_forecaster, check_scenarios,
                                  evaluation_header, evaluation_setup, load_policy, make_setup_env, run_episode,
                                  split_scenario_ids)
     from agents.video import annotate, check_frames, require_writer, write_video
@@ -107,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # every check that needs no episode comes first: a mistake costs nothing
     width, height = parse_size(args.size)
     require_writer(args.out)
-    device = check_device(args.device)
+    device = resolve_device(args.device)
     forecaster = check_forecaster(args.forecaster) if args.forecaster is not None else None
     data = data_env_config(args)
     view: dict[str, Any] = {"screen_width": width, "screen_height": height, "render_reference_path": True}

@@ -33,9 +33,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from agents.config import (DEFAULT_ENV_ID, RULES, evaluation_env_config, forecaster_name, merge_env_config,
+from agents.config import (DEFAULT_ENV_ID, RULES, SPLITS, evaluation_env_config, forecaster_name, merge_env_config,
                            resolve_env_config, with_forecaster)
-from agents.errors import ArgumentParser, UserError, check_choice, cli_errors, did_you_mean, exception_message
+from agents.errors import ArgumentParser, UserError, check_choice, cli_errors, exception_message
+from agents.machine import resolve_device
 from agents.policy import (BASELINES, ConstantActionPolicy, ConstantSpeedPolicy, HumanPolicy, Policy,  # noqa: F401
                            StoppedPolicy, TrainedPolicy, bundled_policies, human_env_config, load_policy,
                            resolve_policy_path)
@@ -43,8 +44,6 @@ from predictor.data.atomic import atomic_write_text
 
 #: the default --out-dir: outside the committed results/ (the studies pass --out-dir results/agents)
 OUTPUT_DIR = Path("outputs/agents")
-#: the scenario splits of SharedSpace-v0
-SPLITS = ("train", "validation", "test", "all")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -634,22 +633,8 @@ def add_policy_arguments(p) -> None:
                    "beside the model")
     p.add_argument("--no-normalization", action="store_true",
                    help="run a policy that has no statistics on raw observations (only if it was trained on them)")
-    p.add_argument("--device", default="cpu", help="torch device for the policy: cpu (default, one thread) or cuda")
-
-
-def check_device(device: str) -> str:
-    """``device`` if torch can use it (``cpu``, ``cuda``, ``cuda:N``, ``mps``); a :class:`UserError` otherwise."""
-    import torch
-
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError) as exc:
-        raise UserError(f"--device {device!r}: {exc}; expected cpu or cuda") from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise UserError(f"--device {device}: CUDA is not available here (torch {torch.__version__}); use --device cpu")
-    if dev.type not in ("cpu", "cuda", "mps"):
-        raise UserError(f"--device {device}: expected cpu or cuda")
-    return device
+    p.add_argument("--device", default="cpu", help="torch device for the policy: cpu (default, one thread), cuda, or "
+                   "auto (cuda when available)")
 
 
 def build_parser():
@@ -729,7 +714,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     check_choice("--split", args.split, SPLITS)
     if args.rules is not None:
         check_choice("--rules", args.rules, RULES)
-    device = check_device(args.device)
+    device = resolve_device(args.device)
     user_config = {**data_env_config(args), **(json_dict(args.env_config, "--env-config") if args.env_config else {})}
     safety = None
     if args.safety_filter is not None:

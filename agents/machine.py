@@ -1,7 +1,8 @@
-"""The machine a result was produced on: training records and benchmarks name the CPU and the
-versions of the numerical packages, because throughput differs several-fold between machines of
-one kind, and a seeded training run that is bit-identical on one machine can come out a different
-policy on another (another CPU family's float kernels, or other package versions)."""
+"""The machine a result is produced on: the torch device it runs on, and the CPU and the versions of
+the numerical packages that training records and benchmarks name, because throughput differs
+several-fold between machines of one kind, and a seeded training run that is bit-identical on one
+machine can come out a different policy on another (another CPU family's float kernels, or other
+package versions)."""
 
 from __future__ import annotations
 
@@ -33,3 +34,24 @@ def package_versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str | No
         except metadata.PackageNotFoundError:
             versions[name] = None
     return versions
+
+
+def resolve_device(device: str) -> str:
+    """The torch device for ``--device``: ``cpu`` (the default: one torch thread, what the tests and CI
+    assume), ``cuda`` / ``cuda:N`` (a :class:`agents.errors.UserError` when torch sees no GPU), ``mps``, or
+    ``auto`` (``cuda`` when torch sees a GPU, else ``cpu``)."""
+    import re
+
+    import torch
+
+    from agents.errors import UserError
+
+    if re.fullmatch(r"cpu|auto|cuda(:\d+)?|mps", str(device)) is None:
+        raise UserError(f"--device {device!r}: expected cpu, cuda, cuda:N, mps or auto")
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise UserError(f"--device {device}: CUDA is not available here (torch {torch.__version__}); use --device cpu or auto")
+    if device == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
+        raise UserError("--device mps: not available here; use --device cpu or auto")
+    return device

@@ -34,7 +34,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from agents.config import TrainConfig
-from agents.machine import cpu_model, package_versions
+from agents.errors import ArgumentParser, UserError, cli_errors, exception_message
+from agents.machine import cpu_model, package_versions, resolve_device
 from predictor.data.atomic import atomic_directory, atomic_write_bytes, atomic_write_text
 
 
@@ -56,15 +57,23 @@ def make_env(env_id: str, env_config: dict[str, Any]):
     return thunk
 
 
-def check_recording(cfg: TrainConfig) -> None:
-    """Load SharedSpace-v0's recording here, through the env's own per-process loader, so that a
-    missing dataset or a malformed file is reported with the data layer's message before any worker
-    process starts (in-process envs then reuse the loaded recording)."""
-    if "SharedSpace" not in cfg.env_id:
-        return
-    from sharedspace_env.env import resolve_recording
+def check_env_config(cfg: TrainConfig) -> None:
+    """Make one env of the run here, in this process, so that a missing dataset, a malformed file or an
+    env config the env refuses is reported in one line before any worker process starts (in-process envs
+    then reuse the loaded recording)."""
+    import gymnasium as gym
 
-    resolve_recording(cfg.env_config.get("recording"))
+    from predictor.data.errors import USER_ERRORS
+
+    try:
+        gym.make(cfg.env_id, config=cfg.env_kwargs_config(cfg.train_split)).close()
+    except USER_ERRORS:
+        raise
+    except (KeyError, ValueError, TypeError) as exc:
+        raise UserError(f"env config of the run (rules {cfg.rules!r}, env_config {json.dumps(cfg.env_config, default=str)}): "
+                        f"{exception_message(exc)}") from None
+    except gym.error.Error as exc:
+        raise UserError(f"--env-id {cfg.env_id}: {exc}") from None
 
 
 def make_vec_env(cfg: TrainConfig):
@@ -84,7 +93,7 @@ def make_vec_env(cfg: TrainConfig):
 # ---------------------------------------------------------------------------------------------
 # 2. The PPO model
 # ---------------------------------------------------------------------------------------------
-def make_model(cfg: TrainConfig, venv):
+def make_model(cfg: TrainConfig, venv, device: str = "cpu"):
     from stable_baselines3 import PPO
 
     from agents.extractor import SharedSpaceExtractor
@@ -102,7 +111,7 @@ def make_model(cfg: TrainConfig, venv):
         n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
         ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, target_kl=cfg.target_kl, max_grad_norm=cfg.max_grad_norm,
         policy_kwargs=policy_kwargs,
-        tensorboard_log=str(Path(cfg.run_dir) / "tb"), seed=cfg.seed, device="cpu", verbose=0,
+        tensorboard_log=str(Path(cfg.run_dir) / "tb"), seed=cfg.seed, device=device, verbose=0,
     )
 
 
@@ -257,6 +266,7 @@ def record_training_time(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
     return _append_session(path, {"steps": summary["steps_this_session"], "wall_time_s": round(summary["wall_time_s"], 1),
                                   "until_timesteps": summary["num_timesteps"], "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
                                   "cpu_model": cpu_model(), "packages": package_versions(),
+                                  **({"device": summary["device"]} if "device" in summary else {}),
                                   **({"stopped": True} if summary.get("stopped") else {})})
 
 
@@ -269,6 +279,58 @@ def record_interrupted_session(path: Path, session: dict[str, Any]) -> dict[str,
     return _append_session(path, {"steps": session["steps"], "wall_time_s": round(session["wall_time_s"], 1),
                                   "until_timesteps": session["start_steps"] + session["steps"], "interrupted": True,
                                   "cpu_model": session["cpu_model"], "packages": session["packages"]})
+
+
+def _checkpoint_step(path: Path) -> int:
+    try:
+        return int(path.name.split("_", 1)[1])
+    except (IndexError, ValueError):
+        return -1
+
+
+def checkpoint_candidates(run_dir: Path) -> list[Path]:
+    """The run's checkpoint directories, the one ``checkpoints/latest.json`` names first, then the others
+    newest first (``latest.json`` unreadable: newest first)."""
+    root = run_dir / "checkpoints"
+    steps = sorted((p for p in root.glob("step_*") if p.is_dir() and _checkpoint_step(p) >= 0), key=_checkpoint_step,
+                   reverse=True)
+    try:
+        latest = root / json.loads((root / "latest.json").read_text())["step_dir"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return steps
+    return [latest] + [p for p in steps if p != latest]
+
+
+def load_checkpoint(run_dir: Path, venv, device: str = "cpu") -> tuple[Any, dict[str, Any]]:
+    """The PPO model (on ``venv``, whose normalisation statistics are restored) and the resumable state of
+    the run's latest readable checkpoint. A checkpoint that cannot be read is moved aside to
+    ``checkpoints/corrupt_<name>`` and the previous one is used, with a note saying so; none readable is a
+    :class:`UserError`."""
+    from stable_baselines3 import PPO
+
+    failures: list[str] = []
+    for step_dir in checkpoint_candidates(run_dir):
+        try:
+            model = PPO.load(step_dir / "model.zip", env=venv, device=device,
+                             custom_objects={"tensorboard_log": str(run_dir / "tb")})
+            stats = json.loads((step_dir / "normalization.json").read_text())
+            state = json.loads((step_dir / "state.json").read_text())
+            venv.load_stats_dict(stats, source=str(step_dir / "normalization.json"))
+        except Exception as exc:  # noqa: BLE001 - a truncated zip, bad JSON, a torch error: try the one before
+            failures.append(f"{step_dir.name}: {type(exc).__name__}: {exc}")
+            if step_dir.is_dir():
+                aside = step_dir.with_name(f"corrupt_{step_dir.name}")
+                shutil.rmtree(aside, ignore_errors=True)
+                step_dir.rename(aside)
+            continue
+        if failures:
+            print(f"note: --resume {run_dir}: {'; '.join(failures)}; moved aside to checkpoints/corrupt_*, resuming "
+                  f"from the previous checkpoint {step_dir.name} ({model.num_timesteps} steps)", file=sys.stderr)
+            atomic_write_text(run_dir / "checkpoints" / "latest.json",
+                              json.dumps({"step_dir": step_dir.name, "num_timesteps": int(model.num_timesteps)}) + "\n")
+        return model, state
+    detail = "; ".join(failures) if failures else "no checkpoints/step_* directory"
+    raise UserError(f"--resume {run_dir}: no readable checkpoint ({detail})")
 
 
 def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (), stop_at: int | None = None) -> dict[str, Any]:
@@ -287,17 +349,13 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
         raise ValueError(f"stop_at must be in (0, total_timesteps={cfg.total_timesteps}), got {stop_at}")
 
     torch.set_num_threads(1)
+    device = resolve_device(cfg.device)
     run_dir = Path(cfg.run_dir)
-    check_recording(cfg)
+    check_env_config(cfg)
     venv = make_vec_env(cfg)
     try:
         if resume:
-            latest = json.loads((run_dir / "checkpoints" / "latest.json").read_text())
-            step_dir = run_dir / "checkpoints" / latest["step_dir"]
-            model = PPO.load(step_dir / "model.zip", env=venv, device="cpu",
-                             custom_objects={"tensorboard_log": str(run_dir / "tb")})
-            venv.load_stats_dict(json.loads((step_dir / "normalization.json").read_text()), source=str(step_dir))
-            state = json.loads((step_dir / "state.json").read_text())
+            model, state = load_checkpoint(run_dir, venv, device)
             state.pop("num_timesteps", None)
             # the session that wrote this checkpoint was killed if training_time.json does not reach it:
             # record its work up to the checkpoint (the steps after it are lost and trained again)
@@ -316,9 +374,9 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
                 return {"num_timesteps": model.num_timesteps, "best": state.get("best")}
         else:
             if (run_dir / "checkpoints" / "latest.json").exists():
-                raise SystemExit(f"{run_dir} already holds a run; use --resume {run_dir} or another --run-dir")
+                raise UserError(f"{run_dir} already holds a run; use --resume {run_dir} or another --run-dir")
             run_dir.mkdir(parents=True, exist_ok=True)
-            model = make_model(cfg, venv)
+            model = make_model(cfg, venv, device)
             state = {"next_eval": cfg.eval_freq, "next_checkpoint": cfg.checkpoint_freq, "best": None, "history": []}
         cfg.save(run_dir / "config.json")
 
@@ -340,7 +398,7 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
             save_policy_dir(run_dir / "final", model, venv, cfg, extra={"num_timesteps": int(model.num_timesteps)})
         summary = {"num_timesteps": int(model.num_timesteps), "steps_this_session": int(model.num_timesteps - start_steps),
                    "wall_time_s": wall, "env_steps_per_s": (model.num_timesteps - start_steps) / max(wall, 1e-9),
-                   "best": state.get("best"), "stopped": stopped}
+                   "best": state.get("best"), "stopped": stopped, "device": device}
         record_training_time(run_dir / "training_time.json", summary)
         if stopped:
             print(f"{run_dir}: stopped at {model.num_timesteps} of {cfg.total_timesteps} steps; continue with "
@@ -355,11 +413,11 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
 # 6. Command line: every TrainConfig field is a flag; --config FILE gives the defaults
 # ---------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(prog="python -m agents.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", help="JSON file of TrainConfig fields (flags override it)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its latest checkpoint "
-                   "(uses RUN_DIR/config.json; only --total-timesteps may be changed)")
+                   "(uses RUN_DIR/config.json; only --total-timesteps and --device may be changed; an unreadable latest "
+                   "checkpoint is moved aside and the previous one used)")
     p.add_argument("--stop-at", type=int, metavar="STEPS", help="end this session at STEPS env steps (checkpoint, "
                    "no final/); the lr schedule still runs to --total-timesteps and --resume finishes the run")
     hints = typing.get_type_hints(TrainConfig)
@@ -375,17 +433,27 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument(flag, type=lambda s: [int(x) for x in s.split(",")], default=None,
                            help=f"comma-separated hidden sizes (default {','.join(map(str, default))})")
         else:
-            p.add_argument(flag, type=json.loads, default=None, help=f"JSON (default {json.dumps(default)})")
+            p.add_argument(flag, type=_json_value, default=None, help=f"JSON (default {json.dumps(default)})")
     return p
+
+
+def _json_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({exc.msg} at column {exc.colno}): {text!r}") from None
 
 
 def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, bool]:
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
     if args.resume:
+        if not (Path(args.resume) / "config.json").is_file():
+            raise UserError(f"--resume {args.resume}: no run there (no config.json); start one with --run-dir")
         cfg = TrainConfig.load(Path(args.resume) / "config.json")
-        changed = {k for k, v in overrides.items() if getattr(cfg, k) != v} - {"total_timesteps"}
+        changed = {k for k, v in overrides.items() if getattr(cfg, k) != v} - {"total_timesteps", "device"}
         if changed:
-            raise SystemExit(f"--resume {args.resume}: cannot change {sorted(changed)} of a run; only --total-timesteps")
+            raise UserError(f"--resume {args.resume}: cannot change {sorted(changed)} of a run; only --total-timesteps "
+                            "and --device")
         return cfg.replace(**overrides, run_dir=str(args.resume)), True
     base = TrainConfig.load(args.config).to_dict() if args.config else {}
     return TrainConfig.from_dict({**base, **overrides}), False
@@ -398,18 +466,18 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = build_parser().parse_args(argv)
     try:
         cfg, resume = config_from_args(args)
+    except UserError:
+        raise
     except ValueError as exc:
-        raise SystemExit(str(exc)) from None
+        raise UserError(str(exc)) from None
     if args.stop_at is not None and not 0 < args.stop_at < cfg.total_timesteps:
-        raise SystemExit(f"--stop-at {args.stop_at}: expected a step count between 0 and --total-timesteps ({cfg.total_timesteps})")
+        raise UserError(f"--stop-at {args.stop_at}: expected a step count between 0 and --total-timesteps ({cfg.total_timesteps})")
     return train(cfg, resume=resume, stop_at=args.stop_at)
 
 
 def cli() -> int:
     """Console-script entry point (``main`` returns results for programmatic use; this returns 0)."""
-    from predictor.data.errors import user_errors
-
-    with user_errors():
+    with cli_errors():
         main()
     return 0
 

@@ -10,6 +10,7 @@ import torch
 
 from agents import evaluate as ev
 from agents.config import TrainConfig
+from agents.errors import UserError
 from agents.machine import cpu_model
 from agents.policy import load_trained_policy
 from agents.train import main as train_main
@@ -59,9 +60,9 @@ def test_resume_continues_the_step_count(tmp_path):
     assert timing["total_wall_time_s"] == pytest.approx(sum(s["wall_time_s"] for s in timing["sessions"]))
     assert all(s["cpu_model"] == cpu_model() and s["cpu_model"] for s in timing["sessions"])
     assert all(s["packages"]["torch"] == torch.__version__ and s["packages"]["numpy"] for s in timing["sessions"])
-    with pytest.raises(SystemExit, match="already holds a run"):
+    with pytest.raises(UserError, match="already holds a run"):
         train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "512", "--vec-env", "dummy"])
-    with pytest.raises(SystemExit, match="cannot change"):
+    with pytest.raises(UserError, match="cannot change"):
         train_main(["--resume", str(run), "--learning-rate", "0.1"])
 
 
@@ -127,7 +128,7 @@ def test_extra_callbacks_run_after_the_runs_own(tmp_path):
 def test_unknown_config_keys_are_rejected_with_the_valid_list(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"learnin_rate": 0.1}')
-    with pytest.raises(SystemExit, match="unknown keys \\['learnin_rate'\\]; valid keys: \\['env_id'"):
+    with pytest.raises(UserError, match=r"unknown keys \['learnin_rate'\] \(did you mean 'learning_rate'\?\); valid keys: \['env_id'"):
         train_main(["--config", str(bad)])
 
 
@@ -259,7 +260,7 @@ def test_stop_at_ends_the_session_resumably_with_the_whole_runs_schedule(tmp_pat
     from stable_baselines3 import PPO
 
     run = tmp_path / "run"
-    with pytest.raises(SystemExit, match="--stop-at 1024: expected"):
+    with pytest.raises(UserError, match="--stop-at 1024: expected"):
         train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "1024", "--stop-at", "1024"])
     summary = train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "1024", "--eval-freq", "256", "--stop-at", "512"])
     assert summary["num_timesteps"] == 512 and summary["stopped"] is True
@@ -278,3 +279,31 @@ def test_stop_at_ends_the_session_resumably_with_the_whole_runs_schedule(tmp_pat
     assert [s.get("stopped", False) for s in timing["sessions"]] == [True, False]
     assert not any(s.get("interrupted") for s in timing["sessions"])  # a stop is not a kill
     assert [h["num_timesteps"] for h in json.loads((run / "selection.json").read_text())["history"]] == [256, 512, 768, 1024]
+
+
+def test_resume_from_a_corrupt_latest_checkpoint_falls_back_to_the_previous_one(tmp_path, capsys):
+    run = tmp_path / "run"
+    train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "512", "--vec-env", "dummy", "--eval-freq", "0"])
+    assert sorted(p.name for p in (run / "checkpoints").glob("step_*")) == ["step_256", "step_512"]
+    (run / "checkpoints" / "step_512" / "model.zip").write_bytes(b"not a zip")
+    capsys.readouterr()
+    summary = train_main(["--resume", str(run), "--total-timesteps", "768"])
+    err = capsys.readouterr().err
+    assert "note: --resume" in err and "step_512: " in err and "resuming from the previous checkpoint step_256 (256 steps)" in err
+    assert summary["num_timesteps"] == 768 and summary["steps_this_session"] == 512
+    assert (run / "checkpoints" / "corrupt_step_512").is_dir()  # kept for inspection, out of the way
+    assert json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"] == 768
+    # nothing readable left: one line naming every checkpoint tried
+    for step in (run / "checkpoints").glob("step_*"):
+        (step / "normalization.json").write_text("{")
+    with pytest.raises(UserError, match=r"--resume .*: no readable checkpoint \(step_768: JSONDecodeError.*; step_512: "):
+        train_main(["--resume", str(run), "--total-timesteps", "1024"])
+
+
+def test_the_device_is_recorded_in_the_runs_config_and_training_record(tmp_path):
+    run = tmp_path / "run"
+    train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "256", "--eval-freq", "0", "--device", "auto"])
+    assert TrainConfig.load(run / "config.json").device == "auto"
+    timing = json.loads((run / "training_time.json").read_text())
+    assert timing["sessions"][0]["device"] == ("cuda" if torch.cuda.is_available() else "cpu")
+    assert TrainConfig().device == "cpu"
