@@ -765,12 +765,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     env.close()
 
     if video_ids:
-        from agents.video import write_video
+        from agents.video import check_frames, write_video
 
         venv = make_setup_env(setup, render=True, safety_filter=safety)
         for sid in video_ids:
             frames: list[np.ndarray] = []
             record = run_episode(venv, policy, sid, frames=frames)
+            check_frames(frames)
             path = out_dir / "videos" / f"{name}_{args.split}_{sid}.{args.video_format}"
             written = write_video(frames, path, fps=int(policy_frequency(venv)))
             print(f"video of scenario {sid} ({record.outcome}, {record.steps} steps): {path} ({written} frames)")

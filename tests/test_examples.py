@@ -98,10 +98,36 @@ def test_demo(hbs, tmp_path, capsys):
     assert main(["--scenario", "271", "--out", str(out), "--size", "320x240"]) == 0
     text = capsys.readouterr().out
     assert "recorded human driver" in text and "ppo_paper_pcg (pcg forecasts)" in text
+    assert "forecaster     pcg (bundled checkpoint pv-cg-env-holdout)" in text  # the header says what ran
     import imageio.v2 as imageio
 
     frames = imageio.mimread(out)
     assert len(frames) > 20 and np.asarray(frames[len(frames) // 2]).std() > 1
+    assert f"video: {out} ({len(frames)} frames written, 10 fps;" in text  # the frames in the file, not those captured
+    last = np.asarray(frames[-1])[..., :3]
+    assert (last[-8:] < 40).mean() > 0.5 and (last[-8:] > 200).any()  # the outcome line on its dark band
+
+
+def test_demo_refuses_black_frames_from_the_dummy_video_driver(hbs, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    out = tmp_path / "black.gif"
+    proc = subprocess.run([sys.executable, "-m", "agents.demo", "--policy", "human", "--forecaster", "none", "--out",
+                           str(out), "--size", "160x120"], capture_output=True, text=True, env=env,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert "Traceback" not in proc.stderr
+    if proc.returncode == 0:  # the env's viewer may switch to the offscreen driver itself: then the frames are drawn
+        import imageio.v2 as imageio
+
+        assert np.asarray(imageio.mimread(out)[-1]).std() > 1
+        return
+    assert proc.returncode == 1 and not out.exists()
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: ") and "SDL_VIDEODRIVER=offscreen" in last
+    assert "Traceback" not in proc.stderr and "recorded human driver" not in proc.stdout  # no episode table after it
 
 
 def test_demo_human_and_bad_policy(hbs, tmp_path, capsys):
