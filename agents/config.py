@@ -74,16 +74,25 @@ def evaluation_env_config(env_config: dict[str, Any]) -> dict[str, Any]:
     return {**env_config, **{k: v for k, v in TRAINING_ONLY_ENV_OPTIONS.items() if k in env_config}}
 
 
+#: the headline recipe's env config on top of the paper rules (agents/recipes/headline.json)
+HEADLINE_ENV_CONFIG = {"forecaster": "pcg_cached", "observation": {"closest_approach": True},
+                       "reward": {"forecast_collision": 0.0}, "random_start_frames": 15}
+
+
 @dataclass
 class TrainConfig:
     """Every setting of a training run. ``env_config`` is passed to ``gymnasium.make(config=...)``;
     the split of the training env is forced to ``train_split`` and that of model selection to
-    ``val_split``, so no run can select on the test split."""
+    ``val_split``, so no run can select on the test split.
+
+    The defaults are the headline recipe's (``agents/recipes/headline.json``; a test keeps them equal):
+    paper rules, closest-approach columns, no forecast-collision reward, random start frames, memoised
+    PCG forecasts, and the driving study's PPO settings."""
 
     # environment
     env_id: str = DEFAULT_ENV_ID
     rules: str = "paper"  # "paper": the published benchmark's rules (PAPER_CONFIG); "highway": env defaults
-    env_config: dict[str, Any] = field(default_factory=dict)  # on top of the rules
+    env_config: dict[str, Any] = field(default_factory=lambda: json.loads(json.dumps(HEADLINE_ENV_CONFIG)))
     train_split: str = "train"
     val_split: str = "validation"
     # one process stepping 8 envs with batched policy inference is about 2x the env steps per CPU
@@ -91,29 +100,30 @@ class TrainConfig:
     n_envs: int = 8
     vec_env: str = "dummy"  # "dummy" (envs in this process) or "subproc" (one worker process per env)
     # run
-    total_timesteps: int = 1_000_000
+    total_timesteps: int = 1_500_000
     seed: int = 0
     run_dir: str = "runs/ppo"
+    recipe: str | None = None  # the named recipe (agents/recipes/) the settings started from; flags may override
     # hardware: "cpu" (one torch thread, what the tests and CI assume), "cuda" / "cuda:N", or "auto"
     # (cuda when torch sees a GPU); not part of a recipe, so a resumed run may change it
     device: str = "cpu"
-    checkpoint_freq: int = 50_000  # env steps between checkpoints
-    eval_freq: int = 50_000  # env steps between validation evaluations (0: never)
+    checkpoint_freq: int = 100_000  # env steps between checkpoints
+    eval_freq: int = 100_000  # env steps between validation evaluations (0: never)
     eval_max_scenarios: int = 0  # 0: every scenario of the validation split
     # start frames of each validation scenario (None: the scenario's own start); several offsets make
     # the selection less noisy than one episode per scenario (48 validation scenarios saturate early)
-    eval_start_offsets: list = field(default_factory=lambda: [None])
+    eval_start_offsets: list = field(default_factory=lambda: [5, 10, 15])
     # PPO
     n_steps: int = 256  # per env (8 x 256 = 2,048 steps per update)
     batch_size: int = 256
-    n_epochs: int = 10
-    learning_rate: float = 3e-4
+    n_epochs: int = 5
+    learning_rate: float = 2e-4
     lr_schedule: str = "linear"  # "constant" or "linear" (to 0 at total_timesteps)
-    ent_coef: float = 0.0
+    ent_coef: float = 0.001
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_range: float = 0.2
-    target_kl: float | None = None  # stop an update's epochs early when the approximate KL exceeds 1.5x this
+    target_kl: float | None = 0.02  # stop an update's epochs early when the approximate KL exceeds 1.5x this
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     log_std_init: float = -0.5

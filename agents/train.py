@@ -1,8 +1,14 @@
 """Train a PPO driver on SharedSpace-v0 (stable-baselines3), selecting on the validation split.
 
-    python -m agents.train --run-dir runs/ppo_pcg --env-config '{"forecaster": "pcg"}'
-    python -m agents.train --resume runs/ppo_pcg            # continue where the last checkpoint stopped
-    python -m agents.train --run-dir runs/short --total-timesteps 1500000 --stop-at 500000   # resumable prefix
+    python -m agents.train --run-dir runs/headline_s0                     # the headline recipe (the defaults)
+    python -m agents.train --recipe off-path --run-dir runs/off_path_s0   # a named recipe (--list-recipes)
+    python -m agents.train --recipe headline --env-config '{"forecaster": "none"}' --seed 1   # flags override it
+    python -m agents.train --resume runs/headline_s0        # continue where the last checkpoint stopped
+    python -m agents.train --run-dir runs/short --stop-at 500000          # a resumable prefix of a 1.5 M-step run
+
+Settings, lowest precedence first: the recipe (``--recipe NAME``, default the headline recipe,
+``agents/recipes/``), a ``--config`` file of TrainConfig fields, the flags. ``--env-config`` is merged
+onto the recipe's env config (option dicts merged); with another ``--env-id`` it starts from nothing.
 
 Reading order: config -> vectorised envs (SubprocVecEnv workers, MaskedVecNormalize) -> PPO with
 the set extractor -> callbacks (progress bar, atomic checkpoints, validation-based model
@@ -413,8 +419,13 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
 # 6. Command line: every TrainConfig field is a flag; --config FILE gives the defaults
 # ---------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    from agents.recipes import HEADLINE
+
     p = ArgumentParser(prog="python -m agents.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", help="JSON file of TrainConfig fields (flags override it)")
+    p.add_argument("--recipe", default=None, help=f"a named recipe (agents/recipes/<name>.json; default {HEADLINE}); "
+                   "--list-recipes lists them")
+    p.add_argument("--list-recipes", action="store_true", help="print the recipes and what each changes, then exit")
+    p.add_argument("--config", help="JSON file of TrainConfig fields over the recipe's (flags override it)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its latest checkpoint "
                    "(uses RUN_DIR/config.json; only --total-timesteps and --device may be changed; an unreadable latest "
                    "checkpoint is moved aside and the previous one used)")
@@ -422,6 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "no final/); the lr schedule still runs to --total-timesteps and --resume finishes the run")
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
+        if f.name == "recipe":  # --recipe names the recipe the settings start from
+            continue
         flag = "--" + f.name.replace("_", "-")
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
         kind = hints[f.name]
@@ -444,19 +457,43 @@ def _json_value(text: str) -> Any:
         raise argparse.ArgumentTypeError(f"not valid JSON ({exc.msg} at column {exc.colno}): {text!r}") from None
 
 
+def _config_file(path: str) -> dict[str, Any]:
+    """The TrainConfig fields a ``--config`` file sets (only those; validated)."""
+    data = TrainConfig.load(path).to_dict()  # refuses unknown keys and bad values, naming the file
+    given = json.loads(Path(path).read_text())
+    return {k: data[k] for k in given}
+
+
 def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, bool]:
-    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+    """The run's TrainConfig: the recipe, then ``--config``, then the flags; or the run's own for ``--resume``."""
+    from agents.config import merge_env_config
+    from agents.recipes import HEADLINE, load_recipe
+
+    names = [f.name for f in dataclasses.fields(TrainConfig) if f.name != "recipe"]
+    overrides = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
     if args.resume:
         if not (Path(args.resume) / "config.json").is_file():
             raise UserError(f"--resume {args.resume}: no run there (no config.json); start one with --run-dir")
+        if args.recipe or args.config:
+            raise UserError(f"--resume {args.resume}: the run's settings are in its config.json; drop --recipe / --config")
         cfg = TrainConfig.load(Path(args.resume) / "config.json")
         changed = {k for k, v in overrides.items() if getattr(cfg, k) != v} - {"total_timesteps", "device"}
         if changed:
             raise UserError(f"--resume {args.resume}: cannot change {sorted(changed)} of a run; only --total-timesteps "
                             "and --device")
         return cfg.replace(**overrides, run_dir=str(args.resume)), True
-    base = TrainConfig.load(args.config).to_dict() if args.config else {}
-    return TrainConfig.from_dict({**base, **overrides}), False
+    recipe = load_recipe(args.recipe or HEADLINE)
+    base: dict[str, Any] = {**recipe.config, "recipe": recipe.name}
+    if args.config:
+        base.update(_config_file(args.config))
+    if "env_config" in overrides:
+        if not isinstance(overrides["env_config"], dict):
+            raise UserError(f"--env-config: expected a JSON object, got {overrides['env_config']!r}")
+        same_env = overrides.get("env_id", base["env_id"]) == base["env_id"]
+        overrides["env_config"] = merge_env_config(base["env_config"] if same_env else {}, overrides["env_config"])
+    elif overrides.get("env_id", base["env_id"]) != base["env_id"]:
+        overrides["env_config"] = {}  # the recipe's env options are its env's
+    return TrainConfig.from_dict({**base, **overrides}, source="settings"), False
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
@@ -464,6 +501,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     args = build_parser().parse_args(argv)
+    if args.list_recipes:
+        from agents.recipes import recipe_table
+
+        print(recipe_table(), end="")
+        return {}
     try:
         cfg, resume = config_from_args(args)
     except UserError:

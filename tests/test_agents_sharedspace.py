@@ -24,7 +24,7 @@ def test_smoke_training_on_the_real_env_saves_reloads_and_evaluates(hbs, tmp_pat
     summary = train_main(["--run-dir", str(run), "--total-timesteps", "512", "--n-envs", "2", "--n-steps", "128",
                           "--batch-size", "128", "--n-epochs", "1", "--eval-freq", "512", "--eval-max-scenarios", "2",
                           "--checkpoint-freq", "512", "--embed-dim", "16", "--n-heads", "2", "--features-dim", "32",
-                          "--net-arch", "32", "--env-config", '{"forecaster": "constant_velocity"}'])
+                          "--net-arch", "32", "--eval-start-offsets", "[null]", "--env-config", '{"forecaster": "constant_velocity"}'])
     assert summary["num_timesteps"] == 512
     cfg = TrainConfig.load(run / "best" / "config.json")
     assert cfg.rules == "paper" and cfg.env_kwargs_config("train")["action"]["type"] == "Unicycle"

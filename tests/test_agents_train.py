@@ -18,7 +18,7 @@ from test_agents_standin_env import ENV_ID
 
 TINY = ["--env-id", ENV_ID, "--rules", "highway", "--env-config", '{"n_pedestrians": 8}', "--n-envs", "2", "--n-steps", "128",
         "--batch-size", "128", "--n-epochs", "2", "--embed-dim", "16", "--n-heads", "2", "--features-dim", "32",
-        "--net-arch", "32", "--checkpoint-freq", "256", "--eval-freq", "512", "--seed", "1"]
+        "--net-arch", "32", "--checkpoint-freq", "256", "--eval-freq", "512", "--eval-start-offsets", "[null]", "--seed", "1"]
 
 
 def test_smoke_run_saves_reloads_and_evaluates(tmp_path):
@@ -270,7 +270,7 @@ def test_stop_at_ends_the_session_resumably_with_the_whole_runs_schedule(tmp_pat
     # the schedule is the 1024-step run's: the learning rate at the stop is half the initial one, not 0
     model = PPO.load(run / "checkpoints" / "step_512" / "model.zip", device="cpu")
     assert model._total_timesteps == 1024
-    assert model.lr_schedule(model._current_progress_remaining) == pytest.approx(3e-4 * (1 - 256 / 1024))
+    assert model.lr_schedule(model._current_progress_remaining) == pytest.approx(2e-4 * (1 - 256 / 1024))
     timing = json.loads((run / "training_time.json").read_text())
     assert timing["sessions"][0]["stopped"] is True and timing["num_timesteps"] == 512
     summary = train_main(["--resume", str(run)])
