@@ -52,7 +52,9 @@ def bundle_policy(source: str | os.PathLike, out_dir: str | os.PathLike, *, over
 def main(argv: Sequence[str] | None = None) -> int:
     from agents.errors import ArgumentParser, cli_errors
 
-    p = ArgumentParser(prog="python -m agents.bundle", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(
+        prog="python -m agents.bundle", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("source", help="a run directory (its best/ is used) or a policy directory")
     p.add_argument("--name", required=True, help="the bundled policy's name (a directory under --out-root)")
     p.add_argument("--out-root", default=str(POLICIES_DIR), help=f"default {POLICIES_DIR}")

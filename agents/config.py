@@ -31,8 +31,10 @@ def merge_env_config(base: dict[str, Any], update: dict[str, Any]) -> dict[str, 
         return {**base, **update}
     from sharedspace_env.env import merge_options
 
-    merged = {key: merge_options(base[key], value) if isinstance(base.get(key), dict) and isinstance(value, dict) else value
-              for key, value in update.items()}
+    merged = {
+        key: merge_options(base[key], value) if isinstance(base.get(key), dict) and isinstance(value, dict) else value
+        for key, value in update.items()
+    }
     return {**base, **merged}
 
 
@@ -75,8 +77,12 @@ def evaluation_env_config(env_config: dict[str, Any]) -> dict[str, Any]:
 
 
 #: the headline recipe's env config on top of the paper rules (agents/recipes/headline.json)
-HEADLINE_ENV_CONFIG = {"forecaster": "pcg_cached", "observation": {"closest_approach": True},
-                       "reward": {"forecast_collision": 0.0}, "random_start_frames": 15}
+HEADLINE_ENV_CONFIG = {
+    "forecaster": "pcg_cached",
+    "observation": {"closest_approach": True},
+    "reward": {"forecast_collision": 0.0},
+    "random_start_frames": 15,
+}
 
 
 @dataclass
@@ -146,20 +152,38 @@ class TrainConfig:
             (self.lr_schedule in ("constant", "linear"), "lr_schedule must be 'constant' or 'linear'", ["lr_schedule"]),
             (self.n_envs >= 1, "n_envs must be >= 1", ["n_envs"]),
             (self.total_timesteps > 0, "total_timesteps must be > 0", ["total_timesteps"]),
-            (self.n_steps * self.n_envs >= self.batch_size >= 2, "batch_size must be in [2, n_steps * n_envs]",
-             ["batch_size", "n_steps", "n_envs"]),
+            (
+                self.n_steps * self.n_envs >= self.batch_size >= 2,
+                "batch_size must be in [2, n_steps * n_envs]",
+                ["batch_size", "n_steps", "n_envs"],
+            ),
             (self.embed_dim % self.n_heads == 0, "embed_dim must be divisible by n_heads", ["embed_dim", "n_heads"]),
             (self.checkpoint_freq > 0, "checkpoint_freq must be > 0", ["checkpoint_freq"]),
             (self.eval_freq >= 0, "eval_freq must be >= 0", ["eval_freq"]),
-            (len(self.eval_start_offsets) > 0
-             and all(o is None or (isinstance(o, int) and not isinstance(o, bool) and o >= 0) for o in self.eval_start_offsets),
-             "eval_start_offsets must be a non-empty list of null or non-negative integers", ["eval_start_offsets"]),
-            ("split" not in self.env_config, "set the split with train_split / val_split, not env_config['split']",
-             ["env_config"]),
-            (self.train_split in SPLITS and self.val_split in SPLITS, f"train_split and val_split must be one of {SPLITS}",
-             ["train_split", "val_split"]),
-            (re.fullmatch(r"cpu|auto|cuda(:\d+)?|mps", self.device) is not None, "device must be cpu, cuda, cuda:N or auto",
-             ["device"]),
+            (
+                len(self.eval_start_offsets) > 0
+                and all(
+                    o is None or (isinstance(o, int) and not isinstance(o, bool) and o >= 0)
+                    for o in self.eval_start_offsets
+                ),
+                "eval_start_offsets must be a non-empty list of null or non-negative integers",
+                ["eval_start_offsets"],
+            ),
+            (
+                "split" not in self.env_config,
+                "set the split with train_split / val_split, not env_config['split']",
+                ["env_config"],
+            ),
+            (
+                self.train_split in SPLITS and self.val_split in SPLITS,
+                f"train_split and val_split must be one of {SPLITS}",
+                ["train_split", "val_split"],
+            ),
+            (
+                re.fullmatch(r"cpu|auto|cuda(:\d+)?|mps", self.device) is not None,
+                "device must be cpu, cuda, cuda:N or auto",
+                ["device"],
+            ),
         ]
         for ok, message, names in checks:
             if not ok:
@@ -229,5 +253,3 @@ class TrainConfig:
 
     def replace(self, **changes: Any) -> "TrainConfig":
         return TrainConfig.from_dict({**self.to_dict(), **changes})
-
-

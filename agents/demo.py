@@ -34,13 +34,30 @@ def build_parser() -> argparse.ArgumentParser:
     from agents.errors import ArgumentParser
     from agents.evaluate import add_policy_arguments
 
-    p = ArgumentParser(prog="sharedspace demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenario", type=int, default=DEFAULT_SCENARIO, help=f"HBS test scenario id (248-310; default {DEFAULT_SCENARIO})")
-    p.add_argument("--policy", default=DEFAULT_POLICY, help=f"a bundled policy name (default {DEFAULT_POLICY}), a trained "
-                   "policy directory, an SB3 model .zip, or 'human'")
-    p.add_argument("--forecaster", default=None, help="pcg | pcg_cached | constant_velocity | ground_truth | none "
-                   "(default: the policy's, pcg for a policy trained with pcg_cached; pcg for human)")
-    p.add_argument("--out", default="sharedspace_demo.gif", help="video path, .gif or .mp4 (default sharedspace_demo.gif)")
+    p = ArgumentParser(
+        prog="sharedspace demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--scenario",
+        type=int,
+        default=DEFAULT_SCENARIO,
+        help=f"HBS test scenario id (248-310; default {DEFAULT_SCENARIO})",
+    )
+    p.add_argument(
+        "--policy",
+        default=DEFAULT_POLICY,
+        help=f"a bundled policy name (default {DEFAULT_POLICY}), a trained "
+        "policy directory, an SB3 model .zip, or 'human'",
+    )
+    p.add_argument(
+        "--forecaster",
+        default=None,
+        help="pcg | pcg_cached | constant_velocity | ground_truth | none "
+        "(default: the policy's, pcg for a policy trained with pcg_cached; pcg for human)",
+    )
+    p.add_argument(
+        "--out", default="sharedspace_demo.gif", help="video path, .gif or .mp4 (default sharedspace_demo.gif)"
+    )
     p.add_argument("--fps", type=int, default=10, help="video frames per second (10 = real time)")
     p.add_argument("--size", default="640x480", help="video size WIDTHxHEIGHT in pixels")
     add_data_arguments(p)
@@ -75,7 +92,7 @@ def format_comparison(rows: Sequence[Sequence[str]]) -> str:
     header = ["driver", "outcome", "steps", "nav time s", "path m", "intrusion %", "min dist in intrusion m"]
     table = [header, *rows]
     widths = [max(len(r[i]) for r in table) for i in range(len(header))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in table]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in table]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
 
@@ -97,10 +114,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     import torch
 
     from agents.datasets import data_env_config
+    from agents.evaluate import (
+        HumanPolicy,
+        TrainedPolicy,
+        check_forecaster,
+        check_scenarios,
+        evaluation_header,
+        evaluation_setup,
+        load_policy,
+        make_setup_env,
+        run_episode,
+        split_scenario_ids,
+    )
     from agents.machine import resolve_device
-    from agents.evaluate import (HumanPolicy, TrainedPolicy, check_forecaster, check_scenarios,
-                                 evaluation_header, evaluation_setup, load_policy, make_setup_env, run_episode,
-                                 split_scenario_ids)
     from agents.video import annotate, check_frames, require_writer, write_video
     from sharedspace_env.rendering import FrameRecorder
 
@@ -113,7 +139,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     data = data_env_config(args)
     view: dict[str, Any] = {"screen_width": width, "screen_height": height, "render_reference_path": True}
 
-    policy = load_policy(args.policy, normalization=args.normalization, no_normalization=args.no_normalization, device=device)
+    policy = load_policy(
+        args.policy, normalization=args.normalization, no_normalization=args.no_normalization, device=device
+    )
     if isinstance(policy, HumanPolicy) and forecaster is None:
         forecaster = HUMAN_VIDEO_FORECASTER
     setup = evaluation_setup(policy, "test", env_config=data, forecaster=forecaster)

@@ -33,13 +33,32 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from agents.config import (DEFAULT_ENV_ID, RULES, SPLITS, evaluation_env_config, forecaster_name, merge_env_config,
-                           resolve_env_config, with_forecaster)
+from agents.config import (
+    DEFAULT_ENV_ID,
+    RULES,
+    SPLITS,
+    evaluation_env_config,
+    forecaster_name,
+    merge_env_config,
+    resolve_env_config,
+    with_forecaster,
+)
 from agents.errors import ArgumentParser, UserError, check_choice, cli_errors, exception_message
 from agents.machine import resolve_device
-from agents.policy import (BASELINES, ConstantActionPolicy, ConstantSpeedPolicy, HumanPolicy, Policy,  # noqa: F401
-                           StoppedPolicy, TrainedPolicy, bundled_policies, human_env_config, load_policy,
-                           resolve_policy_path)
+from agents.policy import (  # noqa: F401
+    BASELINES,
+    ConstantActionPolicy,
+    ConstantSpeedPolicy,
+    HumanPolicy,
+    Policy,
+    StoppedPolicy,
+    TrainedPolicy,
+    bundled_policies,
+    human_env_config,
+    load_policy,
+    resolve_policy_path,
+)
+from agents.published import PUBLISHED, published_cells  # noqa: F401 - re-exported
 from predictor.data.atomic import atomic_write_text
 
 #: the default --out-dir: outside the committed results/ (the studies pass --out-dir results/agents)
@@ -70,17 +89,31 @@ class Episode:
 
     def to_dict(self) -> dict[str, Any]:
         r = self.record
-        return {"scenario_id": self.scenario_id, "start_offset": self.start_offset, "outcome": self.outcome,
-                "steps": self.steps, "episode_return": self.episode_return, "nav_time_s": r.nav_time,
-                "path_length_m": r.path_length, "intrusion_ratio_pct": r.intrusion_ratio,
-                "intrusion_distances_m": np.asarray(r.intrusion_distances).tolist(),
-                "intrusion_speeds_mps": np.asarray(r.intrusion_speeds).tolist(), "final_speed_mps": r.final_speed,
-                "collision_appeared": bool(r.collision and r.collision_appeared), "safety_interventions": self.interventions}
+        return {
+            "scenario_id": self.scenario_id,
+            "start_offset": self.start_offset,
+            "outcome": self.outcome,
+            "steps": self.steps,
+            "episode_return": self.episode_return,
+            "nav_time_s": r.nav_time,
+            "path_length_m": r.path_length,
+            "intrusion_ratio_pct": r.intrusion_ratio,
+            "intrusion_distances_m": np.asarray(r.intrusion_distances).tolist(),
+            "intrusion_speeds_mps": np.asarray(r.intrusion_speeds).tolist(),
+            "final_speed_mps": r.final_speed,
+            "collision_appeared": bool(r.collision and r.collision_appeared),
+            "safety_interventions": self.interventions,
+        }
 
 
 def _outcome(info: dict[str, Any]) -> str:
-    for key, name in (("is_success", "success"), ("vehicle_collision", "vehicle_collision"), ("collision", "collision"),
-                      ("out_of_bounds", "out_of_bounds"), ("timeout", "timeout")):
+    for key, name in (
+        ("is_success", "success"),
+        ("vehicle_collision", "vehicle_collision"),
+        ("collision", "collision"),
+        ("out_of_bounds", "out_of_bounds"),
+        ("timeout", "timeout"),
+    ):
         if info.get(key):
             return name
     return "other"
@@ -95,8 +128,14 @@ def policy_frequency(env) -> float:
     return float(config.get("policy_frequency", 2))
 
 
-def run_episode(env, policy: Policy, scenario_id: int, start_offset: int | None = None,
-                frames: list | None = None, on_step: Callable[[Any, dict[str, Any]], None] | None = None) -> Episode:
+def run_episode(
+    env,
+    policy: Policy,
+    scenario_id: int,
+    start_offset: int | None = None,
+    frames: list | None = None,
+    on_step: Callable[[Any, dict[str, Any]], None] | None = None,
+) -> Episode:
     """One episode of ``policy`` on ``scenario_id``; appends rendered frames to ``frames`` if given and
     calls ``on_step(env, info)`` after every step (e.g. to record the ego's state) if given."""
     from sharedspace_env.metrics import EpisodeRecord
@@ -109,8 +148,10 @@ def run_episode(env, policy: Policy, scenario_id: int, start_offset: int | None 
     except KeyError as exc:
         if start_offset is None:
             raise
-        raise RuntimeError(f"the env does not accept a start offset (reset option 'start_frame'), which the larger "
-                           f"protocol needs: {exc}") from None
+        raise RuntimeError(
+            f"the env does not accept a start offset (reset option 'start_frame'), which the larger "
+            f"protocol needs: {exc}"
+        ) from None
     policy.reset(env, obs, info)
     infos, ret = [info], 0.0
     if frames is not None:
@@ -128,8 +169,13 @@ def run_episode(env, policy: Policy, scenario_id: int, start_offset: int | None 
     dt = float(getattr(env.unwrapped, "data_dt", 1.0 / policy_frequency(env)))  # s per decision
     record = EpisodeRecord.from_infos(infos, dt)
     interventions = sum(i.get("safety_filter", {}).get("mode", "pass") != "pass" for i in infos[1:])
-    return Episode(record=record, start_offset=start_offset, outcome=_outcome(info), episode_return=ret,
-                   interventions=interventions)
+    return Episode(
+        record=record,
+        start_offset=start_offset,
+        outcome=_outcome(info),
+        episode_return=ret,
+        interventions=interventions,
+    )
 
 
 def split_scenario_ids(env, split: str) -> list[int]:
@@ -140,8 +186,9 @@ def split_scenario_ids(env, split: str) -> list[int]:
     return sorted(int(i) for i in base.scenarios.split_ids(split))
 
 
-def make_eval_env(env_id: str, env_config: dict[str, Any], render: bool = False,
-                  safety_filter: dict[str, Any] | None = None):
+def make_eval_env(
+    env_id: str, env_config: dict[str, Any], render: bool = False, safety_filter: dict[str, Any] | None = None
+):
     """``env_config`` complete, split included (see ``agents.config.resolve_env_config``); training-only
     augmentations are switched off (``agents.config.evaluation_env_config``). ``safety_filter``: options
     of a :class:`sharedspace_env.safety.ForecastSafetyFilter` wrapped around the env (None: no filter)."""
@@ -155,13 +202,21 @@ def make_eval_env(env_id: str, env_config: dict[str, Any], render: bool = False,
     return env
 
 
-def run_protocol(env, policy: Policy, scenario_ids: Sequence[int], start_offsets: Sequence[int | None] = (None,),
-                 progress: bool = True) -> list[Episode]:
+def run_protocol(
+    env,
+    policy: Policy,
+    scenario_ids: Sequence[int],
+    start_offsets: Sequence[int | None] = (None,),
+    progress: bool = True,
+) -> list[Episode]:
     """One episode per (scenario, start offset), scenario-major."""
     from tqdm import tqdm
 
     jobs = [(sid, off) for sid in scenario_ids for off in start_offsets]
-    return [run_episode(env, policy, sid, off) for sid, off in tqdm(jobs, desc=f"eval {policy.name}", disable=not progress, leave=False)]
+    return [
+        run_episode(env, policy, sid, off)
+        for sid, off in tqdm(jobs, desc=f"eval {policy.name}", disable=not progress, leave=False)
+    ]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -180,7 +235,11 @@ def benchmark_table(episodes: Sequence[Episode]) -> dict[str, Any]:
     table: dict[str, Any] = {"episodes": summary["episodes"]}
     for name in ("success", "collision", "vehicle_collision", "out_of_bounds", "timeout"):
         entry = summary[name]
-        table[name] = {"count": int(entry["count"]), "rate": float(entry["rate"]), "ci95": [float(v) for v in entry["ci95"]]}
+        table[name] = {
+            "count": int(entry["count"]),
+            "rate": float(entry["rate"]),
+            "ci95": [float(v) for v in entry["ci95"]],
+        }
     table["other"] = {"count": sum(e.outcome == "other" for e in episodes)}
     for key in ("nav_time", "path_length", "intrusion_ratio", "intrusion_min_distance", "intrusion_speed"):
         mean, std = summary[key]
@@ -191,14 +250,29 @@ def benchmark_table(episodes: Sequence[Episode]) -> dict[str, Any]:
     table["collisions_standing"] = int(summary["collisions_standing"])
     table["collisions_reversing"] = int(summary["collisions_reversing"])
     table["collisions_appeared"] = int(summary["collisions_appeared"])
-    table["safety_interventions"] = {"count": sum(e.interventions for e in episodes), "decisions": sum(e.steps for e in episodes)}
+    table["safety_interventions"] = {
+        "count": sum(e.interventions for e in episodes),
+        "decisions": sum(e.steps for e in episodes),
+    }
     returns = np.array([e.episode_return for e in episodes])
     table["mean_return"] = {"mean": float(returns.mean()), "std": float(returns.std())}
     return table
 
 
-TABLE_COLUMNS = ["policy", "episodes", "success", "collision", "vehicle collision", "out of bounds", "timeout", "nav time s", "path m",
-                 "intrusion %", "min dist in intrusion m", "speed at min dist m/s"]
+TABLE_COLUMNS = [
+    "policy",
+    "episodes",
+    "success",
+    "collision",
+    "vehicle collision",
+    "out of bounds",
+    "timeout",
+    "nav time s",
+    "path m",
+    "intrusion %",
+    "min dist in intrusion m",
+    "speed at min dist m/s",
+]
 
 
 def _rate_cell(entry: dict[str, Any]) -> str:
@@ -212,10 +286,20 @@ def _ms_cell(entry: dict[str, Any]) -> str:
 
 
 def table_row(name: str, table: dict[str, Any]) -> list[str]:
-    return [name, str(table["episodes"]), _rate_cell(table["success"]), _rate_cell(table["collision"]),
-            _rate_cell(table["vehicle_collision"]), _rate_cell(table["out_of_bounds"]), _rate_cell(table["timeout"]), _ms_cell(table["nav_time"]),
-            _ms_cell(table["path_length"]), _ms_cell(table["intrusion_ratio"]),
-            _ms_cell(table["intrusion_min_distance"]), _ms_cell(table["intrusion_speed"])]
+    return [
+        name,
+        str(table["episodes"]),
+        _rate_cell(table["success"]),
+        _rate_cell(table["collision"]),
+        _rate_cell(table["vehicle_collision"]),
+        _rate_cell(table["out_of_bounds"]),
+        _rate_cell(table["timeout"]),
+        _ms_cell(table["nav_time"]),
+        _ms_cell(table["path_length"]),
+        _ms_cell(table["intrusion_ratio"]),
+        _ms_cell(table["intrusion_min_distance"]),
+        _ms_cell(table["intrusion_speed"]),
+    ]
 
 
 def collision_note(table: dict[str, Any]) -> str:
@@ -226,11 +310,19 @@ def collision_note(table: dict[str, Any]) -> str:
     if not n:
         return ""
     appeared = table.get("collisions_appeared")
-    appeared = "" if appeared is None else (f", {appeared} of {n} with pedestrians who were not in the recording at "
-                                            "the step's decision (they appear within reach of the car)")
-    return (f"\nPedestrian collisions: {table['collisions_standing']} of {n} with the ego below {STANDING_SPEED} m/s "
-            f"(a replayed pedestrian walked into a (nearly) standing car), {table['collisions_reversing']} of {n} "
-            f"while reversing{appeared}; |ego speed| at collision {_ms_cell(table['collision_speed'])} m/s.\n")
+    appeared = (
+        ""
+        if appeared is None
+        else (
+            f", {appeared} of {n} with pedestrians who were not in the recording at "
+            "the step's decision (they appear within reach of the car)"
+        )
+    )
+    return (
+        f"\nPedestrian collisions: {table['collisions_standing']} of {n} with the ego below {STANDING_SPEED} m/s "
+        f"(a replayed pedestrian walked into a (nearly) standing car), {table['collisions_reversing']} of {n} "
+        f"while reversing{appeared}; |ego speed| at collision {_ms_cell(table['collision_speed'])} m/s.\n"
+    )
 
 
 def markdown_table(rows: Sequence[list[str]]) -> str:
@@ -242,14 +334,36 @@ def markdown_table(rows: Sequence[list[str]]) -> str:
 def episodes_csv(episodes: Sequence[Episode]) -> str:
     buf = io.StringIO()
     writer = csv.writer(buf)
-    writer.writerow(["scenario_id", "start_offset", "outcome", "steps", "nav_time_s", "path_length_m", "episode_return",
-                     "intrusion_ratio_pct", "min_intrusion_distance_m", "final_speed_mps"])
+    writer.writerow(
+        [
+            "scenario_id",
+            "start_offset",
+            "outcome",
+            "steps",
+            "nav_time_s",
+            "path_length_m",
+            "episode_return",
+            "intrusion_ratio_pct",
+            "min_intrusion_distance_m",
+            "final_speed_mps",
+        ]
+    )
     for e in episodes:
         r = e.record
-        writer.writerow([e.scenario_id, "" if e.start_offset is None else e.start_offset, e.outcome, e.steps,
-                         f"{r.nav_time:.3f}", f"{r.path_length:.3f}", f"{e.episode_return:.4f}",
-                         f"{r.intrusion_ratio:.3f}",
-                         f"{np.min(r.intrusion_distances):.3f}" if len(r.intrusion_distances) else "", f"{r.final_speed:.3f}"])
+        writer.writerow(
+            [
+                e.scenario_id,
+                "" if e.start_offset is None else e.start_offset,
+                e.outcome,
+                e.steps,
+                f"{r.nav_time:.3f}",
+                f"{r.path_length:.3f}",
+                f"{e.episode_return:.4f}",
+                f"{r.intrusion_ratio:.3f}",
+                f"{np.min(r.intrusion_distances):.3f}" if len(r.intrusion_distances) else "",
+                f"{r.final_speed:.3f}",
+            ]
+        )
     return buf.getvalue()
 
 
@@ -267,8 +381,10 @@ def check_result_stem(out_stem: Path, policy: str | None) -> None:
     path = out_stem.with_name(out_stem.name + ".json")
     owner = result_owner(path)
     if policy is not None and owner is not None and _same_policy(owner, policy) is False:
-        raise UserError(f"{path} holds the results of policy {owner!r}; not overwriting them with {policy!r}'s "
-                        "(pass --name NAME or --out-dir DIR)")
+        raise UserError(
+            f"{path} holds the results of policy {owner!r}; not overwriting them with {policy!r}'s "
+            "(pass --name NAME or --out-dir DIR)"
+        )
 
 
 def _same_policy(a: str, b: str) -> bool:
@@ -281,8 +397,13 @@ def write_results(out_stem: Path, name: str, protocol: dict[str, Any], episodes:
     hold another policy's results (``protocol["policy"]``) are not overwritten (:func:`check_result_stem`)."""
     check_result_stem(out_stem, protocol.get("policy"))
     table = benchmark_table(episodes)
-    payload = {"policy": name, "protocol": protocol, "metrics": "sharedspace_env.metrics.summarize", "table": table,
-               "episodes": [e.to_dict() for e in episodes]}
+    payload = {
+        "policy": name,
+        "protocol": protocol,
+        "metrics": "sharedspace_env.metrics.summarize",
+        "table": table,
+        "episodes": [e.to_dict() for e in episodes],
+    }
     out_stem.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_stem.with_name(out_stem.name + ".json"), json.dumps(payload, indent=1) + "\n")
     atomic_write_text(out_stem.with_name(out_stem.name + ".csv"), episodes_csv(episodes))
@@ -291,141 +412,27 @@ def write_results(out_stem: Path, name: str, protocol: dict[str, Any], episodes:
     return payload
 
 
-#: Golchoubian et al., IEEE T-IV 2024, 58 HBS test scenarios, unicycle ego (as quoted in issue 5):
-#: success, collision, timeout, nav time (mean, std) s, path (mean, std) m, intrusion (mean, std) %.
-PUBLISHED = {
-    "DRL + PCG forecasts": (0.90, 0.05, 0.05, (14.50, 4.96), (45.41, 5.69), (1.80, 3.67)),
-    "DRL + uncertainty-aware PCG": (0.95, 0.03, 0.02, (14.62, 4.40), (46.06, 6.00), (3.11, 5.38)),
-    "DRL + ground-truth forecasts": (0.95, 0.02, 0.03, (14.47, 4.16), (45.60, 5.74), (2.24, 3.56)),
-    "DRL, no forecasts": (0.84, 0.07, 0.09, (13.41, 3.49), (46.25, 6.07), (3.79, 5.75)),
-    "Human driver (replay)": (1.00, 0.00, 0.00, (16.10, 5.57), (45.83, 6.59), (2.54, 3.93)),
-}
-
-
-def published_cells(name: str) -> list[str]:
-    """Success, collision, timeout, nav time, path and intrusion cells of the published row ``name``."""
-    succ, coll, tout, nav, path, intr = PUBLISHED[name]
-    return [f"{succ:.2f}", f"{coll:.2f}", f"{tout:.2f}"] + [f"{m:.2f} ± {s:.2f}" for m, s in (nav, path, intr)]
-
-
 def headline_cells(table: dict[str, Any]) -> list[str]:
     """The same six cells of a measured benchmark table (rates with their 95 % intervals)."""
-    return [_rate_cell(table["success"]), _rate_cell(table["collision"]), _rate_cell(table["timeout"]),
-            _ms_cell(table["nav_time"]), _ms_cell(table["path_length"]), _ms_cell(table["intrusion_ratio"])]
-
-
-def summary_markdown(paths: Sequence[Path]) -> str:
-    """Measured results (files written by this command) next to the published table."""
-    cols = ["source", "policy", "episodes", "success", "collision", "timeout", "vehicle coll. + out of bounds",
-            "nav time s", "path m", "intrusion %"]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for name in PUBLISHED:
-        cells = published_cells(name)
-        lines.append("| " + " | ".join(["published (T-IV 2024)", name, "58", *cells[:3], "-", *cells[3:]]) + " |")
-    for path_ in paths:
-        payload = load_result(path_)
-        t, proto = payload["table"], payload["protocol"]
-        forecaster = proto.get("forecaster") or proto.get("env_config", {}).get("forecaster", "?")
-        label = f"{payload['policy']} ({proto.get('rules')}, forecaster {forecaster}, split {proto.get('split')}" + (
-            f", start offsets {proto['start_offsets']})" if proto.get("start_offsets") else ")")
-        others = t["vehicle_collision"]["count"] + t["out_of_bounds"]["count"]
-        cells = headline_cells(t)
-        lines.append("| " + " | ".join([f"measured: {path_}", label, str(t["episodes"]), *cells[:3], str(others), *cells[3:]]) + " |")
-    notes = ("\nMeasured rows: deterministic policy, one episode per scenario (per start offset for the larger "
-             "protocol); rates with 95% Clopper-Pearson intervals; metrics as defined in sharedspace_env.metrics. "
-             "Collision = pedestrian collision; vehicle collisions and leaving the plaza are counted apart.\n")
-    return "\n".join(lines) + "\n" + notes
+    return [
+        _rate_cell(table["success"]),
+        _rate_cell(table["collision"]),
+        _rate_cell(table["timeout"]),
+        _ms_cell(table["nav_time"]),
+        _ms_cell(table["path_length"]),
+        _ms_cell(table["intrusion_ratio"]),
+    ]
 
 
 def load_result(path_: str | Path) -> dict[str, Any]:
     """A result JSON written by :func:`main` (``{"policy", "protocol", "table", "episodes", ...}``); a file that
-    is unreadable, not JSON or lacks ``table`` / ``protocol`` is a ``SystemExit`` naming it."""
+    is unreadable, not JSON or lacks ``table`` / ``protocol`` is a :class:`UserError` naming it."""
     try:
         payload = json.loads(Path(path_).read_text())
         payload["table"], payload["protocol"]
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise SystemExit(f"{path_}: not a result file of agents.evaluate ({exc})") from None
+        raise UserError(f"{path_}: not a result file of agents.evaluate ({exc})") from None
     return payload
-
-
-def seeds_table(groups: dict[str, Sequence[Path]]) -> dict[str, dict[str, Any]]:
-    """Across-seed statistics of result files: {label: {metric: {"mean", "std", "min", "max", "values"}}}.
-
-    For every result file (one training seed each) the rate (success, collision, timeout) or the
-    per-episode mean (nav time s, path m, intrusion %) is taken; the label's entry is the mean,
-    population std, min and max of those per-seed values. All files of a label must hold the same
-    protocol (split, start offsets, episode count) or a ``SystemExit`` names the odd one.
-    """
-    out: dict[str, dict[str, Any]] = {}
-    for label, paths in groups.items():
-        payloads = [load_result(p) for p in paths]
-        ref = payloads[0]
-        for p, pl in zip(paths, payloads):
-            for key in ("split", "start_offsets"):
-                if pl["protocol"].get(key) != ref["protocol"].get(key):
-                    raise SystemExit(f"{p}: {key} {pl['protocol'].get(key)!r} differs from {paths[0]}'s {ref['protocol'].get(key)!r}")
-            if pl["table"]["episodes"] != ref["table"]["episodes"]:
-                raise SystemExit(f"{p}: {pl['table']['episodes']} episodes, {paths[0]} has {ref['table']['episodes']}")
-        entry: dict[str, Any] = {"seeds": len(payloads), "episodes": ref["table"]["episodes"], "files": [str(p) for p in paths],
-                                 "policies": [pl["policy"] for pl in payloads]}
-        for metric, field_ in (("success", "rate"), ("collision", "rate"), ("timeout", "rate"), ("nav_time", "mean"),
-                               ("path_length", "mean"), ("intrusion_ratio", "mean")):
-            vals = [pl["table"][metric][field_] for pl in payloads]
-            vals = [float(v) for v in vals if v is not None]
-            entry[metric] = ({"mean": float(np.mean(vals)), "std": float(np.std(vals)), "min": min(vals), "max": max(vals),
-                              "values": vals} if vals else None)
-        entry["pooled"] = _pooled_rates(payloads)
-        out[label] = entry
-    return out
-
-
-def _pooled_rates(payloads: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Outcome counts summed over the seeds' result files, with 95 % Clopper-Pearson intervals.
-
-    The interval treats every episode as independent, so it covers the episode noise of the pooled
-    estimate, not the spread between training seeds (that is the per-seed std)."""
-    from sharedspace_env.metrics import clopper_pearson
-
-    n = sum(int(pl["table"]["episodes"]) for pl in payloads)
-    pooled: dict[str, Any] = {"episodes": n}
-    for metric in ("success", "collision", "timeout"):
-        k = sum(int(pl["table"][metric]["count"]) for pl in payloads)
-        pooled[metric] = {"count": k, "rate": k / n if n else None, "ci95": [float(v) for v in clopper_pearson(k, n)] if n else None}
-    for key in ("collisions_reversing", "collisions_standing", "collisions_appeared"):  # None when a file predates it
-        have = all(key in pl["table"] for pl in payloads)
-        pooled[key] = sum(int(pl["table"][key]) for pl in payloads) if have else None
-    return pooled
-
-
-def seeds_markdown(stats: dict[str, dict[str, Any]]) -> str:
-    """The :func:`seeds_table` as markdown: mean ± std over seeds [min, max]."""
-    cols = ["policy", "seeds", "episodes / seed", "success", "collision", "timeout", "nav time s", "path m", "intrusion %"]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-
-    def cell(e, digits=2):
-        if e is None:
-            return "-"
-        return f"{e['mean']:.{digits}f} ± {e['std']:.{digits}f} [{e['min']:.{digits}f}, {e['max']:.{digits}f}]"
-
-    for label, e in stats.items():
-        lines.append(f"| {label} | {e['seeds']} | {e['episodes']} | " + " | ".join(
-            cell(e[m]) for m in ("success", "collision", "timeout", "nav_time", "path_length", "intrusion_ratio")) + " |")
-    notes = ("\nOne result file per training seed (deterministic policy); each cell is the mean ± population std over "
-             "seeds of the per-seed rate or per-seed episode mean, [min, max] over seeds. Files: "
-             + "; ".join(f"{k}: {', '.join(v['files'])}" for k, v in stats.items()) + ".\n")
-    pooled = ["", "Pooled over seeds (all episodes of all seeds; count / episodes, rate, 95 % Clopper-Pearson interval "
-              "treating episodes as independent, so it shows the episode noise, not the seed spread):", "",
-              "| policy | episodes | success | collision | timeout | collisions while reversing | collisions below 0.5 m/s "
-              "| collisions with a pedestrian who just appeared |",
-              "|---|---|---|---|---|---|---|---|"]
-    for label, e in stats.items():
-        pl = e["pooled"]
-        diag = ["-" if pl.get(k) is None else f"{pl[k]} / {pl['collision']['count']}"
-                for k in ("collisions_reversing", "collisions_standing", "collisions_appeared")]
-        pooled.append(f"| {label} | {pl['episodes']} | " + " | ".join(
-            f"{pl[m]['count']} ({pl[m]['rate']:.3f} [{pl[m]['ci95'][0]:.3f}, {pl[m]['ci95'][1]:.3f}])" if pl[m]["rate"] is not None else "-"
-            for m in ("success", "collision", "timeout")) + " | " + " | ".join(diag) + " |")
-    return "\n".join(lines) + "\n" + notes + "\n".join(pooled) + "\n"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -452,8 +459,15 @@ def check_forecaster(name: str, option: str = "--forecaster") -> str:
     return check_choice(option, name, sorted(FORECASTERS))
 
 
-def evaluation_setup(policy: Policy, split: str, *, env_id: str | None = None, rules: str | None = None,
-                     env_config: dict[str, Any] | None = None, forecaster: str | None = None) -> EvaluationSetup:
+def evaluation_setup(
+    policy: Policy,
+    split: str,
+    *,
+    env_id: str | None = None,
+    rules: str | None = None,
+    env_config: dict[str, Any] | None = None,
+    forecaster: str | None = None,
+) -> EvaluationSetup:
     """The env to evaluate ``policy`` on.
 
     A trained policy runs on the env it was trained on (``policy.trained_on``) with its training env
@@ -473,9 +487,11 @@ def evaluation_setup(policy: Policy, split: str, *, env_id: str | None = None, r
     elif isinstance(policy, TrainedPolicy):
         trained_on = policy.trained_on
         if trained_on is None and rules is None:
-            raise UserError(f"policy {policy.name} ({policy.model_path}) does not say which env it was trained on (no "
-                            "config.json beside it, no <stem>_env.json); pass the rules and env config it was trained "
-                            "with: --rules paper|highway [--env-config JSON] [--env-id ID]")
+            raise UserError(
+                f"policy {policy.name} ({policy.model_path}) does not say which env it was trained on (no "
+                "config.json beside it, no <stem>_env.json); pass the rules and env config it was trained "
+                "with: --rules paper|highway [--env-config JSON] [--env-id ID]"
+            )
         base = dict(trained_on.env_config) if trained_on else {}
         trained_fc = forecaster_name(base.get("forecaster"))
         if trained_fc is not None:
@@ -502,8 +518,12 @@ def evaluation_setup(policy: Policy, split: str, *, env_id: str | None = None, r
     return EvaluationSetup(env_id, rules, evaluation_env_config(full), fc, trained_fc, notes)
 
 
-def make_setup_env(setup: EvaluationSetup, render: bool = False, safety_filter: dict[str, Any] | None = None,
-                   render_mode: str | None = None):
+def make_setup_env(
+    setup: EvaluationSetup,
+    render: bool = False,
+    safety_filter: dict[str, Any] | None = None,
+    render_mode: str | None = None,
+):
     """:func:`make_eval_env` for ``setup``; an env config the env refuses is a :class:`UserError`."""
     from predictor.data.errors import USER_ERRORS
 
@@ -519,16 +539,19 @@ def make_setup_env(setup: EvaluationSetup, render: bool = False, safety_filter: 
         raise
 
 
-def check_scenarios(requested: Sequence[int] | None, available: Sequence[int], split: str,
-                    option: str = "--scenarios") -> list[int]:
+def check_scenarios(
+    requested: Sequence[int] | None, available: Sequence[int], split: str, option: str = "--scenarios"
+) -> list[int]:
     """``requested`` (default: every scenario of the split) if every id is in the split's ``available``."""
     if not requested:
         return list(available)
     missing = [s for s in requested if s not in set(available)]
     if missing:
         span = f"{min(available)}-{max(available)}" if available else "none"
-        raise UserError(f"{option}: scenario {', '.join(map(str, missing))} not in the {split} split "
-                        f"({len(available)} scenarios, ids {span})")
+        raise UserError(
+            f"{option}: scenario {', '.join(map(str, missing))} not in the {split} split "
+            f"({len(available)} scenarios, ids {span})"
+        )
     return list(requested)
 
 
@@ -564,8 +587,9 @@ def action_type_name(env) -> str:
     return str(action.get("type", "?")) if isinstance(action, dict) else "?"
 
 
-def evaluation_header(policy: Policy, setup: EvaluationSetup, env, n_scenarios: int, split: str,
-                      device: str | None = None) -> str:
+def evaluation_header(
+    policy: Policy, setup: EvaluationSetup, env, n_scenarios: int, split: str, device: str | None = None
+) -> str:
     """What an evaluation runs, printed before its episodes."""
     config = getattr(env.unwrapped, "config", {}) or {}
     action = action_type_name(env)
@@ -575,12 +599,14 @@ def evaluation_header(policy: Policy, setup: EvaluationSetup, env, n_scenarios: 
         stats = display_path(policy.normalization_path) if policy.normalization_path else "none (raw observations)"
     else:
         source, trained, stats = " (baseline)", "-", "-"
-    lines = [f"policy         {policy.name}{source}",
-             f"trained on     {trained}",
-             f"env            {setup.env_id}, rules {setup.rules}, action {action}",
-             f"forecaster     {forecaster_description(config)}",
-             f"normalization  {stats}",
-             f"split          {split}, {n_scenarios} scenario{'s' if n_scenarios != 1 else ''}, deterministic policy"]
+    lines = [
+        f"policy         {policy.name}{source}",
+        f"trained on     {trained}",
+        f"env            {setup.env_id}, rules {setup.rules}, action {action}",
+        f"forecaster     {forecaster_description(config)}",
+        f"normalization  {stats}",
+        f"split          {split}, {n_scenarios} scenario{'s' if n_scenarios != 1 else ''}, deterministic policy",
+    ]
     if device is not None:
         lines.append(f"device         {device}")
     lines += [f"note           {n}" for n in setup.notes]
@@ -628,52 +654,101 @@ def json_dict(text: str, flag: str) -> dict[str, Any]:
 
 def add_policy_arguments(p) -> None:
     """The options that say how to load a trained policy (``agents.evaluate`` and ``sharedspace demo``)."""
-    p.add_argument("--normalization", default=None, metavar="FILE",
-                   help="observation statistics to use (normalization.json or a VecNormalize .pkl) instead of the ones "
-                   "beside the model")
-    p.add_argument("--no-normalization", action="store_true",
-                   help="run a policy that has no statistics on raw observations (only if it was trained on them)")
-    p.add_argument("--device", default="cpu", help="torch device for the policy: cpu (default, one thread), cuda, or "
-                   "auto (cuda when available)")
+    p.add_argument(
+        "--normalization",
+        default=None,
+        metavar="FILE",
+        help="observation statistics to use (normalization.json or a VecNormalize .pkl) instead of the ones "
+        "beside the model",
+    )
+    p.add_argument(
+        "--no-normalization",
+        action="store_true",
+        help="run a policy that has no statistics on raw observations (only if it was trained on them)",
+    )
+    p.add_argument(
+        "--device",
+        default="cpu",
+        help="torch device for the policy: cpu (default, one thread), cuda, or auto (cuda when available)",
+    )
 
 
 def build_parser():
     from agents.datasets import add_data_arguments
 
-    p = ArgumentParser(prog="python -m agents.evaluate", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--summarize", nargs="+", metavar="RESULT_JSON", default=None,
-                   help="instead of evaluating: print (and with --out write) one markdown table of these result files "
-                   "beside the published T-IV 2024 table")
-    p.add_argument("--seeds", nargs="+", metavar="LABEL=JSON,JSON,...", default=None,
-                   help="instead of evaluating: mean ± std over training seeds of result files (one per seed), "
-                   "one row per LABEL; with --out write the markdown (and a .json beside it)")
+    p = ArgumentParser(
+        prog="python -m agents.evaluate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--summarize",
+        nargs="+",
+        metavar="RESULT_JSON",
+        default=None,
+        help="instead of evaluating: print (and with --out write) one markdown table of these result files "
+        "beside the published T-IV 2024 table",
+    )
+    p.add_argument(
+        "--seeds",
+        nargs="+",
+        metavar="LABEL=JSON,JSON,...",
+        default=None,
+        help="instead of evaluating: mean ± std over training seeds of result files (one per seed), "
+        "one row per LABEL; with --out write the markdown (and a .json beside it)",
+    )
     p.add_argument("--out", default=None, help="with --summarize or --seeds: markdown file to write")
-    p.add_argument("--policy", default=None, help="a trained policy: a bundled policy's name, agents.train's run "
-                   "directory (uses best/) or policy directory, or an SB3 model .zip; or 'human' (recorded driver), "
-                   "'constant-speed' (keeps its speed, steers at the goal, ignores everyone) or 'stopped' (stands "
-                   "still from the first decision: how often the non-reacting replayed pedestrians walk into a car)")
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="a trained policy: a bundled policy's name, agents.train's run "
+        "directory (uses best/) or policy directory, or an SB3 model .zip; or 'human' (recorded driver), "
+        "'constant-speed' (keeps its speed, steers at the goal, ignores everyone) or 'stopped' (stands "
+        "still from the first decision: how often the non-reacting replayed pedestrians walk into a car)",
+    )
     p.add_argument("--split", default="test", help=f"scenario split: {', '.join(SPLITS)} (default test)")
     p.add_argument("--env-id", default=None, help=f"Gymnasium id (default: the policy's, else {DEFAULT_ENV_ID})")
-    p.add_argument("--rules", default=None, help="'paper' (published benchmark rules: unicycle ego, 1 m circle, "
-                   "other vehicles ignored) or 'highway' (env defaults); default: the policy's, else paper. "
-                   "--policy human always uses the human-replay rules")
-    p.add_argument("--env-config", default=None, help="JSON dict of env config entries merged onto the policy's "
-                   "training env config (option dicts merged), e.g. '{\"forecaster\": \"ground_truth\"}'")
-    p.add_argument("--forecaster", default=None, help="the forecaster to test with (default: the policy's; "
-                   "pcg for a policy trained with pcg_cached)")
+    p.add_argument(
+        "--rules",
+        default=None,
+        help="'paper' (published benchmark rules: unicycle ego, 1 m circle, "
+        "other vehicles ignored) or 'highway' (env defaults); default: the policy's, else paper. "
+        "--policy human always uses the human-replay rules",
+    )
+    p.add_argument(
+        "--env-config",
+        default=None,
+        help="JSON dict of env config entries merged onto the policy's "
+        'training env config (option dicts merged), e.g. \'{"forecaster": "ground_truth"}\'',
+    )
+    p.add_argument(
+        "--forecaster",
+        default=None,
+        help="the forecaster to test with (default: the policy's; pcg for a policy trained with pcg_cached)",
+    )
     add_data_arguments(p)
     add_policy_arguments(p)
-    p.add_argument("--scenarios", type=int_list, default=None, help="only these scenario ids (default: all of the split)")
-    p.add_argument("--start-offsets", type=int_list, default=None,
-                   help="also run the larger protocol: every scenario from each of these start frames, e.g. 5,10,15")
+    p.add_argument(
+        "--scenarios", type=int_list, default=None, help="only these scenario ids (default: all of the split)"
+    )
+    p.add_argument(
+        "--start-offsets",
+        type=int_list,
+        default=None,
+        help="also run the larger protocol: every scenario from each of these start frames, e.g. 5,10,15",
+    )
     p.add_argument("--video", type=int_list, default=[], help="record these scenario ids (GIF/MP4, see --video-format)")
     p.add_argument("--video-format", default="gif", choices=["gif", "mp4"])
-    p.add_argument("--safety-filter", default=None, metavar="JSON",
-                   help="run the policy behind sharedspace_env.safety.ForecastSafetyFilter (Unicycle ego only): a JSON "
-                   "dict of its options, '{}' for the defaults, e.g. '{\"margin\": 0.3, \"horizon\": 1.0}'")
-    p.add_argument("--out-dir", default=str(OUTPUT_DIR), help=f"where the result files go (default {OUTPUT_DIR}; "
-                   "the committed results are in results/agents)")
+    p.add_argument(
+        "--safety-filter",
+        default=None,
+        metavar="JSON",
+        help="run the policy behind sharedspace_env.safety.ForecastSafetyFilter (Unicycle ego only): a JSON "
+        "dict of its options, '{}' for the defaults, e.g. '{\"margin\": 0.3, \"horizon\": 1.0}'",
+    )
+    p.add_argument(
+        "--out-dir",
+        default=str(OUTPUT_DIR),
+        help=f"where the result files go (default {OUTPUT_DIR}; the committed results are in results/agents)",
+    )
     p.add_argument("--name", default=None, help="name of the result files (default: the policy's name)")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -687,6 +762,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.summarize:
+        from agents.analysis.seeds import summary_markdown
+
         text = summary_markdown([Path(p) for p in args.summarize])
         if args.out:
             atomic_write_text(args.out, text)
@@ -699,6 +776,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             if not sep or not label or not files:
                 parser.error(f"--seeds: expected LABEL=JSON,JSON,..., got {spec!r}")
             groups[label] = [Path(f) for f in files.split(",") if f]
+        from agents.analysis.seeds import seeds_markdown, seeds_table
+
         stats = seeds_table(groups)
         text = seeds_markdown(stats)
         if args.out:
@@ -728,26 +807,41 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         from agents.video import require_writer
 
         require_writer("x.mp4", option="--video-format mp4")
-    policy = load_policy(args.policy, normalization=args.normalization, no_normalization=args.no_normalization,
-                         device=device)
-    setup = evaluation_setup(policy, args.split, env_id=args.env_id, rules=args.rules, env_config=user_config,
-                             forecaster=args.forecaster)
+    policy = load_policy(
+        args.policy, normalization=args.normalization, no_normalization=args.no_normalization, device=device
+    )
+    setup = evaluation_setup(
+        policy, args.split, env_id=args.env_id, rules=args.rules, env_config=user_config, forecaster=args.forecaster
+    )
     env = make_setup_env(setup, safety_filter=safety)
     if isinstance(policy, TrainedPolicy):
         policy.check_observation_space(env.observation_space)
     scenario_ids = check_scenarios(args.scenarios, split_scenario_ids(env, args.split), args.split)
-    video_ids = check_scenarios(args.video, split_scenario_ids(env, args.split), args.split, "--video") if args.video else []
+    video_ids = (
+        check_scenarios(args.video, split_scenario_ids(env, args.split), args.split, "--video") if args.video else []
+    )
     name = args.name or default_result_name(policy, setup, safety)
     out_dir = Path(args.out_dir)
-    stems = [out_dir / f"{name}_{args.split}"] + ([out_dir / f"{name}_{args.split}_offsets"] if args.start_offsets else [])
+    stems = [out_dir / f"{name}_{args.split}"] + (
+        [out_dir / f"{name}_{args.split}_offsets"] if args.start_offsets else []
+    )
     for stem in stems:  # before any episode: a refusal costs nothing
         check_result_stem(stem, args.policy)
     print(evaluation_header(policy, setup, env, len(scenario_ids), args.split, device), flush=True)
 
-    protocol = {"env_id": setup.env_id, "rules": setup.rules, "action": action_type_name(env), "forecaster": setup.forecaster,
-                "env_config": _jsonable(setup.env_config), "split": args.split, "scenarios": len(scenario_ids),
-                "start_offsets": None, "deterministic": True, "policy": args.policy,
-                "safety_filter": None if safety is None else _jsonable(safety)}
+    protocol = {
+        "env_id": setup.env_id,
+        "rules": setup.rules,
+        "action": action_type_name(env),
+        "forecaster": setup.forecaster,
+        "env_config": _jsonable(setup.env_config),
+        "split": args.split,
+        "scenarios": len(scenario_ids),
+        "start_offsets": None,
+        "deterministic": True,
+        "policy": args.policy,
+        "safety_filter": None if safety is None else _jsonable(safety),
+    }
     if isinstance(policy, TrainedPolicy):
         protocol["normalization"] = None if policy.normalization_path is None else str(policy.normalization_path)
         protocol["trained_forecaster"] = setup.trained_forecaster
@@ -760,8 +854,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         protocol_l = {**protocol, "start_offsets": args.start_offsets}
         episodes_l = run_protocol(env, policy, scenario_ids, args.start_offsets, progress=not args.no_progress)
         results["offsets"] = write_results(stems[1], name, protocol_l, episodes_l)
-        rows.append(table_row(f"{label}, offsets {args.start_offsets} ({len(episodes_l)} episodes)",
-                              results["offsets"]["table"]))
+        rows.append(
+            table_row(
+                f"{label}, offsets {args.start_offsets} ({len(episodes_l)} episodes)", results["offsets"]["table"]
+            )
+        )
     env.close()
 
     if video_ids:
@@ -777,8 +874,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             print(f"video of scenario {sid} ({record.outcome}, {record.steps} steps): {path} ({written} frames)")
         venv.close()
 
-    print(f"\nSplit {args.split!r}, deterministic policy, one episode per scenario"
-          + (f"; larger protocol: start offsets {args.start_offsets}" if args.start_offsets else "") + ".")
+    print(
+        f"\nSplit {args.split!r}, deterministic policy, one episode per scenario"
+        + (f"; larger protocol: start offsets {args.start_offsets}" if args.start_offsets else "")
+        + "."
+    )
     print(markdown_table(rows))
     for note in (collision_note(result["table"]) for result in results.values()):
         if note:

@@ -35,7 +35,9 @@ def present_set_keys(observation_space: spaces.Dict) -> list[tuple[str, str]]:
     for key, mask_key in SET_KEYS:
         if key in observation_space.spaces:
             if mask_key not in observation_space.spaces:
-                raise ValueError(f"observation key {key!r} needs a mask key {mask_key!r}; got keys {list(observation_space.spaces)}")
+                raise ValueError(
+                    f"observation key {key!r} needs a mask key {mask_key!r}; got keys {list(observation_space.spaces)}"
+                )
             found.append((key, mask_key))
     return found
 

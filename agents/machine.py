@@ -51,7 +51,9 @@ def resolve_device(device: str) -> str:
     if device == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
     if device.startswith("cuda") and not torch.cuda.is_available():
-        raise UserError(f"--device {device}: CUDA is not available here (torch {torch.__version__}); use --device cpu or auto")
+        raise UserError(
+            f"--device {device}: CUDA is not available here (torch {torch.__version__}); use --device cpu or auto"
+        )
     if device == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
         raise UserError("--device mps: not available here; use --device cpu or auto")
     return device

@@ -186,12 +186,15 @@ class MaskedVecNormalize(VecNormalize):
         if stats.get("format") != STATS_FORMAT:
             raise ValueError(f"{source}: not a MaskedVecNormalize statistics file (format={stats.get('format')!r})")
         if set(stats["obs_rms"]) != set(self.obs_rms):
-            raise ValueError(f"{source}: statistics for keys {sorted(stats['obs_rms'])}, env has {sorted(self.obs_rms)}")
+            raise ValueError(
+                f"{source}: statistics for keys {sorted(stats['obs_rms'])}, env has {sorted(self.obs_rms)}")
         for key, r in stats["obs_rms"].items():
             mean = np.asarray(r["mean"], dtype=np.float64)
             if mean.shape != self.obs_rms[key].mean.shape:
-                raise ValueError(f"{source}: {key!r} statistics have shape {mean.shape}, the env's observation needs "
-                                 f"{self.obs_rms[key].mean.shape} (different forecast_covariance setting?)")
+                raise ValueError(
+                    f"{source}: {key!r} statistics have shape {mean.shape}, the env's observation needs "
+                    f"{self.obs_rms[key].mean.shape} (different forecast_covariance setting?)"
+                )
             self.obs_rms[key].mean = mean
             self.obs_rms[key].var = np.asarray(r["var"], dtype=np.float64)
             self.obs_rms[key].count = float(r["count"])

@@ -242,7 +242,8 @@ def bundled_policies() -> list[str]:
     root = files("agents") / "policies"
     if not root.is_dir():
         return []
-    return sorted(p.name for p in root.iterdir() if p.is_dir() and ((p / "policy.zip").is_file() or (p / "model.zip").is_file()))
+    return sorted(p.name for p in root.iterdir()
+                  if p.is_dir() and ((p / "policy.zip").is_file() or (p / "model.zip").is_file()))
 
 
 def _bundled_dir(name: str) -> Path:
@@ -272,9 +273,11 @@ def resolve_policy_path(spec: str) -> Path:
     bundled = bundled_policies()
     if spec in bundled:
         return _model_in(_bundled_dir(spec))  # type: ignore[return-value]
-    raise UserError(f"no trained policy at {spec!r}: expected a directory with model.zip (agents.train's run "
-                    f"directory, its best/ or final/), an SB3 model .zip, a bundled policy ({', '.join(bundled)}) or "
-                    f"one of {', '.join(BASELINES)}" + did_you_mean(spec, [*bundled, *BASELINES]))
+    raise UserError(
+        f"no trained policy at {spec!r}: expected a directory with model.zip (agents.train's run "
+        f"directory, its best/ or final/), an SB3 model .zip, a bundled policy ({', '.join(bundled)}) or "
+        f"one of {', '.join(BASELINES)}" + did_you_mean(spec, [*bundled, *BASELINES])
+    )
 
 
 def policy_name(spec: str, model_path: Path) -> str:
@@ -302,7 +305,9 @@ def _read_json(path: Path, expected: str) -> dict[str, Any]:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise UserError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}); expected {expected}") from None
+        raise UserError(
+            f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}); expected {expected}"
+        ) from None
     if not isinstance(data, dict):
         raise UserError(f"{path}: expected {expected}, found a JSON {type(data).__name__}")
     return data
@@ -345,12 +350,15 @@ def load_model(path: Path, device: str = "cpu"):
 
         return PPO.load(path, device=device)
     except Exception as exc:  # noqa: BLE001 - truncated zips, foreign pickles, torch errors: one line
-        what = "a policy network saved by agents.bundle" if path.name == "policy.zip" else "a stable-baselines3 PPO model"
+        what = (
+            "a policy network saved by agents.bundle" if path.name == "policy.zip" else "a stable-baselines3 PPO model"
+        )
         raise UserError(f"{path}: cannot be read as {what} ({type(exc).__name__}: {exc})") from None
 
 
-def load_trained_policy(spec: str, *, normalization: str | os.PathLike | None = None, no_normalization: bool = False,
-                        device: str = "cpu") -> TrainedPolicy:
+def load_trained_policy(
+    spec: str, *, normalization: str | os.PathLike | None = None, no_normalization: bool = False, device: str = "cpu"
+) -> TrainedPolicy:
     """A trained policy with the env it was trained on and its observation normalisation.
 
     ``normalization``: a statistics file to use instead of the one beside the model. Without one, a
@@ -360,7 +368,8 @@ def load_trained_policy(spec: str, *, normalization: str | os.PathLike | None = 
     model_path = resolve_policy_path(spec)
     directory = model_path.parent
     policy_dir = model_path.name in ("model.zip", "policy.zip") and (
-        (directory / "config.json").is_file() or (directory / "normalization.json").is_file())
+        (directory / "config.json").is_file() or (directory / "normalization.json").is_file()
+    )
     train_config: TrainConfig | None = None
     trained_on: PolicyEnv | None = None
     if policy_dir:
@@ -391,15 +400,25 @@ def load_trained_policy(spec: str, *, normalization: str | os.PathLike | None = 
     elif stats_path.is_file():
         normalizer = load_normalizer(stats_path, model.observation_space)
     else:
-        raise UserError(f"policy {spec}: no observation statistics at {expected_stats}. It was trained on normalised "
-                        "observations and would act on raw ones as if they meant something else; pass "
-                        "--normalization FILE, or --no-normalization if it was trained on raw observations")
-    return TrainedPolicy(model, normalizer, policy_name(spec, model_path), trained_on=trained_on, model_path=model_path,
-                         normalization_path=stats_path, train_config=train_config)
+        raise UserError(
+            f"policy {spec}: no observation statistics at {expected_stats}. It was trained on normalised "
+            "observations and would act on raw ones as if they meant something else; pass "
+            "--normalization FILE, or --no-normalization if it was trained on raw observations"
+        )
+    return TrainedPolicy(
+        model,
+        normalizer,
+        policy_name(spec, model_path),
+        trained_on=trained_on,
+        model_path=model_path,
+        normalization_path=stats_path,
+        train_config=train_config,
+    )
 
 
-def load_policy(spec: str, *, normalization: str | os.PathLike | None = None, no_normalization: bool = False,
-                device: str = "cpu") -> Policy:
+def load_policy(
+    spec: str, *, normalization: str | os.PathLike | None = None, no_normalization: bool = False, device: str = "cpu"
+) -> Policy:
     """``human``, ``constant-speed``, ``stopped``, or a trained policy (:func:`load_trained_policy`)."""
     if spec == "human":
         return HumanPolicy()

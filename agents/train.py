@@ -76,8 +76,10 @@ def check_env_config(cfg: TrainConfig) -> None:
     except USER_ERRORS:
         raise
     except (KeyError, ValueError, TypeError) as exc:
-        raise UserError(f"env config of the run (rules {cfg.rules!r}, env_config {json.dumps(cfg.env_config, default=str)}): "
-                        f"{exception_message(exc)}") from None
+        raise UserError(
+            f"env config of the run (rules {cfg.rules!r}, env_config {json.dumps(cfg.env_config, default=str)}): "
+            f"{exception_message(exc)}"
+        ) from None
     except gym.error.Error as exc:
         raise UserError(f"--env-id {cfg.env_id}: {exc}") from None
 
@@ -92,8 +94,14 @@ def make_vec_env(cfg: TrainConfig):
         venv = SubprocVecEnv(thunks, start_method="forkserver")
     else:
         venv = DummyVecEnv(thunks)
-    return MaskedVecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward, clip_obs=cfg.clip_obs,
-                              clip_reward=cfg.clip_reward, gamma=cfg.gamma)
+    return MaskedVecNormalize(
+        venv,
+        norm_obs=cfg.norm_obs,
+        norm_reward=cfg.norm_reward,
+        clip_obs=cfg.clip_obs,
+        clip_reward=cfg.clip_reward,
+        gamma=cfg.gamma,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -113,11 +121,24 @@ def make_model(cfg: TrainConfig, venv, device: str = "cpu"):
         log_std_init=cfg.log_std_init,
     )
     return PPO(
-        "MultiInputPolicy", venv, learning_rate=learning_rate, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
-        n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
-        ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, target_kl=cfg.target_kl, max_grad_norm=cfg.max_grad_norm,
+        "MultiInputPolicy",
+        venv,
+        learning_rate=learning_rate,
+        n_steps=cfg.n_steps,
+        batch_size=cfg.batch_size,
+        n_epochs=cfg.n_epochs,
+        gamma=cfg.gamma,
+        gae_lambda=cfg.gae_lambda,
+        clip_range=cfg.clip_range,
+        ent_coef=cfg.ent_coef,
+        vf_coef=cfg.vf_coef,
+        target_kl=cfg.target_kl,
+        max_grad_norm=cfg.max_grad_norm,
         policy_kwargs=policy_kwargs,
-        tensorboard_log=str(Path(cfg.run_dir) / "tb"), seed=cfg.seed, device=device, verbose=0,
+        tensorboard_log=str(Path(cfg.run_dir) / "tb"),
+        seed=cfg.seed,
+        device=device,
+        verbose=0,
     )
 
 
@@ -164,8 +185,15 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
     class TqdmCallback(BaseCallback):
         def _on_training_start(self) -> None:
             interactive = sys.stderr.isatty()  # in a log file: one line every 30 s, not every refresh
-            self.pbar = tqdm(total=stop_at or cfg.total_timesteps, initial=self.model.num_timesteps, unit="step", desc="PPO",
-                             dynamic_ncols=True, smoothing=0.05, mininterval=0.5 if interactive else 30.0)
+            self.pbar = tqdm(
+                total=stop_at or cfg.total_timesteps,
+                initial=self.model.num_timesteps,
+                unit="step",
+                desc="PPO",
+                dynamic_ncols=True,
+                smoothing=0.05,
+                mininterval=0.5 if interactive else 30.0,
+            )
 
         def _on_step(self) -> bool:
             if self.n_calls % 64 == 0:
@@ -186,20 +214,30 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
 
         def _on_step(self) -> bool:
             if cfg.eval_freq and self.model.num_timesteps >= state["next_eval"]:
-                state["next_eval"] += cfg.eval_freq * (1 + (self.model.num_timesteps - state["next_eval"]) // cfg.eval_freq)
+                state["next_eval"] += cfg.eval_freq * (
+                    1 + (self.model.num_timesteps - state["next_eval"]) // cfg.eval_freq
+                )
                 self.validate()
             return True
 
         def validate(self) -> dict[str, Any]:
             normalizer = ObservationNormalizer(self.training_env.stats_dict(), self.env.observation_space)
             policy = TrainedPolicy.from_model(self.model, normalizer, name="validation")  # frozen statistics snapshot
-            episodes = ev.run_protocol(self.env, policy, self.scenario_ids, start_offsets=cfg.eval_start_offsets, progress=False)
+            episodes = ev.run_protocol(
+                self.env, policy, self.scenario_ids, start_offsets=cfg.eval_start_offsets, progress=False
+            )
             table = ev.benchmark_table(episodes)
             collisions = table["collision"]["count"] + table["vehicle_collision"]["count"]
-            entry = {"num_timesteps": int(self.model.num_timesteps), "wall_time": time.time(),
-                     "success_rate": table["success"]["rate"], "collision_rate": collisions / table["episodes"],
-                     "timeout_rate": table["timeout"]["rate"], "mean_return": table["mean_return"]["mean"],
-                     "episodes": table["episodes"], "split": cfg.val_split}
+            entry = {
+                "num_timesteps": int(self.model.num_timesteps),
+                "wall_time": time.time(),
+                "success_rate": table["success"]["rate"],
+                "collision_rate": collisions / table["episodes"],
+                "timeout_rate": table["timeout"]["rate"],
+                "mean_return": table["mean_return"]["mean"],
+                "episodes": table["episodes"],
+                "split": cfg.val_split,
+            }
             for key in ("success_rate", "collision_rate", "timeout_rate", "mean_return"):
                 self.logger.record(f"val/{key}", entry[key])
             best = state.get("best")
@@ -208,13 +246,25 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
                 save_policy_dir(run_dir / "best", self.model, self.training_env, cfg, extra={"selection": entry})
                 entry["selected"] = True
             state["history"].append(entry)
-            atomic_write_text(run_dir / "selection.json", json.dumps(
-                {"rule": "max validation success rate, ties: fewer collisions (pedestrian + vehicle), then higher mean return; first wins",
-                 "start_offsets": cfg.eval_start_offsets,
-                 "best": state["best"], "history": state["history"]}, indent=1) + "\n")
-            tqdm.write(f"[val @ {entry['num_timesteps']}] success {entry['success_rate']:.3f} collision "
-                       f"{entry['collision_rate']:.3f} timeout {entry['timeout_rate']:.3f}"
-                       + (" (new best)" if entry.get("selected") else ""))
+            atomic_write_text(
+                run_dir / "selection.json",
+                json.dumps(
+                    {
+                        "rule": "max validation success rate, ties: fewer collisions (pedestrian + vehicle), "
+                        "then higher mean return; first wins",
+                        "start_offsets": cfg.eval_start_offsets,
+                        "best": state["best"],
+                        "history": state["history"],
+                    },
+                    indent=1,
+                )
+                + "\n",
+            )
+            tqdm.write(
+                f"[val @ {entry['num_timesteps']}] success {entry['success_rate']:.3f} collision "
+                f"{entry['collision_rate']:.3f} timeout {entry['timeout_rate']:.3f}"
+                + (" (new best)" if entry.get("selected") else "")
+            )
             return entry
 
         def _on_training_end(self) -> None:
@@ -236,9 +286,12 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
             session["steps"], session["wall_time_s"] = n - session["start_steps"], time.time() - session["started"]
             state["next_checkpoint"] = (n // cfg.checkpoint_freq + 1) * cfg.checkpoint_freq
             ckpt_root = run_dir / "checkpoints"
-            save_policy_dir(ckpt_root / f"step_{n}", self.model, self.training_env, cfg,
-                            extra={**state, "num_timesteps": n})
-            atomic_write_text(ckpt_root / "latest.json", json.dumps({"step_dir": f"step_{n}", "num_timesteps": n}) + "\n")
+            save_policy_dir(
+                ckpt_root / f"step_{n}", self.model, self.training_env, cfg, extra={**state, "num_timesteps": n}
+            )
+            atomic_write_text(
+                ckpt_root / "latest.json", json.dumps({"step_dir": f"step_{n}", "num_timesteps": n}) + "\n"
+            )
             for old in sorted(ckpt_root.glob("step_*"), key=lambda p: int(p.name.split("_")[1]))[:-2]:
                 shutil.rmtree(old)  # keep the last two
 
@@ -258,7 +311,9 @@ def _append_session(path: Path, session: dict[str, Any]) -> dict[str, Any]:
     record["sessions"].append(session)
     record["num_timesteps"] = session["until_timesteps"]
     record["total_wall_time_s"] = round(sum(s["wall_time_s"] for s in record["sessions"]), 1)
-    record["env_steps_per_s"] = round(sum(s["steps"] for s in record["sessions"]) / max(record["total_wall_time_s"], 1e-9), 1)
+    record["env_steps_per_s"] = round(
+        sum(s["steps"] for s in record["sessions"]) / max(record["total_wall_time_s"], 1e-9), 1
+    )
     atomic_write_text(path, json.dumps(record, indent=1) + "\n")
     return record
 
@@ -268,12 +323,21 @@ def record_training_time(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
 
     A resumed run adds a session, so ``total_wall_time_s`` is the whole run's training time (without
     the time between sessions). Each session names its CPU and package versions (:mod:`agents.machine`): a
-    seeded run is bit-identical on one machine, not always across machines. Written atomically; returns the file's content."""
-    return _append_session(path, {"steps": summary["steps_this_session"], "wall_time_s": round(summary["wall_time_s"], 1),
-                                  "until_timesteps": summary["num_timesteps"], "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                                  "cpu_model": cpu_model(), "packages": package_versions(),
-                                  **({"device": summary["device"]} if "device" in summary else {}),
-                                  **({"stopped": True} if summary.get("stopped") else {})})
+    seeded run is bit-identical on one machine, not always across machines. Written atomically; returns the
+    file's content."""
+    return _append_session(
+        path,
+        {
+            "steps": summary["steps_this_session"],
+            "wall_time_s": round(summary["wall_time_s"], 1),
+            "until_timesteps": summary["num_timesteps"],
+            "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "cpu_model": cpu_model(),
+            "packages": package_versions(),
+            **({"device": summary["device"]} if "device" in summary else {}),
+            **({"stopped": True} if summary.get("stopped") else {}),
+        },
+    )
 
 
 def record_interrupted_session(path: Path, session: dict[str, Any]) -> dict[str, Any]:
@@ -282,9 +346,17 @@ def record_interrupted_session(path: Path, session: dict[str, Any]) -> dict[str,
     ``session``: the ``"session"`` entry of that checkpoint's ``state.json`` (start step, steps and wall
     seconds until the checkpoint, CPU and packages; written by the checkpoint callback). The steps it
     trained after the checkpoint are lost (the resumed session trains them again) and are not counted."""
-    return _append_session(path, {"steps": session["steps"], "wall_time_s": round(session["wall_time_s"], 1),
-                                  "until_timesteps": session["start_steps"] + session["steps"], "interrupted": True,
-                                  "cpu_model": session["cpu_model"], "packages": session["packages"]})
+    return _append_session(
+        path,
+        {
+            "steps": session["steps"],
+            "wall_time_s": round(session["wall_time_s"], 1),
+            "until_timesteps": session["start_steps"] + session["steps"],
+            "interrupted": True,
+            "cpu_model": session["cpu_model"],
+            "packages": session["packages"],
+        },
+    )
 
 
 def _checkpoint_step(path: Path) -> int:
@@ -298,8 +370,9 @@ def checkpoint_candidates(run_dir: Path) -> list[Path]:
     """The run's checkpoint directories, the one ``checkpoints/latest.json`` names first, then the others
     newest first (``latest.json`` unreadable: newest first)."""
     root = run_dir / "checkpoints"
-    steps = sorted((p for p in root.glob("step_*") if p.is_dir() and _checkpoint_step(p) >= 0), key=_checkpoint_step,
-                   reverse=True)
+    steps = sorted(
+        (p for p in root.glob("step_*") if p.is_dir() and _checkpoint_step(p) >= 0), key=_checkpoint_step, reverse=True
+    )
     try:
         latest = root / json.loads((root / "latest.json").read_text())["step_dir"]
     except (OSError, ValueError, KeyError, TypeError):
@@ -317,8 +390,9 @@ def load_checkpoint(run_dir: Path, venv, device: str = "cpu") -> tuple[Any, dict
     failures: list[str] = []
     for step_dir in checkpoint_candidates(run_dir):
         try:
-            model = PPO.load(step_dir / "model.zip", env=venv, device=device,
-                             custom_objects={"tensorboard_log": str(run_dir / "tb")})
+            model = PPO.load(
+                step_dir / "model.zip", env=venv, device=device, custom_objects={"tensorboard_log": str(run_dir / "tb")}
+            )
             stats = json.loads((step_dir / "normalization.json").read_text())
             state = json.loads((step_dir / "state.json").read_text())
             venv.load_stats_dict(stats, source=str(step_dir / "normalization.json"))
@@ -330,16 +404,23 @@ def load_checkpoint(run_dir: Path, venv, device: str = "cpu") -> tuple[Any, dict
                 step_dir.rename(aside)
             continue
         if failures:
-            print(f"note: --resume {run_dir}: {'; '.join(failures)}; moved aside to checkpoints/corrupt_*, resuming "
-                  f"from the previous checkpoint {step_dir.name} ({model.num_timesteps} steps)", file=sys.stderr)
-            atomic_write_text(run_dir / "checkpoints" / "latest.json",
-                              json.dumps({"step_dir": step_dir.name, "num_timesteps": int(model.num_timesteps)}) + "\n")
+            print(
+                f"note: --resume {run_dir}: {'; '.join(failures)}; moved aside to checkpoints/corrupt_*, resuming "
+                f"from the previous checkpoint {step_dir.name} ({model.num_timesteps} steps)",
+                file=sys.stderr,
+            )
+            atomic_write_text(
+                run_dir / "checkpoints" / "latest.json",
+                json.dumps({"step_dir": step_dir.name, "num_timesteps": int(model.num_timesteps)}) + "\n",
+            )
         return model, state
     detail = "; ".join(failures) if failures else "no checkpoints/step_* directory"
     raise UserError(f"--resume {run_dir}: no readable checkpoint ({detail})")
 
 
-def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (), stop_at: int | None = None) -> dict[str, Any]:
+def train(
+    cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (), stop_at: int | None = None
+) -> dict[str, Any]:
     """Train according to ``cfg``; with ``resume`` continue from ``cfg.run_dir``'s latest checkpoint.
 
     ``callbacks``: more SB3 callbacks, run after the run's own (progress, validation, checkpoints).
@@ -348,7 +429,6 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
     continues the same run (a short-budget sweep whose runs can be finished later). The rollout in
     progress at the stop (fewer than ``n_steps * n_envs`` env steps) is counted but not trained on."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     if stop_at is not None and not 0 < stop_at < cfg.total_timesteps:
@@ -376,7 +456,10 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
                 if state.get("best") is None or _selection_key(disk_best) > _selection_key(state["best"]):
                     state["best"] = disk_best
             if model.num_timesteps >= (stop_at or cfg.total_timesteps):
-                print(f"{run_dir}: already at {model.num_timesteps} >= {stop_at or cfg.total_timesteps} steps; nothing to do")
+                print(
+                    f"{run_dir}: already at {model.num_timesteps} >= {stop_at or cfg.total_timesteps} steps; "
+                    "nothing to do"
+                )
                 return {"num_timesteps": model.num_timesteps, "best": state.get("best")}
         else:
             if (run_dir / "checkpoints" / "latest.json").exists():
@@ -388,27 +471,43 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
 
         remaining = cfg.total_timesteps - model.num_timesteps
         start, start_steps = time.time(), model.num_timesteps
-        state["session"] = {"start_steps": int(start_steps), "started": start, "cpu_model": cpu_model(),
-                            "packages": package_versions()}
+        state["session"] = {
+            "start_steps": int(start_steps),
+            "started": start,
+            "cpu_model": cpu_model(),
+            "packages": package_versions(),
+        }
 
         class StopAt(BaseCallback):  # SB3 ends learn() when a callback returns False (then saves the checkpoint)
             def _on_step(self) -> bool:
                 return stop_at is None or self.num_timesteps < stop_at
 
         # total_timesteps stays the whole run's, so SB3's progress (the lr schedule) is the same with or without stop_at
-        model.learn(total_timesteps=remaining, callback=CallbackList([*make_callbacks(cfg, state, stop_at), StopAt(), *callbacks]),
-                    reset_num_timesteps=not resume, tb_log_name="PPO")
+        model.learn(
+            total_timesteps=remaining,
+            callback=CallbackList([*make_callbacks(cfg, state, stop_at), StopAt(), *callbacks]),
+            reset_num_timesteps=not resume,
+            tb_log_name="PPO",
+        )
         wall = time.time() - start
         stopped = model.num_timesteps < cfg.total_timesteps
         if not stopped:
             save_policy_dir(run_dir / "final", model, venv, cfg, extra={"num_timesteps": int(model.num_timesteps)})
-        summary = {"num_timesteps": int(model.num_timesteps), "steps_this_session": int(model.num_timesteps - start_steps),
-                   "wall_time_s": wall, "env_steps_per_s": (model.num_timesteps - start_steps) / max(wall, 1e-9),
-                   "best": state.get("best"), "stopped": stopped, "device": device}
+        summary = {
+            "num_timesteps": int(model.num_timesteps),
+            "steps_this_session": int(model.num_timesteps - start_steps),
+            "wall_time_s": wall,
+            "env_steps_per_s": (model.num_timesteps - start_steps) / max(wall, 1e-9),
+            "best": state.get("best"),
+            "stopped": stopped,
+            "device": device,
+        }
         record_training_time(run_dir / "training_time.json", summary)
         if stopped:
-            print(f"{run_dir}: stopped at {model.num_timesteps} of {cfg.total_timesteps} steps; continue with "
-                  f"`python -m agents.train --resume {run_dir}`")
+            print(
+                f"{run_dir}: stopped at {model.num_timesteps} of {cfg.total_timesteps} steps; continue with "
+                f"`python -m agents.train --resume {run_dir}`"
+            )
         print(json.dumps(summary, indent=1))
         return summary
     finally:
@@ -421,16 +520,30 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
 def build_parser() -> argparse.ArgumentParser:
     from agents.recipes import HEADLINE
 
-    p = ArgumentParser(prog="python -m agents.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--recipe", default=None, help=f"a named recipe (agents/recipes/<name>.json; default {HEADLINE}); "
-                   "--list-recipes lists them")
+    p = ArgumentParser(
+        prog="python -m agents.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--recipe",
+        default=None,
+        help=f"a named recipe (agents/recipes/<name>.json; default {HEADLINE}); --list-recipes lists them",
+    )
     p.add_argument("--list-recipes", action="store_true", help="print the recipes and what each changes, then exit")
     p.add_argument("--config", help="JSON file of TrainConfig fields over the recipe's (flags override it)")
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its latest checkpoint "
-                   "(uses RUN_DIR/config.json; only --total-timesteps and --device may be changed; an unreadable latest "
-                   "checkpoint is moved aside and the previous one used)")
-    p.add_argument("--stop-at", type=int, metavar="STEPS", help="end this session at STEPS env steps (checkpoint, "
-                   "no final/); the lr schedule still runs to --total-timesteps and --resume finishes the run")
+    p.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        help="continue the run in RUN_DIR from its latest checkpoint "
+        "(uses RUN_DIR/config.json; only --total-timesteps and --device may be changed; an unreadable latest "
+        "checkpoint is moved aside and the previous one used)",
+    )
+    p.add_argument(
+        "--stop-at",
+        type=int,
+        metavar="STEPS",
+        help="end this session at STEPS env steps (checkpoint, "
+        "no final/); the lr schedule still runs to --total-timesteps and --resume finishes the run",
+    )
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         if f.name == "recipe":  # --recipe names the recipe the settings start from
@@ -443,8 +556,12 @@ def build_parser() -> argparse.ArgumentParser:
         elif kind in (int, float, str):
             p.add_argument(flag, type=kind, default=None, help=f"(default {default!r})")
         elif f.name == "net_arch":
-            p.add_argument(flag, type=lambda s: [int(x) for x in s.split(",")], default=None,
-                           help=f"comma-separated hidden sizes (default {','.join(map(str, default))})")
+            p.add_argument(
+                flag,
+                type=lambda s: [int(x) for x in s.split(",")],
+                default=None,
+                help=f"comma-separated hidden sizes (default {','.join(map(str, default))})",
+            )
         else:
             p.add_argument(flag, type=_json_value, default=None, help=f"JSON (default {json.dumps(default)})")
     return p
@@ -475,17 +592,23 @@ def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, bool]:
         if not (Path(args.resume) / "config.json").is_file():
             raise UserError(f"--resume {args.resume}: no run there (no config.json); start one with --run-dir")
         if args.recipe or args.config:
-            raise UserError(f"--resume {args.resume}: the run's settings are in its config.json; drop --recipe / --config")
+            raise UserError(
+                f"--resume {args.resume}: the run's settings are in its config.json; drop --recipe / --config"
+            )
         cfg = TrainConfig.load(Path(args.resume) / "config.json")
         changed = {k for k, v in overrides.items() if getattr(cfg, k) != v} - {"total_timesteps", "device"}
         if changed:
-            raise UserError(f"--resume {args.resume}: cannot change {sorted(changed)} of a run; only --total-timesteps "
-                            "and --device")
+            raise UserError(
+                f"--resume {args.resume}: cannot change {sorted(changed)} of a run; only --total-timesteps and --device"
+            )
         return cfg.replace(**overrides, run_dir=str(args.resume)), True
     recipe = load_recipe(args.recipe or HEADLINE)
     base: dict[str, Any] = {**recipe.config, "recipe": recipe.name}
     if args.config:
-        base.update(_config_file(args.config))
+        given = _config_file(args.config)
+        if not args.recipe and "recipe" not in given:
+            given["recipe"] = None  # the file's settings, not a named recipe (its missing fields: the defaults)
+        base.update(given)
     if "env_config" in overrides:
         if not isinstance(overrides["env_config"], dict):
             raise UserError(f"--env-config: expected a JSON object, got {overrides['env_config']!r}")
@@ -513,7 +636,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     except ValueError as exc:
         raise UserError(str(exc)) from None
     if args.stop_at is not None and not 0 < args.stop_at < cfg.total_timesteps:
-        raise UserError(f"--stop-at {args.stop_at}: expected a step count between 0 and --total-timesteps ({cfg.total_timesteps})")
+        raise UserError(
+            f"--stop-at {args.stop_at}: expected a step count between 0 and --total-timesteps ({cfg.total_timesteps})"
+        )
     return train(cfg, resume=resume, stop_at=args.stop_at)
 
 

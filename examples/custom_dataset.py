@@ -18,7 +18,9 @@ from pathlib import Path
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("csv", nargs="?", help="your CSV (default: write and use a synthetic plaza)")
-    parser.add_argument("--label", action="append", default=[], metavar="NAME=CLASS", help="extra label, e.g. scooter=cyclist")
+    parser.add_argument(
+        "--label", action="append", default=[], metavar="NAME=CLASS", help="extra label, e.g. scooter=cyclist"
+    )
     parser.add_argument("--steps", type=int, default=20, help="env steps to run")
     args = parser.parse_args(argv)
 
@@ -46,7 +48,9 @@ def main(argv: list[str] | None = None) -> None:
     print("split:", splits.describe())
 
     # 3. driving scenarios: one per recorded car, the ego replacing it
-    env = gym.make("SharedSpace-v0", config={"recording": rec, "scenario_protocol": "all", "forecaster": "constant_velocity"})
+    env = gym.make(
+        "SharedSpace-v0", config={"recording": rec, "scenario_protocol": "all", "forecaster": "constant_velocity"}
+    )
     scenarios = env.unwrapped.scenarios
     print(f"{len(scenarios)} driving scenarios")
     obs, info = env.reset(seed=0)
@@ -55,7 +59,12 @@ def main(argv: list[str] | None = None) -> None:
         obs, reward, terminated, truncated, info = env.step(np.array([0.3, 0.0], dtype=np.float32))
         if terminated or truncated:
             break
-    print("after", info["step"], "steps:", {k: info[k] for k in ("is_success", "collision", "min_distance", "distance_travelled")})
+    print(
+        "after",
+        info["step"],
+        "steps:",
+        {k: info[k] for k in ("is_success", "collision", "min_distance", "distance_travelled")},
+    )
     env.close()
 
 

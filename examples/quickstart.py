@@ -35,13 +35,18 @@ def run(env, policy, scenario_id: int, seed: int) -> dict:
         obs, reward, terminated, truncated, info = env.step(policy(obs))
         total += reward
         done = terminated or truncated
-    return {"return": round(total, 2), **{k: info[k] for k in ("scenario_id", "step", "is_success", "collision", "timeout", "distance_travelled")}}
+    return {
+        "return": round(total, 2),
+        **{k: info[k] for k in ("scenario_id", "step", "is_success", "collision", "timeout", "distance_travelled")},
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", type=int, default=260, help="HBS scenario id (test split: 248-310)")
-    parser.add_argument("--forecaster", default="constant_velocity", help="none | constant_velocity | ground_truth | pcg")
+    parser.add_argument(
+        "--forecaster", default="constant_velocity", help="none | constant_velocity | ground_truth | pcg"
+    )
     args = parser.parse_args(argv)
 
     import gymnasium as gym

@@ -11,6 +11,15 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
+
+def goal_seeking(obs: dict) -> np.ndarray:
+    """Steer at the goal at 3 m/s (bicycle ego: action[0] accelerates, action[1] steers)."""
+    speed, _cos, _sin, goal_x, goal_y, _dist, _time_left = obs["ego"]
+    steer = np.clip(np.arctan2(goal_y, goal_x) / (np.pi / 4), -1.0, 1.0)
+    return np.array([np.clip((3.0 - speed) / 3.0, -1.0, 1.0), steer], dtype=np.float32)
+
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -25,12 +34,13 @@ def main(argv: list[str] | None = None) -> None:
     from gymnasium.wrappers import RecordVideo
 
     import sharedspace_env  # noqa: F401
-    from quickstart import scripted_policy  # examples/quickstart.py, beside this file
 
     env = gym.make("SharedSpace-v0", render_mode="rgb_array", config={"forecaster": args.forecaster, "split": "test"})
     if args.max_steps:
         env = gym.wrappers.TimeLimit(env, max_episode_steps=args.max_steps)
-    env = RecordVideo(env, video_folder=args.out, name_prefix=f"sharedspace-{args.scenario}", episode_trigger=lambda _: True)
+    env = RecordVideo(
+        env, video_folder=args.out, name_prefix=f"sharedspace-{args.scenario}", episode_trigger=lambda _: True
+    )
     # highway-env's convention: tell the env about the wrapper so that it also hands over the frames
     # between decisions (10 Hz instead of 2 Hz video); they are only rendered while recording
     env.unwrapped.set_record_video_wrapper(env)
@@ -39,7 +49,7 @@ def main(argv: list[str] | None = None) -> None:
         obs, info = env.reset(seed=episode, options={"scenario_id": args.scenario})
         done = False
         while not done:
-            obs, reward, terminated, truncated, info = env.step(scripted_policy(obs))
+            obs, reward, terminated, truncated, info = env.step(goal_seeking(obs))
             done = terminated or truncated
         print(f"episode {episode}: {info['step']} steps, success={info['is_success']}, collision={info['collision']}")
     env.close()

@@ -28,9 +28,15 @@ def goal_seeking(obs: dict) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--scenario", type=int, default=260, help="scenario id (HBS: 0-310 minus exclusions; test = 248-310)")
+    parser.add_argument(
+        "--scenario", type=int, default=260, help="scenario id (HBS: 0-310 minus exclusions; test = 248-310)"
+    )
     parser.add_argument("--policy", choices=("human", "goal", "random"), default="human")
-    parser.add_argument("--forecaster", default=None, help="none | constant_velocity | ground_truth | pcg | pcg_cached (default: the env's, pcg)")
+    parser.add_argument(
+        "--forecaster",
+        default=None,
+        help="none | constant_velocity | ground_truth | pcg | pcg_cached (default: the env's, pcg)",
+    )
     parser.add_argument("--out", default="results/env/scenario.mp4", help="video path (.mp4 or .gif)")
     parser.add_argument("--frame", default=None, help="also save the frame at --frame-step as this PNG")
     parser.add_argument("--frame-step", type=int, default=10)

@@ -50,7 +50,10 @@ def main(argv: list[str] | None = None) -> None:
         n_steps=args.n_steps,
         batch_size=min(256, args.n_steps * args.n_envs),
         learning_rate=3e-4,
-        policy_kwargs={"features_extractor_class": SharedSpaceExtractor, "features_extractor_kwargs": {"features_dim": 128}},
+        policy_kwargs={
+            "features_extractor_class": SharedSpaceExtractor,
+            "features_extractor_kwargs": {"features_dim": 128},
+        },
         seed=0,
         device="cpu",
         verbose=1,

@@ -27,3 +27,10 @@ def hbs():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every test that uses the ``hbs`` fixture carries the ``hbs`` marker (``-m "not hbs"`` deselects them)."""
+    for item in items:
+        if "hbs" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.hbs)

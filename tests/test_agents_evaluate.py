@@ -22,9 +22,9 @@ import math
 
 import numpy as np
 import pytest
+from test_agents_standin_env import ENV_ID, StandInEnv
 
 from agents import evaluate as ev
-from test_agents_standin_env import ENV_ID, StandInEnv
 
 D = math.sqrt(5) - 1.3
 
@@ -67,7 +67,9 @@ def test_benchmark_table_matches_the_hand_checked_values(episodes):
     assert t["intrusion_min_distance"]["std"] == pytest.approx((D - 0.7) / 2)
     assert t["intrusion_speed"] == {"mean": 2.0, "std": 0.0} and t["intrusion_states"] == 4
     # the one collision (scene 15) happens at full speed: not a pedestrian walking into a standing car
-    assert t["collision_speed"] == {"mean": 2.0, "std": 0.0} and t["collisions_standing"] == t["collisions_reversing"] == 0
+    assert (
+        t["collision_speed"] == {"mean": 2.0, "std": 0.0} and t["collisions_standing"] == t["collisions_reversing"] == 0
+    )
 
 
 def test_written_files_hold_the_same_table(episodes, tmp_path):
@@ -75,8 +77,10 @@ def test_written_files_hold_the_same_table(episodes, tmp_path):
     on_disk = json.loads((tmp_path / "fixed_test.json").read_text())
     assert on_disk["table"] == json.loads(json.dumps(payload["table"]))
     md = (tmp_path / "fixed_test.md").read_text()
-    assert "| fixed | 4 | 0.50 [0.07, 0.93] | 0.25 [0.01, 0.81] | 0.00 [0.00, 0.60] | 0.00 [0.00, 0.60] | " \
-           "0.25 [0.01, 0.81] | 3.50 ± 0.00 | 8.00 ± 0.00 | 15.62 ± 16.24 | 0.82 ± 0.12 | 2.00 ± 0.00 |" in md
+    assert (
+        "| fixed | 4 | 0.50 [0.07, 0.93] | 0.25 [0.01, 0.81] | 0.00 [0.00, 0.60] | 0.00 [0.00, 0.60] | "
+        "0.25 [0.01, 0.81] | 3.50 ± 0.00 | 8.00 ± 0.00 | 15.62 ± 16.24 | 0.82 ± 0.12 | 2.00 ± 0.00 |" in md
+    )
     assert "Pedestrian collisions: 0 of 1 with the ego below 0.5 m/s" in md
     rows = (tmp_path / "fixed_test.csv").read_text().splitlines()
     assert rows[2].endswith(",2.000")  # final speed of the collision episode
@@ -86,7 +90,9 @@ def test_written_files_hold_the_same_table(episodes, tmp_path):
 def test_result_names_with_dots_keep_their_whole_name(episodes, tmp_path):
     ev.write_results(tmp_path / "margin0.3_test", "margin0.3", {"split": "test"}, episodes)
     ev.write_results(tmp_path / "margin0.3_test_offsets", "margin0.3", {"split": "test"}, episodes[:2])
-    assert sorted(p.name for p in tmp_path.iterdir()) == [f"margin0.3_test{s}.{e}" for s in ("", "_offsets") for e in ("csv", "json", "md")]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        f"margin0.3_test{s}.{e}" for s in ("", "_offsets") for e in ("csv", "json", "md")
+    ]
     assert json.loads((tmp_path / "margin0.3_test_offsets.json").read_text())["table"]["episodes"] == 2
 
 
@@ -101,8 +107,23 @@ def test_a_table_with_no_success_has_empty_cells_not_nan(tmp_path):
 def test_larger_protocol_runs_every_scenario_from_every_start_offset(tmp_path):
     from test_agents_standin_env import ENV_ID
 
-    results = ev.main(["--policy", "constant-speed", "--env-id", ENV_ID, "--rules", "highway", "--split", "test",
-                       "--start-offsets", "5,7", "--out-dir", str(tmp_path), "--no-progress"])
+    results = ev.main(
+        [
+            "--policy",
+            "constant-speed",
+            "--env-id",
+            ENV_ID,
+            "--rules",
+            "highway",
+            "--split",
+            "test",
+            "--start-offsets",
+            "5,7",
+            "--out-dir",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
     assert results["paper"]["table"]["episodes"] == 4
     larger = results["offsets"]
     assert larger["protocol"]["start_offsets"] == [5, 7] and larger["table"]["episodes"] == 8
@@ -112,28 +133,47 @@ def test_larger_protocol_runs_every_scenario_from_every_start_offset(tmp_path):
 
 
 def test_stopped_policy_stands_still_from_the_first_decision(tmp_path):
-    results = ev.main(["--policy", "stopped", "--env-id", ENV_ID, "--rules", "highway", "--split", "test",
-                       "--out-dir", str(tmp_path), "--no-progress"])
+    results = ev.main(
+        [
+            "--policy",
+            "stopped",
+            "--env-id",
+            ENV_ID,
+            "--rules",
+            "highway",
+            "--split",
+            "test",
+            "--out-dir",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
     eps = results["paper"]["episodes"]
     assert results["paper"]["policy"] == "stopped" and len(eps) == 4
     assert all(e["path_length_m"] == 0.0 and e["outcome"] in ("collision", "timeout") for e in eps)
 
 
 def test_summary_puts_measured_rows_beside_the_published_table(episodes, tmp_path):
-    ev.write_results(tmp_path / "fixed_test", "fixed", {"split": "test", "rules": "highway",
-                                                         "env_config": {"forecaster": "none"}}, episodes)
+    ev.write_results(
+        tmp_path / "fixed_test",
+        "fixed",
+        {"split": "test", "rules": "highway", "env_config": {"forecaster": "none"}},
+        episodes,
+    )
     text = ev.main(["--summarize", str(tmp_path / "fixed_test.json"), "--out", str(tmp_path / "summary.md")])["summary"]
     assert "| published (T-IV 2024) | Human driver (replay) | 58 | 1.00 | 0.00 | 0.00 | - | 16.10 ± 5.57 |" in text
     assert "fixed (highway, forecaster none, split test) | 4 | 0.50 [0.07, 0.93] | 0.25 [0.01, 0.81] |" in text
     assert (tmp_path / "summary.md").read_text() == text
-    with pytest.raises(SystemExit, match="not a result file"):
+    with pytest.raises(ev.UserError, match="not a result file"):
         ev.main(["--summarize", str(tmp_path / "summary.md")])
 
 
 def test_seeds_summary_gives_mean_std_min_max_over_seed_files(episodes, tmp_path):
     a = ev.write_results(tmp_path / "s0", "s0", {"split": "test", "start_offsets": None}, episodes)
     b = ev.write_results(tmp_path / "s1", "s1", {"split": "test", "start_offsets": None}, episodes[:2] + episodes[:2])
-    out = ev.main(["--seeds", f"ppo={tmp_path / 's0.json'},{tmp_path / 's1.json'}", "--out", str(tmp_path / "seeds.md")])
+    out = ev.main(
+        ["--seeds", f"ppo={tmp_path / 's0.json'},{tmp_path / 's1.json'}", "--out", str(tmp_path / "seeds.md")]
+    )
     e = out["seeds"]["ppo"]
     rates = [a["table"]["success"]["rate"], b["table"]["success"]["rate"]]
     assert e["seeds"] == 2 and e["success"]["values"] == rates
@@ -150,7 +190,7 @@ def test_seeds_summary_gives_mean_std_min_max_over_seed_files(episodes, tmp_path
     assert f"| ppo | 8 | {k} ({k / 8:.3f} [" in out["markdown"]
     assert out["markdown"].count("| 0 / 3 | 0 / 3 |") == 1  # 3 pooled collisions, none reversing or standing
     ev.write_results(tmp_path / "odd", "odd", {"split": "validation", "start_offsets": None}, episodes)
-    with pytest.raises(SystemExit, match="split"):
+    with pytest.raises(ev.UserError, match="split"):
         ev.main(["--seeds", f"ppo={tmp_path / 's0.json'},{tmp_path / 'odd.json'}"])
     with pytest.raises(SystemExit):
         ev.main(["--seeds", "no-equals-sign"])
@@ -159,10 +199,36 @@ def test_seeds_summary_gives_mean_std_min_max_over_seed_files(episodes, tmp_path
 # ---------------------------------------------------------------------------------------------
 # An evaluation that cannot silently mismatch: what a trained policy carries, and every refusal
 # ---------------------------------------------------------------------------------------------
-TINY_TRAIN = ["--env-id", ENV_ID, "--rules", "highway", "--env-config", '{"n_pedestrians": 8}', "--n-envs", "1",
-              "--n-steps", "128", "--batch-size", "128", "--n-epochs", "1", "--embed-dim", "16", "--n-heads", "2",
-              "--features-dim", "32", "--net-arch", "32", "--eval-freq", "0", "--checkpoint-freq", "128",
-              "--total-timesteps", "128"]
+TINY_TRAIN = [
+    "--env-id",
+    ENV_ID,
+    "--rules",
+    "highway",
+    "--env-config",
+    '{"n_pedestrians": 8}',
+    "--n-envs",
+    "1",
+    "--n-steps",
+    "128",
+    "--batch-size",
+    "128",
+    "--n-epochs",
+    "1",
+    "--embed-dim",
+    "16",
+    "--n-heads",
+    "2",
+    "--features-dim",
+    "32",
+    "--net-arch",
+    "32",
+    "--eval-freq",
+    "0",
+    "--checkpoint-freq",
+    "128",
+    "--total-timesteps",
+    "128",
+]
 
 
 @pytest.fixture(scope="module")
@@ -200,7 +266,9 @@ def test_a_policy_runs_on_the_env_it_was_trained_on_and_says_so(tiny_run, tmp_pa
 
 def test_a_policy_that_does_not_say_its_env_is_refused_naming_the_flags(tiny_run, tmp_path):
     policy = _copy_policy(tiny_run, tmp_path / "noconfig", drop=["config.json"])
-    with pytest.raises(ev.UserError, match=r"does not say which env it was trained on .*--rules paper\|highway \[--env-config"):
+    with pytest.raises(
+        ev.UserError, match=r"does not say which env it was trained on .*--rules paper\|highway \[--env-config"
+    ):
         _evaluate(str(policy), out=tmp_path / "res")
     # told which env, it runs
     results = _evaluate(str(policy), "--env-id", ENV_ID, "--rules", "highway", out=tmp_path / "res")
@@ -215,7 +283,9 @@ def test_a_policy_without_its_normalisation_is_refused_unless_told(tiny_run, tmp
     assert "normalization  none (raw observations)" in capsys.readouterr().out
     assert results["paper"]["protocol"]["normalization"] is None
     # --normalization FILE points at statistics elsewhere
-    results = _evaluate(str(policy), "--normalization", str(tiny_run / "final" / "normalization.json"), out=tmp_path / "r2")
+    results = _evaluate(
+        str(policy), "--normalization", str(tiny_run / "final" / "normalization.json"), out=tmp_path / "r2"
+    )
     assert results["paper"]["protocol"]["normalization"].endswith("final/normalization.json")
 
 
@@ -223,10 +293,10 @@ def _sb3_save(tiny_run, tmp_path, env_file=True, stats=True):
     """The tiny policy saved as an SB3 user saves it: ppo.zip, ppo_vecnormalize.pkl, ppo_env.json."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
+    from test_agents_standin_env import StandInEnv
 
     from agents.normalize import MaskedVecNormalize
     from agents.policy import save_policy_env
-    from test_agents_standin_env import StandInEnv
 
     model = PPO.load(tiny_run / "final" / "model.zip", device="cpu")
     model.save(tmp_path / "ppo")
@@ -245,15 +315,19 @@ def test_an_sb3_zip_with_its_vecnormalize_pickle_acts_like_the_run_it_came_from(
     assert "ppo_vecnormalize.pkl" in capsys.readouterr().out and (tmp_path / "res" / "ppo_test.json").is_file()
     same = _evaluate(str(tiny_run / "final"), out=tmp_path / "res")
     assert results["paper"]["episodes"] == same["paper"]["episodes"]
-    assert _evaluate(str(tmp_path / "ppo"), "--name", "nosuffix", out=tmp_path / "res")["paper"]["episodes"] == \
-        same["paper"]["episodes"]  # SB3's "ppo" for "ppo.zip"
+    assert (
+        _evaluate(str(tmp_path / "ppo"), "--name", "nosuffix", out=tmp_path / "res")["paper"]["episodes"]
+        == same["paper"]["episodes"]
+    )  # SB3's "ppo" for "ppo.zip"
 
 
 def test_an_sb3_zip_without_env_file_or_statistics_is_refused(tiny_run, tmp_path):
     bare = tmp_path / "bare"
     bare.mkdir()
     zipped = _sb3_save(tiny_run, bare, env_file=False, stats=False)
-    with pytest.raises(ev.UserError, match=r"no observation statistics at .*ppo_vecnormalize.pkl \(VecNormalize.save\)"):
+    with pytest.raises(
+        ev.UserError, match=r"no observation statistics at .*ppo_vecnormalize.pkl \(VecNormalize.save\)"
+    ):
         _evaluate(str(zipped), out=tmp_path / "res")
     with pytest.raises(ev.UserError, match="does not say which env it was trained on"):
         _evaluate(str(zipped), "--no-normalization", out=tmp_path / "res")
@@ -267,12 +341,15 @@ def test_a_policy_trained_on_other_observations_is_refused(tiny_run, tmp_path):
 
 def test_result_files_are_named_after_the_policy_and_never_overwrite_another_policys(tiny_run, tmp_path):
     out = tmp_path / "res"
-    a, b = _copy_policy(tiny_run, tmp_path / "a" / "best"), _copy_policy(tiny_run, tmp_path / "b" / "best")
+    _copy_policy(tiny_run, tmp_path / "a" / "best")
+    b = _copy_policy(tiny_run, tmp_path / "b" / "best")
     _evaluate(str(tmp_path / "a"), out=out)  # a run directory: its best/, named after the run
     _evaluate(str(b), out=out)
     assert sorted(p.name for p in out.glob("*.json")) == ["a_test.json", "b_test.json"]
     before = (out / "a_test.json").read_text()
-    with pytest.raises(ev.UserError, match=r"a_test.json holds the results of policy .*a'; not overwriting them .*--name"):
+    with pytest.raises(
+        ev.UserError, match=r"a_test.json holds the results of policy .*a'; not overwriting them .*--name"
+    ):
         _evaluate(str(b), "--name", "a", out=out)
     assert (out / "a_test.json").read_text() == before
     _evaluate(str(tmp_path / "a"), out=out)  # the same policy again: its own files are refreshed
@@ -284,14 +361,18 @@ def test_result_files_are_named_after_the_policy_and_never_overwrite_another_pol
 def test_the_default_output_is_outside_the_committed_results(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     ev.main(["--policy", "constant-speed", "--env-id", ENV_ID, "--rules", "highway", "--no-progress"])
-    assert (tmp_path / "outputs" / "agents" / "constant-speed_test.json").is_file() and not (tmp_path / "results").exists()
+    assert (tmp_path / "outputs" / "agents" / "constant-speed_test.json").is_file() and not (
+        tmp_path / "results"
+    ).exists()
 
 
 def test_evaluation_setup_tests_pcg_cached_policies_with_online_pcg_and_merges_overrides():
     from agents.policy import PolicyEnv, TrainedPolicy
 
     trained = {"forecaster": "pcg_cached", "observation": {"closest_approach": True}, "random_start_frames": 15}
-    policy = TrainedPolicy(None, trained_on=PolicyEnv("sharedspace_env:SharedSpace-v0", "paper", trained, "config.json"))
+    policy = TrainedPolicy(
+        None, trained_on=PolicyEnv("sharedspace_env:SharedSpace-v0", "paper", trained, "config.json")
+    )
     setup = ev.evaluation_setup(policy, "test")
     assert setup.forecaster == "pcg" and setup.trained_forecaster == "pcg_cached"
     assert setup.env_config["action"]["type"] == "Unicycle" and setup.env_config["random_start_frames"] == 0

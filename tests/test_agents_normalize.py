@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
+from test_agents_standin_env import StandInEnv
 
 from agents.normalize import MaskedVecNormalize, ObservationNormalizer
-from test_agents_standin_env import StandInEnv
 
 
 def _venv(n=2):

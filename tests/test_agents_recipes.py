@@ -45,33 +45,51 @@ def _config(*argv) -> TrainConfig:
 
 
 def test_flags_override_the_recipe_and_env_config_merges_onto_it(tmp_path):
-    cfg = _config("--recipe", "off-path", "--env-config", '{"forecaster": "none", "reward": {"goal": 30.0}}', "--seed", "3")
+    cfg = _config(
+        "--recipe", "off-path", "--env-config", '{"forecaster": "none", "reward": {"goal": 30.0}}', "--seed", "3"
+    )
     assert cfg.recipe == "off-path" and cfg.seed == 3 and cfg.env_config["forecaster"] == "none"
-    assert cfg.env_config["reward"] == {"forecast_collision": 0.0, "off_path_weight": 0.5, "off_path_tolerance": 2.0,
-                                        "goal": 30.0}
+    assert cfg.env_config["reward"] == {
+        "forecast_collision": 0.0,
+        "off_path_weight": 0.5,
+        "off_path_tolerance": 2.0,
+        "goal": 30.0,
+    }
     assert cfg.env_config["observation"] == {"closest_approach": True}
     # no --recipe: the headline's settings; a --config file sits between the recipe and the flags
     path = tmp_path / "c.json"
     path.write_text(json.dumps({"learning_rate": 1e-4, "n_epochs": 3}))
     cfg = _config("--config", str(path), "--n-epochs", "7")
-    assert (cfg.recipe, cfg.learning_rate, cfg.n_epochs, cfg.ent_coef) == (HEADLINE, 1e-4, 7, 0.001)
+    assert (cfg.recipe, cfg.learning_rate, cfg.n_epochs, cfg.ent_coef) == (None, 1e-4, 7, 0.001)  # not a named recipe
+    assert _config("--recipe", "goal-30", "--config", str(path)).recipe == "goal-30"
     # another env id: the recipe's env options are not carried over
     assert _config("--env-id", "Other-v0", "--env-config", '{"n": 1}').env_config == {"n": 1}
     assert _config("--env-id", "Other-v0").env_config == {}
 
 
 def test_an_unknown_recipe_is_one_line_with_a_suggestion():
-    with pytest.raises(UserError, match=r"--recipe 'of-path': no such recipe; expected one of headline, .*\(did you mean 'off-path'\?\)"):
+    with pytest.raises(
+        UserError,
+        match=r"--recipe 'of-path': no such recipe; expected one of headline, .*\(did you mean 'off-path'\?\)",
+    ):
         _config("--recipe", "of-path")
 
 
 def test_differences_name_every_changed_setting():
     diff = differences(load_recipe("off-path-reverse-limit-goal-margin"), load_recipe(HEADLINE))
-    assert diff == {"env_config.action.max_reverse_speed": (None, 1.3889), "env_config.goal_margin": (None, 0.25),
-                    "env_config.reward.off_path_tolerance": (None, 2.0), "env_config.reward.off_path_weight": (None, 0.5)}
+    assert diff == {
+        "env_config.action.max_reverse_speed": (None, 1.3889),
+        "env_config.goal_margin": (None, 0.25),
+        "env_config.reward.off_path_tolerance": (None, 2.0),
+        "env_config.reward.off_path_weight": (None, 0.5),
+    }
     assert differences(load_recipe("plain-3m"), load_recipe("plain")) == {"total_timesteps": (1_500_000, 3_000_000)}
     table = recipe_table()
-    assert table.count("\n") == len(recipe_names()) + 2 and "| `headline` |" in table and "`sharedspace train --recipe plain-3m`" in table
+    assert (
+        table.count("\n") == len(recipe_names()) + 2
+        and "| `headline` |" in table
+        and "`sharedspace train --recipe plain-3m`" in table
+    )
 
 
 def test_list_recipes_prints_the_table(capsys):

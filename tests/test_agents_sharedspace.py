@@ -21,18 +21,61 @@ def test_human_replay_through_agents_evaluate_gives_the_published_table(hbs, tmp
 
 def test_smoke_training_on_the_real_env_saves_reloads_and_evaluates(hbs, tmp_path):
     run = tmp_path / "run"
-    summary = train_main(["--run-dir", str(run), "--total-timesteps", "512", "--n-envs", "2", "--n-steps", "128",
-                          "--batch-size", "128", "--n-epochs", "1", "--eval-freq", "512", "--eval-max-scenarios", "2",
-                          "--checkpoint-freq", "512", "--embed-dim", "16", "--n-heads", "2", "--features-dim", "32",
-                          "--net-arch", "32", "--eval-start-offsets", "[null]", "--env-config", '{"forecaster": "constant_velocity"}'])
+    summary = train_main(
+        [
+            "--run-dir",
+            str(run),
+            "--total-timesteps",
+            "512",
+            "--n-envs",
+            "2",
+            "--n-steps",
+            "128",
+            "--batch-size",
+            "128",
+            "--n-epochs",
+            "1",
+            "--eval-freq",
+            "512",
+            "--eval-max-scenarios",
+            "2",
+            "--checkpoint-freq",
+            "512",
+            "--embed-dim",
+            "16",
+            "--n-heads",
+            "2",
+            "--features-dim",
+            "32",
+            "--net-arch",
+            "32",
+            "--eval-start-offsets",
+            "[null]",
+            "--env-config",
+            '{"forecaster": "constant_velocity"}',
+        ]
+    )
     assert summary["num_timesteps"] == 512
     cfg = TrainConfig.load(run / "best" / "config.json")
     assert cfg.rules == "paper" and cfg.env_kwargs_config("train")["action"]["type"] == "Unicycle"
     selection = json.loads((run / "selection.json").read_text())
     assert selection["best"]["split"] == "validation" and selection["best"]["episodes"] == 2
 
-    results = ev.main(["--policy", str(run / "best"), "--split", "test", "--scenarios", "248,249",
-                       "--out-dir", str(tmp_path / "res"), "--no-progress", "--video", "248"])
+    results = ev.main(
+        [
+            "--policy",
+            str(run / "best"),
+            "--split",
+            "test",
+            "--scenarios",
+            "248,249",
+            "--out-dir",
+            str(tmp_path / "res"),
+            "--no-progress",
+            "--video",
+            "248",
+        ]
+    )
     episodes = results["paper"]["episodes"]
     assert [e["scenario_id"] for e in episodes] == [248, 249]
     assert results["paper"]["protocol"]["env_config"]["split"] == "test"
@@ -63,14 +106,24 @@ def test_bundled_pcg_policy_evaluated_by_default_reproduces_its_readme_row(hbs, 
     results = ev.main(["--policy", "ppo_paper_pcg", "--out-dir", str(tmp_path), "--no-progress"])
     out = capsys.readouterr().out
     assert "forecaster     pcg (bundled checkpoint pv-cg-env-holdout)" in out
-    assert "trained with pcg_cached, tested with pcg" in out and "| ppo_paper_pcg, forecaster pcg (58 episodes) |" in out
+    assert (
+        "trained with pcg_cached, tested with pcg" in out and "| ppo_paper_pcg, forecaster pcg (58 episodes) |" in out
+    )
     recorded = json.loads((root / "results/agents/ppo_paper_pcg_test.json").read_text())
     got = [(e["scenario_id"], e["outcome"], e["steps"]) for e in results["paper"]["episodes"]]
     assert got == [(e["scenario_id"], e["outcome"], e["steps"]) for e in recorded["episodes"]]
     assert results["paper"]["protocol"]["forecaster"] == "pcg"
     table = results["paper"]["table"]
-    readme_row = next(line for line in (root / "README.md").read_text().splitlines()
-                      if line.startswith("| ") and "`ppo_paper_pcg`" in line)
+    readme_row = next(
+        line
+        for line in (root / "README.md").read_text().splitlines()
+        if line.startswith("| ") and "`ppo_paper_pcg`" in line
+    )
     cells = [c.strip() for c in readme_row.strip("| ").split(" | ")][1:7]
     assert cells == ev.headline_cells(table)  # success, collision, timeout, nav time, path, intrusion
     assert (tmp_path / "ppo_paper_pcg_test.json").is_file()
+
+
+def test_a_test_using_the_hbs_fixture_carries_the_hbs_marker(hbs, request):
+    # tests/conftest.py marks them at collection, so `-m "not hbs"` runs the rest without the data
+    assert request.node.get_closest_marker("hbs") is not None

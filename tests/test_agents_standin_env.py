@@ -184,12 +184,13 @@ class StandInEnv(gym.Env):
         reward = (before - dist) + 10.0 * success - 20.0 * collision
         if len(d) and 0.0 <= d.min() < 1.0:
             reward -= 2.0 * (1.0 - d.min())
-        return self._obs(), float(reward), bool(success or collision), bool(timeout), self._info(success, collision, timeout)
+        info = self._info(success, collision, timeout)
+        return self._obs(), float(reward), bool(success or collision), bool(timeout), info
 
     def render(self):
         frame = np.full((64, 64, 3), 255, np.uint8)
         x, y = np.clip((self.pos * 2 + 32).astype(int), 0, 63)
-        frame[max(0, y - 2): y + 3, max(0, x - 2): x + 3] = (0, 0, 255)
+        frame[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3] = (0, 0, 255)
         return frame
 
 

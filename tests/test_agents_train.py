@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_agents_standin_env import ENV_ID
 
 from agents import evaluate as ev
 from agents.config import TrainConfig
@@ -14,11 +15,39 @@ from agents.errors import UserError
 from agents.machine import cpu_model
 from agents.policy import load_trained_policy
 from agents.train import main as train_main
-from test_agents_standin_env import ENV_ID
 
-TINY = ["--env-id", ENV_ID, "--rules", "highway", "--env-config", '{"n_pedestrians": 8}', "--n-envs", "2", "--n-steps", "128",
-        "--batch-size", "128", "--n-epochs", "2", "--embed-dim", "16", "--n-heads", "2", "--features-dim", "32",
-        "--net-arch", "32", "--checkpoint-freq", "256", "--eval-freq", "512", "--eval-start-offsets", "[null]", "--seed", "1"]
+TINY = [
+    "--env-id",
+    ENV_ID,
+    "--rules",
+    "highway",
+    "--env-config",
+    '{"n_pedestrians": 8}',
+    "--n-envs",
+    "2",
+    "--n-steps",
+    "128",
+    "--batch-size",
+    "128",
+    "--n-epochs",
+    "2",
+    "--embed-dim",
+    "16",
+    "--n-heads",
+    "2",
+    "--features-dim",
+    "32",
+    "--net-arch",
+    "32",
+    "--checkpoint-freq",
+    "256",
+    "--eval-freq",
+    "512",
+    "--eval-start-offsets",
+    "[null]",
+    "--seed",
+    "1",
+]
 
 
 def test_smoke_run_saves_reloads_and_evaluates(tmp_path):
@@ -33,11 +62,30 @@ def test_smoke_run_saves_reloads_and_evaluates(tmp_path):
     assert TrainConfig.load(run / "config.json").env_id == ENV_ID
 
     out = tmp_path / "results"
-    results = ev.main(["--policy", str(run / "best"), "--split", "test", "--out-dir", str(out), "--no-progress",
-                       "--start-offsets", "0", "--video", "17"])
+    results = ev.main(
+        [
+            "--policy",
+            str(run / "best"),
+            "--split",
+            "test",
+            "--out-dir",
+            str(out),
+            "--no-progress",
+            "--start-offsets",
+            "0",
+            "--video",
+            "17",
+        ]
+    )
     table = results["paper"]["table"]
     assert table["episodes"] == 4 and results["paper"]["protocol"]["split"] == "test"
-    assert sum(table[k]["count"] for k in ("success", "collision", "vehicle_collision", "out_of_bounds", "timeout", "other")) == 4
+    assert (
+        sum(
+            table[k]["count"]
+            for k in ("success", "collision", "vehicle_collision", "out_of_bounds", "timeout", "other")
+        )
+        == 4
+    )
     assert (out / "run_test.md").exists() and (out / "run_test.csv").exists()  # named after the run
     assert (out / "videos" / "run_test_17.gif").stat().st_size > 0
     # the reloaded policy acts like the policy evaluated during training (same stats, deterministic)
@@ -80,9 +128,24 @@ def test_a_killed_session_is_recorded_up_to_its_last_checkpoint(tmp_path):
                 raise Killed
             return True
 
-    cfg = TrainConfig(env_id=ENV_ID, rules="highway", env_config={"n_pedestrians": 8}, n_envs=2, n_steps=128, batch_size=128,
-                      n_epochs=2, embed_dim=16, n_heads=2, features_dim=32, net_arch=[32], checkpoint_freq=256, eval_freq=0,
-                      seed=1, total_timesteps=1024, run_dir=str(tmp_path / "run"))
+    cfg = TrainConfig(
+        env_id=ENV_ID,
+        rules="highway",
+        env_config={"n_pedestrians": 8},
+        n_envs=2,
+        n_steps=128,
+        batch_size=128,
+        n_epochs=2,
+        embed_dim=16,
+        n_heads=2,
+        features_dim=32,
+        net_arch=[32],
+        checkpoint_freq=256,
+        eval_freq=0,
+        seed=1,
+        total_timesteps=1024,
+        run_dir=str(tmp_path / "run"),
+    )
     run = tmp_path / "run"
     with pytest.raises(Killed):
         train(cfg, callbacks=[KillAfter()])
@@ -93,9 +156,15 @@ def test_a_killed_session_is_recorded_up_to_its_last_checkpoint(tmp_path):
     timing = json.loads((run / "training_time.json").read_text())
     killed, resumed = timing["sessions"]
     assert killed["interrupted"] is True and killed["steps"] == 512 and killed["until_timesteps"] == 512
-    assert killed["wall_time_s"] > 0 and killed["cpu_model"] == cpu_model() and killed["packages"]["torch"] == torch.__version__
+    assert (
+        killed["wall_time_s"] > 0
+        and killed["cpu_model"] == cpu_model()
+        and killed["packages"]["torch"] == torch.__version__
+    )
     assert "interrupted" not in resumed and resumed["until_timesteps"] == 1024
-    assert timing["num_timesteps"] == 1024 and timing["total_wall_time_s"] == pytest.approx(killed["wall_time_s"] + resumed["wall_time_s"])
+    assert timing["num_timesteps"] == 1024 and timing["total_wall_time_s"] == pytest.approx(
+        killed["wall_time_s"] + resumed["wall_time_s"]
+    )
     # a finished run resumed for more steps adds no interrupted session: its record reaches the checkpoint
     train_main(["--resume", str(run), "--total-timesteps", "1280"])
     timing = json.loads((run / "training_time.json").read_text())
@@ -117,9 +186,24 @@ def test_extra_callbacks_run_after_the_runs_own(tmp_path):
         def _on_step(self) -> bool:
             return True
 
-    cfg = TrainConfig(env_id=ENV_ID, rules="highway", env_config={"n_pedestrians": 8}, n_envs=2, n_steps=128, batch_size=128,
-                      n_epochs=2, embed_dim=16, n_heads=2, features_dim=32, net_arch=[32], checkpoint_freq=256, eval_freq=0,
-                      seed=1, total_timesteps=512, run_dir=str(tmp_path / "run"))
+    cfg = TrainConfig(
+        env_id=ENV_ID,
+        rules="highway",
+        env_config={"n_pedestrians": 8},
+        n_envs=2,
+        n_steps=128,
+        batch_size=128,
+        n_epochs=2,
+        embed_dim=16,
+        n_heads=2,
+        features_dim=32,
+        net_arch=[32],
+        checkpoint_freq=256,
+        eval_freq=0,
+        seed=1,
+        total_timesteps=512,
+        run_dir=str(tmp_path / "run"),
+    )
     summary = train(cfg, callbacks=[RolloutEnds()])
     assert seen == [256, 512] and summary["num_timesteps"] == 512
     assert (tmp_path / "run" / "checkpoints" / "step_512").is_dir()  # the run's own callbacks still ran
@@ -128,13 +212,20 @@ def test_extra_callbacks_run_after_the_runs_own(tmp_path):
 def test_unknown_config_keys_are_rejected_with_the_valid_list(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"learnin_rate": 0.1}')
-    with pytest.raises(UserError, match=r"unknown keys \['learnin_rate'\] \(did you mean 'learning_rate'\?\); valid keys: \['env_id'"):
+    with pytest.raises(
+        UserError, match=r"unknown keys \['learnin_rate'\] \(did you mean 'learning_rate'\?\); valid keys: \['env_id'"
+    ):
         train_main(["--config", str(bad)])
 
 
 def test_help_works_without_an_env():
-    out = subprocess.run([sys.executable, "-m", "agents.train", "--help"], capture_output=True, text=True,
-                         cwd=Path(__file__).resolve().parents[1], check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "agents.train", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+        check=True,
+    ).stdout
     assert "--resume" in out and "--total-timesteps" in out
 
 
@@ -166,7 +257,6 @@ def test_a_crash_while_saving_leaves_the_previous_policy_intact(tmp_path):
 
 def test_policy_only_bundle_acts_like_the_full_model(tmp_path):
     import numpy as np
-
     from test_agents_standin_env import StandInEnv
 
     run = tmp_path / "run"
@@ -176,7 +266,11 @@ def test_policy_only_bundle_acts_like_the_full_model(tmp_path):
     full = load_trained_policy(str(run / "final"))
     bundle = tmp_path / "policies" / "tiny"
     assert bundle_main([str(run / "final"), "--name", "tiny", "--out-root", str(tmp_path / "policies")]) == 0
-    assert sorted(p.name for p in bundle.iterdir()) == ["config.json", "normalization.json", "policy.zip"]  # no validation ran
+    assert sorted(p.name for p in bundle.iterdir()) == [
+        "config.json",
+        "normalization.json",
+        "policy.zip",
+    ]  # no validation ran
     with pytest.raises(SystemExit, match="exists"):
         bundle_main([str(run / "final"), "--name", "tiny", "--out-root", str(tmp_path / "policies")])
     small = load_trained_policy(str(bundle))
@@ -204,7 +298,12 @@ def test_resolve_env_config_merges_option_dicts_onto_the_rules():
     from agents.config import resolve_env_config
 
     cfg = resolve_env_config("paper", {"action": {"allow_reverse": False}, "forecaster": "none"}, "train")
-    assert cfg["action"] == {"type": "Unicycle", "max_speed": 15 / 3.6, "max_heading_change": 0.1, "allow_reverse": False}
+    assert cfg["action"] == {
+        "type": "Unicycle",
+        "max_speed": 15 / 3.6,
+        "max_heading_change": 0.1,
+        "allow_reverse": False,
+    }
     assert cfg["forecaster"] == "none" and cfg["split"] == "train" and cfg["ego_shape"] == "circle"
     # another action type replaces the rules' options instead of inheriting the unicycle's
     other = resolve_env_config("paper", {"action": {"type": "ContinuousAction"}}, "test")
@@ -215,18 +314,29 @@ def test_resolve_env_config_merges_option_dicts_onto_the_rules():
 
 def test_evaluation_envs_start_at_the_published_frame_even_if_training_draws_start_frames():
     from agents.config import evaluation_env_config
-    from predictor.data.synthetic import SceneBuilder
     from predictor.data import AgentClass
+    from predictor.data.synthetic import SceneBuilder
 
     assert evaluation_env_config({"forecaster": "none"}) == {"forecaster": "none"}  # nothing added
-    assert evaluation_env_config({"random_start_frames": 15, "split": "test"}) == {"random_start_frames": 0, "split": "test"}
+    assert evaluation_env_config({"random_start_frames": 15, "split": "test"}) == {
+        "random_start_frames": 0,
+        "split": "test",
+    }
     assert evaluation_env_config({"goal_margin": 0.5}) == {"goal_margin": 0.0}  # the published 2 m goal
     b = SceneBuilder(21)
     b.add((0.0, 0.0), (2.0, 0.0), cls=AgentClass.VEHICLE)
     b.add((-5.0, -3.0), (0.0, 0.0))
     b.add((30.0, 3.0), (0.0, 0.0))
-    env = ev.make_eval_env("sharedspace_env:SharedSpace-v0", {"recording": b.build(), "scenario_protocol": "all", "split": "all",
-                                                            "forecaster": "none", "random_start_frames": 10})
+    env = ev.make_eval_env(
+        "sharedspace_env:SharedSpace-v0",
+        {
+            "recording": b.build(),
+            "scenario_protocol": "all",
+            "split": "all",
+            "forecaster": "none",
+            "random_start_frames": 10,
+        },
+    )
     assert {env.reset(seed=s)[1]["start_frame"] for s in range(20)} == {5}
 
 
@@ -262,7 +372,9 @@ def test_stop_at_ends_the_session_resumably_with_the_whole_runs_schedule(tmp_pat
     run = tmp_path / "run"
     with pytest.raises(UserError, match="--stop-at 1024: expected"):
         train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "1024", "--stop-at", "1024"])
-    summary = train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "1024", "--eval-freq", "256", "--stop-at", "512"])
+    summary = train_main(
+        TINY + ["--run-dir", str(run), "--total-timesteps", "1024", "--eval-freq", "256", "--stop-at", "512"]
+    )
     assert summary["num_timesteps"] == 512 and summary["stopped"] is True
     assert not (run / "final").exists()  # not finished: driving_study.sh and training_record.py see it as unfinished
     assert json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"] == 512
@@ -278,7 +390,12 @@ def test_stop_at_ends_the_session_resumably_with_the_whole_runs_schedule(tmp_pat
     timing = json.loads((run / "training_time.json").read_text())
     assert [s.get("stopped", False) for s in timing["sessions"]] == [True, False]
     assert not any(s.get("interrupted") for s in timing["sessions"])  # a stop is not a kill
-    assert [h["num_timesteps"] for h in json.loads((run / "selection.json").read_text())["history"]] == [256, 512, 768, 1024]
+    assert [h["num_timesteps"] for h in json.loads((run / "selection.json").read_text())["history"]] == [
+        256,
+        512,
+        768,
+        1024,
+    ]
 
 
 def test_resume_from_a_corrupt_latest_checkpoint_falls_back_to_the_previous_one(tmp_path, capsys):
@@ -289,14 +406,20 @@ def test_resume_from_a_corrupt_latest_checkpoint_falls_back_to_the_previous_one(
     capsys.readouterr()
     summary = train_main(["--resume", str(run), "--total-timesteps", "768"])
     err = capsys.readouterr().err
-    assert "note: --resume" in err and "step_512: " in err and "resuming from the previous checkpoint step_256 (256 steps)" in err
+    assert (
+        "note: --resume" in err
+        and "step_512: " in err
+        and "resuming from the previous checkpoint step_256 (256 steps)" in err
+    )
     assert summary["num_timesteps"] == 768 and summary["steps_this_session"] == 512
     assert (run / "checkpoints" / "corrupt_step_512").is_dir()  # kept for inspection, out of the way
     assert json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"] == 768
     # nothing readable left: one line naming every checkpoint tried
     for step in (run / "checkpoints").glob("step_*"):
         (step / "normalization.json").write_text("{")
-    with pytest.raises(UserError, match=r"--resume .*: no readable checkpoint \(step_768: JSONDecodeError.*; step_512: "):
+    with pytest.raises(
+        UserError, match=r"--resume .*: no readable checkpoint \(step_768: JSONDecodeError.*; step_512: "
+    ):
         train_main(["--resume", str(run), "--total-timesteps", "1024"])
 
 

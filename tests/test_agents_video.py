@@ -14,7 +14,9 @@ from agents.video import annotate, check_frames, count_frames, require_writer, w
 def test_frames_of_one_colour_are_refused_naming_the_offscreen_driver(monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     black = [np.zeros((8, 8, 3), np.uint8)] * 3
-    with pytest.raises(UserError, match=r"one colour \(SDL_VIDEODRIVER=dummy\).*run headless with SDL_VIDEODRIVER=offscreen"):
+    with pytest.raises(
+        UserError, match=r"one colour \(SDL_VIDEODRIVER=dummy\).*run headless with SDL_VIDEODRIVER=offscreen"
+    ):
         check_frames(black)
     with pytest.raises(UserError, match="no frames"):
         check_frames([])
@@ -27,8 +29,12 @@ def test_the_mp4_writer_is_checked_before_any_episode(monkeypatch, tmp_path):
     with pytest.raises(UserError, match=r"--out .*x.webm: expected a .gif or .mp4 file"):
         require_writer(tmp_path / "x.webm")
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "imageio_ffmpeg" else real(name, *a))
-    with pytest.raises(UserError, match=r'writing MP4 needs imageio-ffmpeg, the video extra: pip install "sharedspace\[video\]"'):
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "imageio_ffmpeg" else real(name, *a)
+    )
+    with pytest.raises(
+        UserError, match=r'writing MP4 needs imageio-ffmpeg, the video extra: pip install "sharedspace\[video\]"'
+    ):
         require_writer(tmp_path / "x.mp4")
 
 

@@ -18,11 +18,6 @@ def load_example(name: str):
     return module
 
 
-@pytest.fixture
-def examples_on_path(monkeypatch):
-    monkeypatch.syspath_prepend(str(EXAMPLES))  # record_video imports quickstart, as when run as a script
-
-
 def test_quickstart(hbs, capsys):
     load_example("quickstart").main(["--scenario", "260"])
     out = capsys.readouterr().out
@@ -63,7 +58,7 @@ def test_evaluate_predictor(hbs, tmp_path, capsys):
     assert imread(out)[..., :3].std() > 0.01
 
 
-def test_record_video(hbs, tmp_path, examples_on_path):
+def test_record_video(hbs, tmp_path):
     load_example("record_video").main(["--out", str(tmp_path / "videos"), "--max-steps", "4"])
     videos = list((tmp_path / "videos").glob("*.mp4"))
     assert len(videos) == 1
@@ -85,7 +80,9 @@ def test_train_ppo(hbs, tmp_path):
     # evaluated as it was trained: the env's default rules (bicycle), constant-velocity forecasts, its statistics
     from agents import evaluate as ev
 
-    results = ev.main(["--policy", str(out) + ".zip", "--scenarios", "248", "--out-dir", str(tmp_path / "res"), "--no-progress"])
+    results = ev.main(
+        ["--policy", str(out) + ".zip", "--scenarios", "248", "--out-dir", str(tmp_path / "res"), "--no-progress"]
+    )
     protocol = results["paper"]["protocol"]
     assert protocol["rules"] == "highway" and protocol["forecaster"] == "constant_velocity"
     assert protocol["action"] == "ContinuousAction" and protocol["normalization"].endswith(".pkl")
@@ -115,9 +112,25 @@ def test_demo_refuses_black_frames_from_the_dummy_video_driver(hbs, tmp_path):
 
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
     out = tmp_path / "black.gif"
-    proc = subprocess.run([sys.executable, "-m", "agents.demo", "--policy", "human", "--forecaster", "none", "--out",
-                           str(out), "--size", "160x120"], capture_output=True, text=True, env=env,
-                          cwd=Path(__file__).resolve().parents[1])
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "agents.demo",
+            "--policy",
+            "human",
+            "--forecaster",
+            "none",
+            "--out",
+            str(out),
+            "--size",
+            "160x120",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     assert "Traceback" not in proc.stderr
     if proc.returncode == 0:  # the env's viewer may switch to the offscreen driver itself: then the frames are drawn
         import imageio.v2 as imageio
@@ -133,9 +146,13 @@ def test_demo_refuses_black_frames_from_the_dummy_video_driver(hbs, tmp_path):
 def test_demo_human_and_bad_policy(hbs, tmp_path, capsys):
     from agents.demo import main
 
-    assert main(["--policy", "human", "--forecaster", "none", "--out", str(tmp_path / "h.gif"), "--size", "320x240"]) == 0
+    assert (
+        main(["--policy", "human", "--forecaster", "none", "--out", str(tmp_path / "h.gif"), "--size", "320x240"]) == 0
+    )
     lines = capsys.readouterr().out.splitlines()
-    human_rows = [line for line in lines if line.startswith("human (replay)") or line.startswith("recorded human driver")]
+    human_rows = [
+        line for line in lines if line.startswith("human (replay)") or line.startswith("recorded human driver")
+    ]
     assert len(human_rows) == 2 and human_rows[0].split()[2:] == human_rows[1].split()[3:]  # same drive, same numbers
     from agents.cli import main as sharedspace
 

@@ -53,7 +53,9 @@ def load_recipe(name: str) -> Recipe:
 
     names = recipe_names()
     if name not in names:
-        raise UserError(f"--recipe {name!r}: no such recipe; expected one of {', '.join(names)}{did_you_mean(name, names)}")
+        raise UserError(
+            f"--recipe {name!r}: no such recipe; expected one of {', '.join(names)}{did_you_mean(name, names)}"
+        )
     source = files(__name__) / f"{name}.json"
     try:
         data = json.loads(source.read_text())
@@ -61,7 +63,7 @@ def load_recipe(name: str) -> Recipe:
         raise UserError(f"recipe file {source}: not valid JSON ({exc})") from None
     description = data.pop("description", None)
     if not isinstance(description, str) or not description:
-        raise UserError(f"recipe file {source}: needs a one-line \"description\"")
+        raise UserError(f'recipe file {source}: needs a one-line "description"')
     return Recipe(name, description, data)
 
 

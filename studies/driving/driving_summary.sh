@@ -3,7 +3,7 @@
 # (baselines, bundled policies, then every study run; the 58-scenario protocol first, then the
 # start-offset protocol). Rerun after any evaluation; it only reads result files.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 PY=${PYTHON:-python}
 r=results/agents
 files=()

@@ -7,8 +7,8 @@ every scenario whose start heading differs by more than ``--max-angle`` degrees 
 of the car's first ``--min-motion`` metres of later motion (the recorded future, used here only to
 audit the start state, never by the env or a policy).
 
-    python scripts/start_headings.py                 # HBS, all splits (SHAREDSPACE_DATA or the data layer)
-    python scripts/start_headings.py --recording my_recording.csv
+    python -m studies.driving.start_headings                 # HBS, all splits (SHAREDSPACE_DATA or the data layer)
+    python -m studies.driving.start_headings --recording my_recording.csv
 """
 
 from __future__ import annotations
@@ -54,9 +54,14 @@ def heading_mismatches(scenarios: Iterable, dt: float, min_motion: float = 1.0, 
 
 
 def main(argv=None) -> list[dict]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from agents.errors import ArgumentParser
+
+    parser = ArgumentParser(prog="python -m studies.driving.start_headings", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--recording", default=None, help="a recording CSV (default: HBS via the data layer)")
-    parser.add_argument("--min-motion", type=float, default=1.0, help="metres of later motion that define its direction (default 1)")
+    parser.add_argument(
+        "--min-motion", type=float, default=1.0, help="metres of later motion that define its direction (default 1)"
+    )
     parser.add_argument("--max-angle", type=float, default=90.0, help="degrees of disagreement to report (default 90)")
     args = parser.parse_args(argv)
     from sharedspace_env.env import resolve_recording
@@ -64,17 +69,29 @@ def main(argv=None) -> list[dict]:
 
     recording = resolve_recording(args.recording)
     scenarios = ScenarioSet(recording, "hbs" if args.recording is None else "all")
-    found = heading_mismatches((scenarios[int(i)] for i in scenarios.ids), recording.dt, args.min_motion, args.max_angle)
-    print(f"{len(found)} of {len(scenarios)} scenarios start more than {args.max_angle:g} deg off the direction of "
-          f"their car's first {args.min_motion:g} m of later motion")
-    print("| scenario | split | start speed m/s | start heading deg | later motion deg | difference deg "
-          "| goal distance m | goal bearing deg |")
+    found = heading_mismatches(
+        (scenarios[int(i)] for i in scenarios.ids), recording.dt, args.min_motion, args.max_angle
+    )
+    print(
+        f"{len(found)} of {len(scenarios)} scenarios start more than {args.max_angle:g} deg off the direction of "
+        f"their car's first {args.min_motion:g} m of later motion"
+    )
+    print(
+        "| scenario | split | start speed m/s | start heading deg | later motion deg | difference deg "
+        "| goal distance m | goal bearing deg |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for f in found:
-        print(f"| {f['scenario_id']} | {f['split']} | {f['start_speed']:.2f} | {f['start_heading_deg']:.0f} "
-              f"| {f['motion_deg']:.0f} | {f['difference_deg']:.0f} | {f['goal_distance']:.1f} | {f['goal_bearing_deg']:.0f} |")
+        print(
+            f"| {f['scenario_id']} | {f['split']} | {f['start_speed']:.2f} | {f['start_heading_deg']:.0f} "
+            f"| {f['motion_deg']:.0f} | {f['difference_deg']:.0f} | {f['goal_distance']:.1f} "
+            f"| {f['goal_bearing_deg']:.0f} |"
+        )
     return found
 
 
 if __name__ == "__main__":
-    main()
+    from agents.errors import cli_errors
+
+    with cli_errors():
+        main()

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# The predictor study of issue 3: 3 training seeds of every learned model at the paper's 200 epochs,
+# The predictor study: 3 training seeds of every learned model at the paper's 200 epochs,
 # the two fitted baselines, then Table I / II and the protocol measurements. Every number of the
 # README's prediction table comes from the files this writes (results/predictor/).
 #
-#   SHAREDSPACE_DATA=/dir/with/hbs.csv bash scripts/predictor_study.sh        # train what is missing, evaluate
-#   MODELS="pcg vanilla-lstm" SEEDS="0" bash scripts/predictor_study.sh      # a subset of the training
-#   EVAL_ONLY=1 bash scripts/predictor_study.sh                              # evaluate finished runs only
+#   SHAREDSPACE_DATA=/dir/with/hbs.csv bash studies/predictor/predictor_study.sh   # train what is missing, evaluate
+#   MODELS="pcg vanilla-lstm" SEEDS="0" bash studies/predictor/predictor_study.sh      # a subset of the training
+#   EVAL_ONLY=1 bash studies/predictor/predictor_study.sh                              # evaluate finished runs only
 #   EXTRA_RUNS="social-lstm=runs/social-lstm-s0/best.pt" EVAL_ONLY=1 bash ...  # add rows from elsewhere
 #
 # One run = one process, 1 torch thread: about 15-17 min for 200 epochs of PV-CG on one core of the
@@ -13,7 +13,7 @@
 # bit-identical to an uninterrupted run); a finished run has `done` in its directory. Run two copies
 # with disjoint MODELS/SEEDS to use both cores.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 export OMP_NUM_THREADS=1
 PY=${PYTHON:-python}
 EPOCHS=${EPOCHS:-200}

@@ -1,6 +1,6 @@
 """Copy finished training runs' config, validation history and training time into committed records.
 
-    python scripts/training_record.py runs/<name> [runs/<name> ...]    # -> results/agents/training/<name>.json
+    python -m agents.analysis.training_record runs/<name> [runs/<name> ...]    # -> results/agents/training/<name>.json
 
 A run directory (``runs/``, not committed) holds the policy, checkpoints and TensorBoard logs, and is lost
 with the checkout. Its small text files are what the study's validation tables and training times are
@@ -8,8 +8,8 @@ computed from, so each is copied into one committed JSON file, ``results/agents/
 
     {"run": "<name>", "config": config.json, "selection": selection.json, "training_time": training_time.json}
 
-``scripts/validation_summary.py --records results/agents/training`` reads these instead of run directories.
-``scripts/driving_study.sh`` writes the record after each training run.
+``python -m agents.analysis.validation_summary --records results/agents/training`` reads these instead of run
+directories. ``studies/driving/driving_study.sh`` writes the record after each training run.
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+
+from agents.errors import ArgumentParser, UserError, cli_errors
 
 #: record key -> the run directory's file it copies
 FILES = {"config": "config.json", "selection": "selection.json", "training_time": "training_time.json"}
@@ -35,7 +37,7 @@ def training_record(run_dir: Path) -> dict:
     --stop-at``; then ``"finished": false``); a missing or unreadable file is a named error."""
     finished = (run_dir / "final").is_dir()
     if not finished and not _stopped(run_dir):
-        raise SystemExit(f"{run_dir}: no final/ policy and not stopped with --stop-at; the run has not finished "
+        raise UserError(f"{run_dir}: no final/ policy and not stopped with --stop-at; the run has not finished "
                          f"(resume it with `python -m agents.train --resume {run_dir}`)")
     record = {"run": run_dir.name}
     for key, name in FILES.items():
@@ -43,14 +45,17 @@ def training_record(run_dir: Path) -> dict:
         try:
             record[key] = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as error:
-            raise SystemExit(f"{path}: cannot be read as the JSON agents.train writes ({error})") from None
+            raise UserError(f"{path}: cannot be read as the JSON agents.train writes ({error})") from None
     record["finished"] = finished
     return record
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run_dirs", nargs="+", type=Path, help="finished (or --stop-at stopped) run directories (runs/<name>)")
+    parser = ArgumentParser(prog="python -m agents.analysis.training_record", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument(
+        "run_dirs", nargs="+", type=Path, help="finished (or --stop-at stopped) run directories (runs/<name>)"
+    )
     parser.add_argument("--out", type=Path, default=Path("results/agents/training"), help="directory of the records")
     args = parser.parse_args(argv)
     from predictor.data.atomic import atomic_write_text
@@ -64,4 +69,5 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with cli_errors():
+        main()

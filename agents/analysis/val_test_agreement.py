@@ -6,15 +6,15 @@ each run group's validation estimate beside its test success on the same seeds a
 agreement of the two rankings (Spearman's rho, with a permutation p-value):
 
 - validation: the mean over each run's last 5 validation evaluations, mean over seeds (the
-  "last 5 success" column of ``scripts/validation_summary.py``; no checkpoint selection in it);
+  "last 5 success" column of :mod:`agents.analysis.validation_summary`; no checkpoint selection in it);
 - test: the larger protocol (58 test cars x start frames 5, 10, 15 = 174 episodes per seed) of the
   *selected* policy, with the training forecaster (as on validation) and, for PCG groups, with the
   online PCG of the headline; mean over the same seeds.
 
 A validation table without seed ids (the older ``validation_summary.md``) lists seeds 0..n-1, the
-order ``driving_study.sh`` trains them in; the output says which seeds it used.
+order the driving study trains them in; the output says which seeds it used.
 
-    python scripts/val_test_agreement.py --validation results/agents/validation_summary.md \
+    python -m agents.analysis.val_test_agreement --validation results/agents/validation_summary.md \
         results/agents/validation_records.md --out results/agents/val_test_agreement.md
 """
 
@@ -26,10 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from splice_tables import first_table
-
-from agents.evaluate import load_result
-from sharedspace_env.forecasters import evaluation_forecaster
+from agents.analysis.tables import first_table
+from agents.errors import ArgumentParser, UserError, cli_errors
 
 HEADER = "| run group | seeds"
 #: how a group name ends -> the forecaster its runs were trained (and validated) with
@@ -45,14 +43,14 @@ def read_validation(path: Path) -> dict[str, tuple[list[int], float]]:
     try:
         column = next(i for i, c in enumerate(header) if c.startswith("last ") and c.endswith(" success"))
     except StopIteration:
-        raise SystemExit(f"{path}: the table has no 'last N success' column (columns: {header})") from None
+        raise UserError(f"{path}: the table has no 'last N success' column (columns: {header})") from None
     out = {}
     for row_number, line in enumerate(lines[2:], start=3):
         cells = [c.strip() for c in line.strip("|").split("|")]
         seeds = SEEDS_CELL.match(cells[1]) if len(cells) > column else None
         value = VALUE_CELL.match(cells[column]) if len(cells) > column else None
         if seeds is None or value is None:
-            raise SystemExit(f"{path}: table row {row_number} ({cells[0]!r}): expected a seeds cell like '3' or "
+            raise UserError(f"{path}: table row {row_number} ({cells[0]!r}): expected a seeds cell like '3' or "
                              f"'2 (3, 4)' and a '{header[column]}' cell like '0.959 ± 0.006'")
         ids = [int(s) for s in seeds["ids"].split(",")] if seeds["ids"] else list(range(int(seeds["n"])))
         out[cells[0]] = (ids, float(value["mean"]))
@@ -71,9 +69,11 @@ def mean_test_success(results: Path, group: str, seeds: list[int], eval_forecast
         if not path.is_file():
             return None
         try:
+            from agents.evaluate import load_result
+
             rates.append(float(load_result(path)["table"]["success"]["rate"]))
         except (KeyError, TypeError, ValueError) as error:
-            raise SystemExit(f"{path}: not a result file of agents.evaluate (no success rate: {error})") from None
+            raise UserError(f"{path}: not a result file of agents.evaluate (no success rate: {error})") from None
     return float(np.mean(rates))
 
 
@@ -111,23 +111,29 @@ def agreement_markdown(validation: dict[str, tuple[list[int], float]], results: 
         if same is None:
             skipped.append(group)
             continue
+        from sharedspace_env.forecasters import evaluation_forecaster
+
         evaluated_with = evaluation_forecaster(fc)
         online = mean_test_success(results, group, seeds, evaluated_with) if evaluated_with != fc else None
         rows.append((group, seeds, val, same, online))
     if len(rows) < 3:
-        raise SystemExit(f"{results}: test results for only {len(rows)} of the validation groups; need at least 3")
+        raise UserError(f"{results}: test results for only {len(rows)} of the validation groups; need at least 3")
     val = np.array([r[2] for r in rows])
     lines = [
         "Validation (last 5 evaluations, 144 episodes each, training forecaster) against test (larger protocol, "
         "174 episodes per seed, the selected policy) for the same seeds, from "
-        + ", ".join(map(str, sources)) + f" and the result files in {results}. Sorted by validation.",
+        + ", ".join(map(str, sources))
+        + f" and the result files in {results}. Sorted by validation.",
         "",
-        "| run group | seeds | validation last 5 success | test success, training forecaster | test success, online PCG |",
+        "| run group | seeds | validation last 5 success | test success, training forecaster "
+        "| test success, online PCG |",
         "|---|---|---|---|---|",
     ]
     for group, seeds, v, test, online in rows:
-        lines.append(f"| {group} | {', '.join(map(str, seeds))} | {v:.3f} | {test:.3f} | "
-                     f"{'-' if online is None else f'{online:.3f}'} |")
+        lines.append(
+            f"| {group} | {', '.join(map(str, seeds))} | {v:.3f} | {test:.3f} | "
+            f"{'-' if online is None else f'{online:.3f}'} |"
+        )
     same = np.array([r[3] for r in rows])
     agreement = [("validation vs test, training forecaster", val, same)]
     top = len(rows) // 2  # the contenders: does validation still order the better half?
@@ -135,29 +141,52 @@ def agreement_markdown(validation: dict[str, tuple[list[int], float]], results: 
         agreement.append(("the same, top half by validation", val[:top], same[:top]))
     pcg = [r for r in rows if r[4] is not None]
     if len(pcg) >= 3:
-        agreement.append(("validation vs test with online PCG, PCG groups", np.array([r[2] for r in pcg]),
-                          np.array([r[4] for r in pcg])))
-    lines += ["", "| agreement of the rankings | groups | Spearman rho | permutation p (10,000, two-sided) |",
-              "|---|---|---|---|"]
+        agreement.append(
+            (
+                "validation vs test with online PCG, PCG groups",
+                np.array([r[2] for r in pcg]),
+                np.array([r[4] for r in pcg]),
+            )
+        )
+    lines += [
+        "",
+        "| agreement of the rankings | groups | Spearman rho | permutation p (10,000, two-sided) |",
+        "|---|---|---|---|",
+    ]
     for label, x, y in agreement:
         rho, p = spearman(x, y)
         lines.append(f"| {label} | {len(x)} | {rho:+.2f} | {p:.4f} |")
     lines.append("")
     best = rows[0]
     test_rank = int(np.sum(same > best[3]) + 1)  # 1 + groups with a strictly higher test success
-    lines.append(f"- Validation's first, {best[0]} ({best[2]:.3f}), is test rank {test_rank} of {len(rows)} "
-                 f"({best[3]:.3f}); the gap validation - test, mean over groups: {np.mean(val - same):+.3f} "
-                 f"(test below validation in {int(np.sum(same < val))} of {len(rows)}).")
+    lines.append(
+        f"- Validation's first, {best[0]} ({best[2]:.3f}), is test rank {test_rank} of {len(rows)} "
+        f"({best[3]:.3f}); the gap validation - test, mean over groups: {np.mean(val - same):+.3f} "
+        f"(test below validation in {int(np.sum(same < val))} of {len(rows)})."
+    )
     if skipped:
-        lines.append(f"- Not compared (no test result for every seed with the training forecaster): {', '.join(skipped)}.")
+        lines.append(
+            f"- Not compared (no test result for every seed with the training forecaster): {', '.join(skipped)}."
+        )
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--validation", nargs="+", type=Path, required=True,
-                        help="validation tables of scripts/validation_summary.py; a later one wins for a group in two")
-    parser.add_argument("--results", default=Path("results/agents"), type=Path, help="directory of agents.evaluate results")
+    parser = ArgumentParser(
+        prog="python -m agents.analysis.val_test_agreement",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--validation",
+        nargs="+",
+        type=Path,
+        required=True,
+        help="validation tables of agents.analysis.validation_summary; a later one wins for a group in two",
+    )
+    parser.add_argument(
+        "--results", default=Path("results/agents"), type=Path, help="directory of agents.evaluate results"
+    )
     parser.add_argument("--out", default=None, help="also write the table to this markdown file")
     args = parser.parse_args(argv)
     validation: dict[str, tuple[list[int], float]] = {}
@@ -172,4 +201,5 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with cli_errors():
+        main()

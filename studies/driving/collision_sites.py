@@ -13,8 +13,8 @@ the sites and a figure with one map per group:
 - the figure: recorded car tracks (grey), where pedestrians first appear in the recording (green),
   and the collision sites (red cross: appeared, black circle: seen).
 
-    python scripts/collision_sites.py \\
-        "current=results/agents/ppo2rs_pcg_cached_s[0134]_eval-pcg_test*.json" \\
+    python -m studies.driving.collision_sites \\
+        "headline=results/agents/ppo2rs_pcg_cached_s[0134]_eval-pcg_test*.json" \\
         "plaza position=results/agents/ppo2pos_pcg_cached_s*_eval-pcg_test*.json" \\
         --out results/agents/collision_sites_test.md --figure docs/img/collision_sites.png --all-steps
 
@@ -29,8 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from failed_scenarios import parse_groups, runs_sentence
 
+from agents.analysis.episodes import parse_groups, runs_sentence
+from agents.errors import ArgumentParser, UserError, cli_errors
 from sharedspace_env.scenarios import distance_to_polyline
 
 
@@ -53,13 +54,13 @@ def _episode_rows(path: str) -> list[dict]:
         with open(csv_path, newline="") as f:
             return list(csv.DictReader(f))
     except OSError as exc:
-        raise SystemExit(f"{csv_path}: the episode CSV of {path} cannot be read ({exc})") from None
+        raise UserError(f"{csv_path}: the episode CSV of {path} cannot be read ({exc})") from None
 
 
 def sites_of(path: str, all_steps: bool) -> tuple[list[Site], np.ndarray, object]:
     """The collision sites of one result file, the off-path metres of every decision step of its
     paper-protocol episodes (empty unless ``all_steps``) and the env (for the map)."""
-    from agents.evaluate import load_result, load_policy, make_eval_env, run_episode
+    from agents.evaluate import load_policy, load_result, make_eval_env, run_episode
 
     protocol, rows = load_result(Path(path))["protocol"], _episode_rows(path)
     env = make_eval_env(protocol.get("env_id", "sharedspace_env:SharedSpace-v0"), protocol["env_config"],
@@ -71,12 +72,14 @@ def sites_of(path: str, all_steps: bool) -> tuple[list[Site], np.ndarray, object
             sid = int(row["scenario_id"])
             offset = int(row["start_offset"]) if row["start_offset"] else None
         except (KeyError, ValueError):
-            raise SystemExit(f"{path} (CSV line {line}): expected integer scenario_id and start_offset columns") from None
+            raise UserError(
+                f"{path} (CSV line {line}): expected integer scenario_id and start_offset columns"
+            ) from None
         if row["outcome"] != "collision" and not (all_steps and offset is None):
             continue
         positions, last = [], {}
 
-        def record(env, info):  # the ego's position after each step (m) and the last step's info
+        def record(env, info, positions=positions, last=last):  # the ego's position (m) after each step, the last info
             positions.append(np.array(env.unwrapped.vehicle.position, dtype=float))
             last.update(info)
 
@@ -85,11 +88,23 @@ def sites_of(path: str, all_steps: bool) -> tuple[list[Site], np.ndarray, object
         if offset is None and all_steps:
             steps.append(off_path)
         if episode.outcome != row["outcome"]:
-            raise SystemExit(f"{path}: scenario {sid} (start {offset}) did not replay as recorded "
-                             f"({episode.outcome}, recorded {row['outcome']})")
+            raise UserError(
+                f"{path}: scenario {sid} (start {offset}) did not replay as recorded "
+                f"({episode.outcome}, recorded {row['outcome']})"
+            )
         if row["outcome"] == "collision":
-            sites.append(Site(Path(path).stem, sid, offset, len(positions), float(last["speed"]),
-                              bool(last["collision_appeared"]), positions[-1], float(off_path[-1])))
+            sites.append(
+                Site(
+                    Path(path).stem,
+                    sid,
+                    offset,
+                    len(positions),
+                    float(last["speed"]),
+                    bool(last["collision_appeared"]),
+                    positions[-1],
+                    float(off_path[-1]),
+                )
+            )
     return sites, np.concatenate(steps) if steps else np.zeros(0), env
 
 
@@ -99,29 +114,44 @@ def group_markdown(label: str, sites: list[Site], steps: np.ndarray) -> list[str
     for kind, group in (("appeared", [s for s in sites if s.appeared]), ("seen", [s for s in sites if not s.appeared])):
         if group:
             off = np.array([s.off_path for s in group])
-            lines.append(f"- {kind}: {len(group)} collisions, off path median {np.median(off):.2f} m "
-                         f"(min {off.min():.2f}, max {off.max():.2f}), speed median {np.median([s.speed for s in group]):.2f} m/s")
+            lines.append(
+                f"- {kind}: {len(group)} collisions, off path median {np.median(off):.2f} m "
+                f"(min {off.min():.2f}, max {off.max():.2f}), "
+                f"speed median {np.median([s.speed for s in group]):.2f} m/s"
+            )
     if not sites:
         lines.append("- no collisions")
     if steps.size:
-        lines.append(f"- every decision step of the paper-protocol episodes ({steps.size} steps): off path median "
-                     f"{np.median(steps):.2f} m, 90th percentile {np.quantile(steps, 0.9):.2f} m, "
-                     f"{(steps > 3.0).mean():.1%} of steps more than 3 m off")
-    lines += ["", "| result | scenario | start frame | step | speed m/s | appeared | x m | y m | off path m |",
-              "|---|---|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"- every decision step of the paper-protocol episodes ({steps.size} steps): off path median "
+            f"{np.median(steps):.2f} m, 90th percentile {np.quantile(steps, 0.9):.2f} m, "
+            f"{(steps > 3.0).mean():.1%} of steps more than 3 m off"
+        )
+    lines += [
+        "",
+        "| result | scenario | start frame | step | speed m/s | appeared | x m | y m | off path m |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for s in sites:
         start = "" if s.start_offset is None else s.start_offset
-        lines.append(f"| {s.result} | {s.scenario_id} | {start} | {s.step} | {s.speed:.2f} | {'yes' if s.appeared else 'no'} "
-                     f"| {s.position[0]:.1f} | {s.position[1]:.1f} | {s.off_path:.2f} |")
+        lines.append(
+            f"| {s.result} | {s.scenario_id} | {start} | {s.step} | {s.speed:.2f} | {'yes' if s.appeared else 'no'} "
+            f"| {s.position[0]:.1f} | {s.position[1]:.1f} | {s.off_path:.2f} |"
+        )
     return lines + [""]
 
 
 def markdown(results: dict[str, tuple[list[Site], np.ndarray]], groups: dict[str, list[str]]) -> str:
     """The whole page: ``results`` maps a group label to its (sites, off-path metres of every step)."""
-    lines = ["# Collision sites of the test episodes", "",
-             f"Written by `python scripts/collision_sites.py` from the result files {runs_sentence(groups)}.", "",
-             "`appeared`: every pedestrian hit was absent from the recording at the step's decision. "
-             "`off path`: metres from the ego to the recorded car's path. An empty start frame is the paper's protocol.", ""]
+    lines = [
+        "# Collision sites of the test episodes",
+        "",
+        f"Written by `python -m studies.driving.collision_sites` from the result files {runs_sentence(groups)}.",
+        "",
+        "`appeared`: every pedestrian hit was absent from the recording at the step's decision. "
+        "`off path`: metres from the ego to the recorded car's path. An empty start frame is the paper's protocol.",
+        "",
+    ]
     for label, (sites, steps) in results.items():
         lines += group_markdown(label, sites, steps)
     return "\n".join(lines)
@@ -142,13 +172,24 @@ def plot(results: dict[str, tuple[list[Site], np.ndarray]], env, path: str) -> N
     first = rec.present.argmax(axis=0)  # (N,) first frame of each agent
     entry = rec.positions[first, np.arange(rec.num_agents)][~vehicle]
     fig, axes = plt.subplots(1, len(results), figsize=(8 * len(results), 6), squeeze=False)
-    for ax, (label, (sites, _)) in zip(axes[0], results.items()):
+    for ax, (label, (sites, _)) in zip(axes[0], results.items(), strict=False):
         for col in np.flatnonzero(vehicle):
             track = rec.positions[rec.present[:, col], col]
             ax.plot(track[:, 0], track[:, 1], color="0.75", lw=0.4, zorder=1)
-        ax.plot(entry[:, 0], entry[:, 1], ".", color="tab:green", ms=3, alpha=0.6, label="pedestrians' first recorded position", zorder=2)
-        for appeared, style in ((False, dict(marker="o", mfc="none", color="black", label="collision, pedestrian seen")),
-                                (True, dict(marker="x", color="tab:red", label="collision, pedestrian appeared within one step"))):
+        ax.plot(
+            entry[:, 0],
+            entry[:, 1],
+            ".",
+            color="tab:green",
+            ms=3,
+            alpha=0.6,
+            label="pedestrians' first recorded position",
+            zorder=2,
+        )
+        for appeared, style in (
+            (False, dict(marker="o", mfc="none", color="black", label="collision, pedestrian seen")),
+            (True, dict(marker="x", color="tab:red", label="collision, pedestrian appeared within one step")),
+        ):
             xy = np.array([s.position for s in sites if s.appeared == appeared]).reshape(-1, 2)
             if len(xy):
                 ax.plot(xy[:, 0], xy[:, 1], ls="none", ms=8, mew=2, zorder=3, **style)
@@ -164,13 +205,24 @@ def plot(results: dict[str, tuple[list[Site], np.ndarray]], env, path: str) -> N
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("groups", nargs="+", metavar="LABEL=GLOB",
-                        help="a label and a glob of agents.evaluate result JSONs (the CSV beside each is read)")
+    parser = ArgumentParser(
+        prog="python -m studies.driving.collision_sites",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "groups",
+        nargs="+",
+        metavar="LABEL=GLOB",
+        help="a label and a glob of agents.evaluate result JSONs (the CSV beside each is read)",
+    )
     parser.add_argument("--out", help="write the markdown page here (default: print it)")
     parser.add_argument("--figure", help="write the maps of collision sites here (PNG)")
-    parser.add_argument("--all-steps", action="store_true",
-                        help="also rerun every paper-protocol episode for the off-path distribution of all steps")
+    parser.add_argument(
+        "--all-steps",
+        action="store_true",
+        help="also rerun every paper-protocol episode for the off-path distribution of all steps",
+    )
     args = parser.parse_args(argv)
     groups = parse_groups(args.groups)
 
@@ -201,4 +253,5 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with cli_errors():
+        main()

@@ -1,16 +1,17 @@
 """Validation-split summary of every training run: compare recipes without looking at the test split.
 
 Reads ``<runs>/<name>_s<seed>/selection.json`` (the validation history ``agents.train`` writes), or the
-committed records ``<records>/<name>_s<seed>.json`` (``scripts/training_record.py``), or both (a run
+committed records ``<records>/<name>_s<seed>.json`` (:mod:`agents.analysis.training_record`), or both (a run
 directory wins over its record), and groups runs by ``<name>`` (recipe prefix + training forecaster).
 Per group, over seeds:
 
 - the selected checkpoint's validation rates (upward-biased: it is the maximum of the history);
 - the mean over each run's last ``--last`` evaluations (a recipe-level estimate with no selection).
 
-    python scripts/validation_summary.py                      # all runs under runs/
-    python scripts/validation_summary.py --out results/agents/validation_summary.md
-    python scripts/validation_summary.py --records results/agents/training --out results/agents/validation_records.md
+    python -m agents.analysis.validation_summary                      # all runs under runs/
+    python -m agents.analysis.validation_summary --out results/agents/validation_summary.md
+    python -m agents.analysis.validation_summary --records results/agents/training \
+        --out results/agents/validation_records.md
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.errors import ArgumentParser, UserError, cli_errors
+
 RUN_NAME = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
 
 
@@ -32,7 +35,7 @@ def _selection(path: Path, pick) -> dict:
         selection = pick(json.loads(path.read_text()))
         _ = selection["history"], selection["best"]["num_timesteps"]
     except (json.JSONDecodeError, KeyError, TypeError) as error:
-        raise SystemExit(f"{path}: not a validation history written by agents.train ({error})") from None
+        raise UserError(f"{path}: not a validation history written by agents.train ({error})") from None
     return selection
 
 
@@ -66,9 +69,11 @@ def summary_rows(groups: dict[str, dict[int, dict]], last: int) -> list[str]:
         best = [s["best"] for s in seeds.values()]
         tails = [s["history"][-last:] for s in seeds.values()]
         tail = [_mean(t, "success_rate") for t in tails]
+        selected_at = ", ".join(str(b["num_timesteps"] // 1000) + "k" for b in best)
         rows.append(
-            f"| {group} | {len(seeds)} ({', '.join(map(str, seeds))}) | {', '.join(str(b['num_timesteps'] // 1000) + 'k' for b in best)} "
-            f"| {_mean(best, 'success_rate'):.3f} | {_mean(best, 'collision_rate'):.3f} | {_mean(best, 'timeout_rate'):.3f} "
+            f"| {group} | {len(seeds)} ({', '.join(map(str, seeds))}) | {selected_at} "
+            f"| {_mean(best, 'success_rate'):.3f} | {_mean(best, 'collision_rate'):.3f} "
+            f"| {_mean(best, 'timeout_rate'):.3f} "
             f"| {np.mean(tail):.3f} ± {np.std(tail):.3f} "
             f"| {np.mean([_mean(t, 'collision_rate') for t in tails]):.3f} "
             f"| {np.mean([_mean(t, 'timeout_rate') for t in tails]):.3f} "
@@ -78,11 +83,20 @@ def summary_rows(groups: dict[str, dict[int, dict]], last: int) -> list[str]:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", default=None, type=Path, help="directory of training runs (default: runs, "
-                        "unless --records is given)")
-    parser.add_argument("--records", default=None, type=Path,
-                        help="directory of committed training records (scripts/training_record.py)")
+    parser = ArgumentParser(
+        prog="python -m agents.analysis.validation_summary",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--runs", default=None, type=Path, help="directory of training runs (default: runs, unless --records is given)"
+    )
+    parser.add_argument(
+        "--records",
+        default=None,
+        type=Path,
+        help="directory of committed training records (agents.analysis.training_record)",
+    )
     parser.add_argument("--last", default=5, type=int, help="evaluations at the end of each run to average")
     parser.add_argument("--out", default=None, help="also write the table to this markdown file")
     args = parser.parse_args(argv)
@@ -91,11 +105,15 @@ def main(argv=None) -> None:
     if args.runs is None and args.records is None:
         args.runs = Path("runs")
     groups = load_histories(args.runs, args.records)
-    where = " and ".join(f"{kind} {path}" for kind, path in (("the run directories in", args.runs),
-                                                             ("the training records in", args.records)) if path is not None)
+    where = " and ".join(
+        f"{kind} {path}"
+        for kind, path in (("the run directories in", args.runs), ("the training records in", args.records))
+        if path is not None
+    )
     if not groups:
-        raise SystemExit(f"{where}: no run directory <name>_s<seed> with a selection.json "
-                         "and no training record <name>_s<seed>.json")
+        raise UserError(
+            f"{where}: no run directory <name>_s<seed> with a selection.json and no training record <name>_s<seed>.json"
+        )
     episodes = sorted({h["episodes"] for g in groups.values() for s in g.values() for h in s["history"]})
     lines = [
         f"Validation split only ({'/'.join(map(str, episodes))} episodes per evaluation), from {where}. Selected = the "
@@ -117,4 +135,5 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with cli_errors():
+        main()

@@ -5,8 +5,8 @@ and any number of other groups, and prints (or writes) one markdown row per grou
 success, pedestrian-collision and timeout rates, and the difference from the reference with a 95 %
 percentile interval. An interval that contains 0 means the split cannot tell the two apart.
 
-    python scripts/recipe_differences.py \\
-        "current=results/agents/ppo2rs_pcg_cached_s*_eval-pcg_test_offsets.csv" \\
+    python -m agents.analysis.recipe_differences \\
+        "headline=results/agents/ppo2rs_pcg_cached_s*_eval-pcg_test_offsets.csv" \\
         "goal 30=results/agents/ppo2g30_pcg_cached_s*_eval-pcg_test_offsets.csv" \\
         --out results/agents/recipe_differences_test_offsets.md
 
@@ -25,9 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from failed_scenarios import parse_groups, print_and_write, read_outcomes, runs_sentence
-
-from agents.evaluate import load_result
+from agents.analysis.episodes import parse_groups, print_and_write, read_outcomes, runs_sentence
+from agents.errors import ArgumentParser, UserError, cli_errors
 
 #: rate name -> the outcomes it counts
 RATES = {"success": ("success",), "collision": ("collision",), "timeout": ("timeout",)}
@@ -40,10 +39,10 @@ def outcome_indicators(paths: list[str], keys: list[tuple[int, str]] | None = No
     runs = [read_outcomes(p) for p in paths]
     if keys is None:
         keys = sorted(runs[0])
-    for path, run in zip(paths, runs):
+    for path, run in zip(paths, runs, strict=True):
         if sorted(run) != keys:
             missing, extra = sorted(set(keys) - set(run)), sorted(set(run) - set(keys))
-            raise SystemExit(f"{path}: holds other episodes than the reference group's first file (missing "
+            raise UserError(f"{path}: holds other episodes than the reference group's first file (missing "
                              f"{missing[:5]}, extra {extra[:5]}); compare results of the same protocol and split")
     flags = {name: np.array([[run[k] in outcomes for k in keys] for run in runs]) for name, outcomes in RATES.items()}
     return keys, flags
@@ -96,17 +95,19 @@ def split_of(groups: dict[str, list[str]]) -> str | None:
     for path in (p for paths in groups.values() for p in paths):
         beside = Path(path).with_suffix(".json")
         if beside.is_file():
+            from agents.evaluate import load_result
+
             protocol = load_result(beside)["protocol"]
             if "split" not in protocol:
-                raise SystemExit(f"{beside}: not a result file of agents.evaluate (its protocol names no split)")
+                raise UserError(f"{beside}: not a result file of agents.evaluate (its protocol names no split)")
             splits[path] = protocol["split"]
     found = sorted(set(splits.values()))
     if len(found) > 1:
-        raise SystemExit("the CSVs hold episodes of different splits ("
+        raise UserError("the CSVs hold episodes of different splits ("
                          + "; ".join(f"{Path(p).name}: {s}" for p, s in splits.items()) + ")")
     if found and len(splits) < sum(map(len, groups.values())):
         missing = [p for paths in groups.values() for p in paths if p not in splits]
-        raise SystemExit(f"{missing[0]}: no result JSON beside it, while others have one (split {found[0]})")
+        raise UserError(f"{missing[0]}: no result JSON beside it, while others have one (split {found[0]})")
     return found[0] if found else None
 
 
@@ -130,36 +131,59 @@ def differences_table(groups: dict[str, list[str]], draws: int = 10_000, seed: i
         if i == 0:
             diffs = ["reference"] * len(RATES)
         else:
-            diffs = [f"{flags[i][name].mean() - first[name].mean():+.3f} {_interval(replicates[i][name] - replicates[0][name], signed=True)}"
-                     for name in RATES]
+            diffs = [
+                f"{flags[i][name].mean() - first[name].mean():+.3f} "
+                f"{_interval(replicates[i][name] - replicates[0][name], signed=True)}"
+                for name in RATES
+            ]
         lines.append(f"| {label} ({len(groups[label])}) | {len(keys)} | " + " | ".join(rates + diffs) + " |")
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> str:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("groups", nargs="+", metavar="LABEL=GLOB",
-                        help="a label and a glob of episode CSVs (one per run); the first group is the reference")
+    parser = ArgumentParser(
+        prog="python -m agents.analysis.recipe_differences",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "groups",
+        nargs="+",
+        metavar="LABEL=GLOB",
+        help="a label and a glob of episode CSVs (one per run); the first group is the reference",
+    )
     parser.add_argument("--draws", type=int, default=10_000, help="bootstrap draws (default 10000)")
     parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
-    parser.add_argument("--resample", choices=RESAMPLE, default="both",
-                        help="resample scenarios and runs (default), or only one of the two levels")
+    parser.add_argument(
+        "--resample",
+        choices=RESAMPLE,
+        default="both",
+        help="resample scenarios and runs (default), or only one of the two levels",
+    )
     parser.add_argument("--out", default=None, help="markdown file to write (atomically)")
     args = parser.parse_args(argv)
     groups = parse_groups(args.groups)
     if len(groups) < 2:
-        raise SystemExit("give a reference group and at least one group to compare with it")
+        raise UserError("give a reference group and at least one group to compare with it")
     split = split_of(groups)
-    how = {"both": "two levels: scenarios resampled with all their start offsets, the same draw for every group; runs "
-                   "resampled within each group",
-           "scenarios": "scenarios resampled with all their start offsets, the same draw for every group; runs fixed",
-           "runs": "runs resampled within each group; scenarios fixed"}[args.resample]
-    text = (f"Pooled rates over each group's runs and the difference from the reference ({args.draws} draws of a "
-            f"paired bootstrap, numpy seed {args.seed}: {how}; 95 % percentile intervals). "
-            + SPLIT_SENTENCE.get(split, f"Episodes of the {split} split.") + " Runs: "
-            + runs_sentence(groups) + ".\n\n" + differences_table(groups, args.draws, args.seed, args.resample))
+    how = {
+        "both": "two levels: scenarios resampled with all their start offsets, the same draw for every group; runs "
+        "resampled within each group",
+        "scenarios": "scenarios resampled with all their start offsets, the same draw for every group; runs fixed",
+        "runs": "runs resampled within each group; scenarios fixed",
+    }[args.resample]
+    text = (
+        f"Pooled rates over each group's runs and the difference from the reference ({args.draws} draws of a "
+        f"paired bootstrap, numpy seed {args.seed}: {how}; 95 % percentile intervals). "
+        + SPLIT_SENTENCE.get(split, f"Episodes of the {split} split.")
+        + " Runs: "
+        + runs_sentence(groups)
+        + ".\n\n"
+        + differences_table(groups, args.draws, args.seed, args.resample)
+    )
     return print_and_write(text, args.out)
 
 
 if __name__ == "__main__":
-    main()
+    with cli_errors():
+        main()

@@ -1,16 +1,17 @@
-"""Validation-only PPO sweep: one PPO setting changed at a time on the current recipe, ranked on validation.
+"""Validation-only PPO sweep: one PPO setting changed at a time on the headline recipe, ranked on validation.
 
-    python scripts/ppo_sweep.py run                                   # every setting of scripts/ppo_sweep.json, seed 0
-    python scripts/ppo_sweep.py run --settings base,ent01 --seeds 0   # a subset (two instances use both cores)
-    python scripts/ppo_sweep.py run --settings ent01 --seeds 0,1,2 --full   # stage 2: to total_timesteps
-    python scripts/ppo_sweep.py table --seeds 0 --out results/agents/ppo_sweep_validation.md   # stage 1's ranking
+    python -m studies.driving.ppo_sweep run                                   # every setting, seed 0
+    python -m studies.driving.ppo_sweep run --settings base,ent01 --seeds 0   # a subset (two instances use both cores)
+    python -m studies.driving.ppo_sweep run --settings ent01 --seeds 0,1,2 --full   # stage 2: to total_timesteps
+    python -m studies.driving.ppo_sweep table --seeds 0 --out results/agents/ppo_sweep_validation.md  # stage 1's rank
 
-``run`` trains ``runs/sweep_<setting>_s<seed>`` with ``scripts/driving_study_ppo.json`` plus the setting's
-change, for the sweep's first ``stop_at`` env steps of a ``total_timesteps`` run (``agents.train
+The settings and the rule are in ``studies/driving/ppo_sweep.json``, fixed before the runs. ``run`` trains
+``runs/sweep_<setting>_s<seed>`` with the headline recipe (``agents/recipes/headline.json``) plus the
+setting's change, for the sweep's first ``stop_at`` env steps of a ``total_timesteps`` run (``agents.train
 --stop-at``: the learning-rate schedule is the whole run's, and ``python -m agents.train --resume`` finishes
 it later). It resumes a run that was killed, and refuses a run directory whose config is not the sweep's.
 Each run's config, validation history and training time go to ``results/agents/sweep/<run>.json``
-(``scripts/training_record.py``; runs/ is not committed). Nothing here runs the test split.
+(:mod:`agents.analysis.training_record`; runs/ is not committed). Nothing here runs the test split.
 
 ``table`` ranks the settings by the mean validation success over each run's evaluations from
 ``metric_from`` to ``stop_at`` steps (then fewer collisions), the rule fixed in the sweep file before its runs.
@@ -20,15 +21,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-SWEEP = ROOT / "scripts" / "ppo_sweep.json"
-STUDY_PPO = ROOT / "scripts" / "driving_study_ppo.json"
+from agents.errors import ArgumentParser, UserError, cli_errors
+
+SWEEP = Path(__file__).resolve().parent / "ppo_sweep.json"
+#: the recipe the sweep changes one setting of
+BASE_RECIPE = "headline"
 KEYS = ("rule", "env_config", "total_timesteps", "stop_at", "metric_from", "settings", "descriptions")
 
 
@@ -37,18 +39,20 @@ def load_sweep(path: Path = SWEEP) -> dict[str, Any]:
     try:
         sweep = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError) as error:
-        raise SystemExit(f"{path}: cannot be read as a sweep file ({error})") from None
+        raise UserError(f"{path}: cannot be read as a sweep file ({error})") from None
     missing = [k for k in KEYS if k not in sweep]
     if missing:
-        raise SystemExit(f"{path}: missing keys {missing}; a sweep file has {list(KEYS)}")
+        raise UserError(f"{path}: missing keys {missing}; a sweep file has {list(KEYS)}")
     if not 0 < sweep["metric_from"] <= sweep["stop_at"] < sweep["total_timesteps"]:
-        raise SystemExit(f"{path}: expected 0 < metric_from <= stop_at < total_timesteps, got "
-                         f"{sweep['metric_from']}, {sweep['stop_at']}, {sweep['total_timesteps']}")
+        raise UserError(
+            f"{path}: expected 0 < metric_from <= stop_at < total_timesteps, got "
+            f"{sweep['metric_from']}, {sweep['stop_at']}, {sweep['total_timesteps']}"
+        )
     if "base" not in sweep["settings"] or sweep["settings"]["base"]:
-        raise SystemExit(f"{path}: settings must hold \"base\": {{}} (the study's settings, the comparator)")
+        raise UserError(f'{path}: settings must hold "base": {{}} (the study\'s settings, the comparator)')
     undescribed = sorted(set(sweep["settings"]) - set(sweep["descriptions"]))
     if undescribed:
-        raise SystemExit(f"{path}: settings without a description: {undescribed}")
+        raise UserError(f"{path}: settings without a description: {undescribed}")
     return sweep
 
 
@@ -57,36 +61,49 @@ def run_name(setting: str, seed: int) -> str:
 
 
 def train_config(sweep: dict[str, Any], setting: str, seed: int, runs: Path):
-    """The TrainConfig of one sweep run: the study's PPO settings, the setting's change, the sweep's env."""
-    from agents.config import TrainConfig
+    """The TrainConfig of one sweep run: the headline recipe, the setting's change, the sweep's env."""
+    from agents.recipes import load_recipe
 
     if setting not in sweep["settings"]:
-        raise SystemExit(f"unknown setting {setting!r}; the sweep has {sorted(sweep['settings'])}")
-    study = json.loads(STUDY_PPO.read_text())
-    data = {**study, **sweep["settings"][setting], "env_config": sweep["env_config"], "rules": "paper", "seed": seed,
-            "total_timesteps": sweep["total_timesteps"], "run_dir": str(runs / run_name(setting, seed))}
+        raise UserError(f"unknown setting {setting!r}; the sweep has {sorted(sweep['settings'])}")
+    changes = {
+        **sweep["settings"][setting],
+        "env_config": sweep["env_config"],
+        "rules": "paper",
+        "seed": seed,
+        "total_timesteps": sweep["total_timesteps"],
+        "run_dir": str(runs / run_name(setting, seed)),
+    }
     try:
-        return TrainConfig.from_dict(data, source=f"setting {setting!r}")
+        return load_recipe(BASE_RECIPE).train_config(**changes)
     except (TypeError, ValueError) as error:
-        raise SystemExit(f"{SWEEP.name}: setting {setting!r}: {error}") from None
+        raise UserError(f"{SWEEP.name}: setting {setting!r}: {error}") from None
 
 
-def run(sweep: dict[str, Any], settings: list[str], seeds: list[int], runs: Path, records: Path, full: bool = False) -> None:
+def run(
+    sweep: dict[str, Any], settings: list[str], seeds: list[int], runs: Path, records: Path, full: bool = False
+) -> None:
     """Train (or resume) each run to the sweep's stop (``full``: to ``total_timesteps``), then write its
     training record."""
+    from agents.analysis.training_record import training_record
     from agents.config import TrainConfig
+    from agents.recipes import BOOKKEEPING
     from agents.train import train
     from predictor.data.atomic import atomic_write_text
-    from training_record import training_record
 
     for setting in settings:
         for seed in seeds:
             cfg = train_config(sweep, setting, seed, runs)
             run_dir = Path(cfg.run_dir)
             resume = (run_dir / "checkpoints" / "latest.json").exists()
-            if resume and TrainConfig.load(run_dir / "config.json") != cfg:
-                raise SystemExit(f"{run_dir}: its config.json is not the sweep's {setting!r} seed {seed}; "
-                                 "move the run away or restore scripts/ppo_sweep.json")
+            on_disk = TrainConfig.load(run_dir / "config.json").to_dict() if resume else None
+            if on_disk is not None and {k: v for k, v in on_disk.items() if k not in BOOKKEEPING} != {
+                k: v for k, v in cfg.to_dict().items() if k not in BOOKKEEPING
+            }:
+                raise UserError(
+                    f"{run_dir}: its config.json is not the sweep's {setting!r} seed {seed}; "
+                    "move the run away or restore studies/driving/ppo_sweep.json"
+                )
             print(f"== {run_dir.name}: {sweep['descriptions'][setting]}", flush=True)
             train(cfg, resume=resume, stop_at=None if full else sweep["stop_at"])
             records.mkdir(parents=True, exist_ok=True)
@@ -98,21 +115,25 @@ def run_metric(history: list[dict], lo: int, hi: int) -> dict[str, Any]:
     used = [h for h in history if lo <= h["num_timesteps"] <= hi]
     if not used:
         return {}
-    return {"success": float(np.mean([h["success_rate"] for h in used])),
-            "collision": float(np.mean([h["collision_rate"] for h in used])),
-            "timeout": float(np.mean([h["timeout_rate"] for h in used])),
-            "evaluations": len(used), "episodes": int(sum(h["episodes"] for h in used))}
+    return {
+        "success": float(np.mean([h["success_rate"] for h in used])),
+        "collision": float(np.mean([h["collision_rate"] for h in used])),
+        "timeout": float(np.mean([h["timeout_rate"] for h in used])),
+        "evaluations": len(used),
+        "episodes": int(sum(h["episodes"] for h in used)),
+    }
 
 
 def sweep_records(records: Path, setting: str) -> dict[int, dict[str, Any]]:
-    """Seed -> training record of ``setting``'s runs in ``records``; a file that is not such a record is a named error."""
+    """Seed -> training record of ``setting``'s runs in ``records``; a file that is not such a record is a named
+    error."""
     runs = {}
     for path in sorted(records.glob(f"sweep_{setting}_s*.json")):
         try:
             record = json.loads(path.read_text())
             record["selection"]["history"], record["training_time"]["num_timesteps"]  # the keys the tables read
         except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
-            raise SystemExit(f"{path}: not a training record written by scripts/ppo_sweep.py ({error})") from None
+            raise UserError(f"{path}: not a training record of the sweep ({error})") from None
         runs[int(path.stem.rsplit("_s", 1)[1])] = record
     return runs
 
@@ -135,39 +156,53 @@ def table(sweep: dict[str, Any], records: Path, seeds: list[int] | None = None) 
             per_seed[seed], histories[(setting, seed)] = metric, history
         if per_seed:
             success = [m["success"] for m in per_seed.values()]
-            rows.append({"setting": setting, "seeds": sorted(per_seed), "success": float(np.mean(success)),
-                         "spread": float(np.std(success)),
-                         "collision": float(np.mean([m["collision"] for m in per_seed.values()])),
-                         "timeout": float(np.mean([m["timeout"] for m in per_seed.values()])),
-                         "episodes": sum(m["episodes"] for m in per_seed.values())})
+            rows.append(
+                {
+                    "setting": setting,
+                    "seeds": sorted(per_seed),
+                    "success": float(np.mean(success)),
+                    "spread": float(np.std(success)),
+                    "collision": float(np.mean([m["collision"] for m in per_seed.values()])),
+                    "timeout": float(np.mean([m["timeout"] for m in per_seed.values()])),
+                    "episodes": sum(m["episodes"] for m in per_seed.values()),
+                }
+            )
     if not rows:
-        raise SystemExit(f"{records}: no sweep run has reached {hi} steps (scripts/ppo_sweep.py run)")
+        raise UserError(f"{records}: no sweep run has reached {hi} steps (python -m studies.driving.ppo_sweep run)")
     rows.sort(key=lambda r: (-round(r["success"], 9), round(r["collision"], 9)))  # ties: float means of equal rates
     base = next((r for r in rows if r["setting"] == "base"), None)
     steps = sorted({h["num_timesteps"] for hs in histories.values() for h in hs if h["num_timesteps"] <= hi})
     lines = [
-        f"Validation split only (the test split is not run). Each setting changes one PPO setting of "
-        f"scripts/driving_study_ppo.json on the current recipe with pcg_cached forecasts; runs stop at {hi:,} of "
+        f"Validation split only (the test split is not run). Each setting changes one PPO setting of the "
+        f"headline recipe (agents/recipes/headline.json) with pcg_cached forecasts; runs stop at {hi:,} of "
         f"{sweep['total_timesteps']:,} env steps (the lr schedule is the whole run's). Ranked by the mean validation "
         f"success over each run's evaluations at {lo // 1000}k-{hi // 1000}k steps (then fewer collisions), "
-        f"mean over seeds; the rule and the settings were fixed in scripts/ppo_sweep.json before the runs.",
+        f"mean over seeds; the rule and the settings were fixed in studies/driving/ppo_sweep.json before the runs.",
         "",
         f"What follows from it (fixed with it): {sweep['rule']}",
         "",
         "| rank | setting | change | seeds | episodes | success | collision | timeout | vs base | success at "
-        + ", ".join(f"{s // 1000}k" for s in steps) + " (seed mean) |",
+        + ", ".join(f"{s // 1000}k" for s in steps)
+        + " (seed mean) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for rank, r in enumerate(rows, 1):
         curve = []
         for s in steps:
-            at = [h["success_rate"] for seed in r["seeds"] for h in histories[(r["setting"], seed)] if h["num_timesteps"] == s]
+            at = [
+                h["success_rate"]
+                for seed in r["seeds"]
+                for h in histories[(r["setting"], seed)]
+                if h["num_timesteps"] == s
+            ]
             curve.append(f"{np.mean(at):.3f}" if at else "-")
         diff = "-" if base is None or r is base else f"{r['success'] - base['success']:+.3f}"
         spread = f" ± {r['spread']:.3f}" if len(r["seeds"]) > 1 else ""
-        lines.append(f"| {rank} | {r['setting']} | {sweep['descriptions'][r['setting']]} | {', '.join(map(str, r['seeds']))} "
-                     f"| {r['episodes']} | {r['success']:.3f}{spread} | {r['collision']:.3f} | {r['timeout']:.3f} | {diff} "
-                     f"| {', '.join(curve)} |")
+        lines.append(
+            f"| {rank} | {r['setting']} | {sweep['descriptions'][r['setting']]} | {', '.join(map(str, r['seeds']))} "
+            f"| {r['episodes']} | {r['success']:.3f}{spread} | {r['collision']:.3f} | {r['timeout']:.3f} | {diff} "
+            f"| {', '.join(curve)} |"
+        )
     missing = [s for s in sweep["settings"] if s not in {r["setting"] for r in rows}]
     if missing:
         lines += ["", f"Not yet at {hi:,} steps: {', '.join(missing)}."]
@@ -179,18 +214,32 @@ def finished_rows(sweep: dict[str, Any], runs: dict[str, dict[int, dict[str, Any
     ``sweep_records`` reads them), by their last ``last`` validation evaluations."""
     lines = []
     for setting in sweep["settings"]:
-        tails = {seed: record["selection"]["history"][-last:] for seed, record in runs[setting].items() if record.get("finished")}
+        tails = {
+            seed: record["selection"]["history"][-last:]
+            for seed, record in runs[setting].items()
+            if record.get("finished")
+        }
         if not tails:
             continue
         success = [np.mean([h["success_rate"] for h in t]) for t in tails.values()]
-        rate = {k: np.mean([np.mean([h[f"{k}_rate"] for h in t]) for t in tails.values()]) for k in ("collision", "timeout")}
-        lines.append(f"| {setting} | {', '.join(map(str, sorted(tails)))} | {np.mean(success):.3f} ± {np.std(success):.3f} "
-                     f"| {rate['collision']:.3f} | {rate['timeout']:.3f} |")
+        rate = {
+            k: np.mean([np.mean([h[f"{k}_rate"] for h in t]) for t in tails.values()]) for k in ("collision", "timeout")
+        }
+        lines.append(
+            f"| {setting} | {', '.join(map(str, sorted(tails)))} | {np.mean(success):.3f} ± {np.std(success):.3f} "
+            f"| {rate['collision']:.3f} | {rate['timeout']:.3f} |"
+        )
     if not lines:
         return []
-    return ["", f"Stage 2, runs trained to {sweep['total_timesteps']:,} steps (validation, mean over each run's last {last} "
-                "evaluations, then mean ± std over seeds):", "",
-            f"| setting | seeds | last {last} success | last {last} collision | last {last} timeout |", "|---|---|---|---|---|", *lines]
+    return [
+        "",
+        f"Stage 2, runs trained to {sweep['total_timesteps']:,} steps (validation, mean over each run's last {last} "
+        "evaluations, then mean ± std over seeds):",
+        "",
+        f"| setting | seeds | last {last} success | last {last} collision | last {last} timeout |",
+        "|---|---|---|---|---|",
+        *lines,
+    ]
 
 
 def _csv(text: str, kind):
@@ -198,13 +247,22 @@ def _csv(text: str, kind):
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n", 1)[1])
+    parser = ArgumentParser(
+        prog="python -m studies.driving.ppo_sweep",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("command", choices=("run", "table"))
-    parser.add_argument("--sweep", type=Path, default=SWEEP, help="the sweep file (default scripts/ppo_sweep.json)")
+    parser.add_argument(
+        "--sweep", type=Path, default=SWEEP, help="the sweep file (default studies/driving/ppo_sweep.json)"
+    )
     parser.add_argument("--settings", type=lambda s: _csv(s, str), default=None, help="comma-separated (default: all)")
-    parser.add_argument("--seeds", type=lambda s: _csv(s, int), default=None,
-                        help="comma-separated; run: the seeds to train (default 0); table: the seeds ranked (default all)")
+    parser.add_argument(
+        "--seeds",
+        type=lambda s: _csv(s, int),
+        default=None,
+        help="comma-separated; run: the seeds to train (default 0); table: the seeds ranked (default all)",
+    )
     parser.add_argument("--full", action="store_true", help="run: train to total_timesteps (stage 2), not to stop_at")
     parser.add_argument("--runs", type=Path, default=Path("runs"), help="where run directories go")
     parser.add_argument("--records", type=Path, default=Path("results/agents/sweep"), help="training records")
@@ -226,5 +284,5 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parent))  # training_record, a sibling script
-    main()
+    with cli_errors():
+        main()

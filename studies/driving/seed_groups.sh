@@ -1,7 +1,7 @@
 # Sourced by driving_study.sh and driving_tables.sh: the (training, test) forecaster pairs of the
 # driving tables and the `agents.evaluate --seeds` groups built from a study's result files.
 # PCG runs train with pcg_cached and are tested with both the online pcg and pcg_cached, and with the
-# online pcg behind the forecast safety filter (pcg-filtered: scripts/safety_study.sh); runs of the other
+# online pcg behind the forecast safety filter (pcg-filtered: studies/driving/safety_study.sh); runs of the other
 # forecasters are tested with their own, alone and behind the filter (<fc>-filtered).
 FORECASTER_PAIRS="pcg_cached:pcg pcg_cached:pcg_cached pcg_cached:pcg-filtered none:none none:none-filtered constant_velocity:constant_velocity constant_velocity:constant_velocity-filtered ground_truth:ground_truth ground_truth:ground_truth-filtered"
 

@@ -1,0 +1,317 @@
+"""studies/driving: the study's recipe list, its one-off diagnostics (start headings, collision sites), the
+PPO sweep, the README's tables, the shell scripts that drive it, and the committed documents' generated tables."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.errors import UserError
+from studies.driving import collision_sites, ppo_sweep, readme_tables, recipes, start_headings
+from studies.driving import tables as study_tables
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _entry(step, success, collision, timeout):
+    return {"num_timesteps": step, "success_rate": success, "collision_rate": collision,
+            "timeout_rate": timeout, "mean_return": 0.0, "episodes": 144, "split": "validation"}
+
+
+def test_start_headings_flags_a_standing_car_that_crept_backwards():
+    from sharedspace_env.scenarios import Scenario
+
+    sh = start_headings
+
+    def scenario(sid, track):
+        track = np.asarray(track, float)
+        return Scenario(scenario_id=sid, agent_id=sid, column=0, split="test", first_frame=0,
+                        last_frame=len(track) - 1, track=track, max_steps=len(track))
+
+    standing = [[0.0, 0.0]] * 5 + [[-0.01, 0.0]] + [[0.5 * k, 0.0] for k in range(1, 6)]  # creeps 1 cm back, drives +x
+    driving = [[0.5 * k, 0.0] for k in range(11)]  # always +x
+    parked = [[0.0, 0.0]] * 5 + [[-0.01, 0.0]] * 6  # never moves 1 m
+    found = sh.heading_mismatches([scenario(1, standing), scenario(2, driving), scenario(3, parked)], dt=0.5)
+    assert [f["scenario_id"] for f in found] == [1]
+    assert found[0]["start_heading_deg"] == pytest.approx(180.0) and found[0]["motion_deg"] == pytest.approx(0.0)
+    assert found[0]["difference_deg"] == pytest.approx(180.0) and found[0]["start_speed"] == pytest.approx(0.02)
+    # the goal (2.5, 0) is 2.51 m away, straight behind the backward start heading
+    assert found[0]["goal_distance"] == pytest.approx(2.51) and abs(found[0]["goal_bearing_deg"]) == pytest.approx(
+        180.0
+    )
+    assert sh.heading_mismatches([scenario(1, standing)], dt=0.5, max_angle=180.0) == []
+
+
+def test_distance_to_polyline_by_hand():
+    from sharedspace_env.scenarios import distance_to_polyline
+
+    path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    points = np.array([[5.0, 3.0], [12.0, 5.0], [-3.0, -4.0], [10.0, 10.0]])
+    np.testing.assert_allclose(distance_to_polyline(points, path), [3.0, 2.0, 5.0, 0.0])
+    np.testing.assert_allclose(distance_to_polyline(np.array([3.0, 4.0]), path[:1]), [5.0])
+
+
+def _collision_result(tmp_path, extra, outcome="collision"):
+    """A result JSON + CSV of the constant-speed policy on a car driving +x at 2 m/s from (0, 0), in a
+    directory of its own (the env memoises recordings by path)."""
+    from predictor.data import AgentClass
+    from predictor.data.synthetic import SceneBuilder, write_csv
+    from sharedspace_env.env import PAPER_CONFIG
+
+    b = SceneBuilder(21)
+    b.add((0.0, 0.0), (2.0, 0.0), cls=AgentClass.VEHICLE)
+    b.add((-5.0, -3.0), (0.0, 0.0))
+    b.add((30.0, 3.0), (0.0, 0.0))
+    b.add(*extra[0], **extra[1])
+    tmp_path = tmp_path / str(len(list(tmp_path.iterdir())))
+    tmp_path.mkdir()
+    write_csv(b.build(), tmp_path / "scene.csv")
+    config = {
+        "recording": str(tmp_path / "scene.csv"),
+        "scenario_protocol": "all",
+        "split": "all",
+        "forecaster": "none",
+        **json.loads(json.dumps(PAPER_CONFIG)),
+    }
+    protocol = {
+        "env_id": "sharedspace_env:SharedSpace-v0",
+        "env_config": config,
+        "policy": "constant-speed",
+        "safety_filter": None,
+    }
+    (tmp_path / "r_test.json").write_text(json.dumps({"protocol": protocol, "table": {}}))
+    (tmp_path / "r_test.csv").write_text(f"scenario_id,start_offset,outcome\n0,,{outcome}\n")
+    return str(tmp_path / "r_test.json")
+
+
+def test_collision_sites_replays_collisions_and_flags_appeared_pedestrians(tmp_path):
+    cs = collision_sites
+    standing = _collision_result(tmp_path, (((12.0, 0.0), (0.0, 0.0)), {}))
+    sites, steps, _ = cs.sites_of(standing, all_steps=True)
+    assert len(sites) == 1 and not sites[0].appeared and sites[0].off_path < 1e-6  # on the recorded path
+    assert sites[0].position[0] == pytest.approx(10.7, abs=1.0) and steps.size == sites[0].step
+    # a pedestrian entering the recording where the car is at frame 9 (x = 9): no one could see them
+    appearing = _collision_result(tmp_path, (((9.0, 0.0), (0.0, 0.0)), {"first": 9}))
+    (site,), _, _ = cs.sites_of(appearing, all_steps=False)
+    assert site.appeared and site.step == 4
+    text = cs.markdown({"constant speed": ([site], np.zeros(0))}, {"constant speed": [appearing]})
+    assert (
+        "## constant speed" in text
+        and "- appeared: 1 collisions" in text
+        and "| r_test | 0 |  | 4 | 2.00 | yes |" in text
+    )
+    assert "- no collisions" in cs.markdown({"none": ([], np.zeros(0))}, {"none": [appearing]})
+    with pytest.raises(UserError, match="did not replay as recorded"):
+        cs.sites_of(_collision_result(tmp_path, (((12.0, 0.0), (0.0, 0.0)), {}), outcome="success"), all_steps=True)
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(UserError, match="bad.json: not a result file of agents.evaluate"):
+        cs.sites_of(str(tmp_path / "bad.json"), all_steps=False)
+
+
+def test_the_study_recipe_list_names_shipped_recipes_and_matches_the_training_records():
+    from agents.recipes import BOOKKEEPING, load_recipe, recipe_names
+
+    assert {e.recipe for e in recipes.STUDY_RECIPES} <= set(recipe_names())
+    assert len({e.prefix for e in recipes.STUDY_RECIPES}) == len(recipes.STUDY_RECIPES)
+    # every committed training record was trained with its prefix's recipe (the forecaster, seed and run aside)
+    records = sorted((ROOT / "results/agents/training").glob("*.json"))
+    assert records
+    for path in records:
+        config = json.loads(path.read_text())["config"]
+        entry = max((e for e in recipes.STUDY_RECIPES if path.stem.startswith(e.prefix)), key=lambda e: len(e.prefix))
+        recipe = load_recipe(entry.recipe).config
+        trained = {k: v for k, v in config.items() if k not in BOOKKEEPING}
+        assert {**trained, "env_config": {**trained["env_config"], "forecaster": "pcg_cached"}} == recipe, path.name
+    with pytest.raises(UserError, match=r"prefix 'ppo2pat_': not in the study's recipe list.*did you mean 'ppo2path_'"):
+        recipes.by_prefix("ppo2pat_")
+
+
+def test_readme_tables_relabel_generated_rows(tmp_path):
+    rt = readme_tables
+    root = Path(__file__).resolve().parents[1]
+    (tmp_path / "human_test.json").write_text((root / "results/agents/human_test.json").read_text())
+    per_seed = (
+        "| policy | seeds | episodes / seed | success | collision | timeout | nav time s | path m | intrusion % |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
+        "| rec: trained with pcg_cached, tested with pcg | 3 | {n} | 0.94 ± 0.03 [0.90, 0.98] "
+        "| 0.03 ± 0.02 [0.00, 0.05] | "
+        "0.02 ± 0.01 [0.00, 0.03] | 12.94 ± 0.67 [12.0, 13.9] | 51.52 ± 1.70 [50.0, 53.0] | 1.09 ± 0.31 [0.8, 1.4] |\n"
+    )
+    (tmp_path / "driving_tables_test.md").write_text(per_seed.format(n=58))
+    (tmp_path / "driving_tables_test_offsets.md").write_text(
+        per_seed.format(n=174)
+        + "\nnotes\n\n| policy | episodes | success | collision | timeout | collisions while reversing |\n"
+        "|---|---|---|---|---|---|\n| rec: trained with pcg_cached, tested with pcg | 522 "
+        "| 493 (0.944 [0.926, 0.958]) | "
+        "19 (0.036 [0.024, 0.050]) | 8 (0.015 [0.008, 0.025]) | 3 / 19 |\n"
+    )
+    head = rt.headline_table(
+        tmp_path,
+        [
+            ("published: human", "published", "Human driver (replay)"),
+            ("ours ({seeds} seeds)", "seeds", "rec: trained with pcg_cached, tested with pcg"),
+            ("human replay", "result", "human_test.json"),
+        ],
+    )
+    assert head[2:] == [
+        "| published: human | 1.00 | 0.00 | 0.00 | 16.10 ± 5.57 | 45.83 ± 6.59 | 2.54 ± 3.93 |",
+        "| ours (3 seeds) | 0.94 ± 0.03 | 0.03 ± 0.02 | 0.02 ± 0.01 | 12.94 ± 0.67 | 51.52 ± 1.70 | 1.09 ± 0.31 |",
+        "| human replay | 1.00 [0.94, 1.00] | 0.00 [0.00, 0.06] | 0.00 [0.00, 0.06] | 16.10 ± 5.57 | 45.83 ± 6.59 "
+        "| 2.54 ± 3.93 |",
+    ]
+    larger = rt.larger_table(tmp_path, [("PCG ({seeds} seeds)", "rec: trained with pcg_cached, tested with pcg")])
+    assert larger == [
+        rt.LARGER_HEADER,
+        "|---|---|---|---|",
+        "| PCG (3 seeds) | 0.944 [0.926, 0.958] | 0.036 [0.024, 0.050] | 0.015 [0.008, 0.025] |",
+    ]
+    with pytest.raises(UserError, match="driving_tables_test.md: no row labelled 'missing'"):
+        rt.headline_table(tmp_path, [("x", "seeds", "missing")])
+    with pytest.raises(UserError, match="cannot be read"):
+        rt.larger_table(tmp_path / "nowhere", [])
+
+
+@pytest.mark.parametrize("document", ["README.md", "docs/driving_study.md"])
+def test_committed_documents_carry_the_generated_tables(document):
+    # a table edited by hand, or results regenerated without `python -m studies.driving.tables`, fails here
+    from agents.analysis.tables import splice
+
+    lines = (ROOT / document).read_text().splitlines()
+    spliced, replaced = splice(lines, ROOT, study_tables.SOURCES)
+    assert replaced >= 2
+    assert spliced == lines
+
+
+def test_ppo_sweep_ranks_settings_on_validation_by_hand(tmp_path, capsys):
+    sw = ppo_sweep
+    sweep = sw.load_sweep()
+    assert sweep["settings"]["base"] == {} and sweep["metric_from"] <= sweep["stop_at"] < sweep["total_timesteps"]
+    # every setting is a valid TrainConfig that differs from the study's settings only where it says
+    base = sw.train_config(sweep, "base", 0, tmp_path)
+    for setting, change in sweep["settings"].items():
+        cfg = sw.train_config(sweep, setting, 0, tmp_path)
+        assert {k: getattr(cfg, k) for k in change} == change
+        assert cfg.replace(**{k: getattr(base, k) for k in change}, run_dir=base.run_dir) == base
+    with pytest.raises(UserError, match="unknown setting 'nope'"):
+        sw.train_config(sweep, "nope", 0, tmp_path)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({**sweep, "settings": {**sweep["settings"], "base": {"ent_coef": 0.1}}}))
+    with pytest.raises(UserError, match='must hold "base": {}'):
+        sw.load_sweep(bad)
+
+    small = {
+        **sweep,
+        "metric_from": 200_000,
+        "stop_at": 300_000,
+        "settings": {"base": {}, "ent01": {"ent_coef": 0.01}, "lr5e4": {"learning_rate": 5e-4}},
+    }
+    records = tmp_path / "records"
+    records.mkdir()
+
+    def record(name, successes, collisions, reached=300_000, finished=False):
+        pairs = enumerate(zip(successes, collisions, strict=True))
+        history = [_entry(100_000 * (i + 1), s, c, round(1 - s - c, 3)) for i, (s, c) in pairs]
+        (records / f"{name}.json").write_text(
+            json.dumps(
+                {
+                    "run": name,
+                    "selection": {"history": history},
+                    "finished": finished,
+                    "training_time": {"num_timesteps": reached},
+                }
+            )
+        )
+
+    # the metric averages the evaluations at 200k and 300k only (100k is before metric_from)
+    record("sweep_base_s0", [0.1, 0.90, 0.94], [0.5, 0.08, 0.04])  # 0.92, collision 0.06
+    record("sweep_base_s1", [0.1, 0.94, 0.96], [0.5, 0.04, 0.02])  # 0.95 -> base 0.935 ± 0.015
+    record("sweep_ent01_s0", [1.0, 0.96, 0.98], [0.0, 0.02, 0.02])  # 0.97
+    record("sweep_lr5e4_s0", [0.9, 0.95], [0.05, 0.05], reached=200_000)  # not at the stop yet: left out
+    # stage 2: a run trained to the end; its stage-1 metric is still its 200k-300k evaluations
+    record(
+        "sweep_ent01_s1",
+        [0.5, 0.90, 0.90, 0.92, 0.94, 0.96, 0.98],
+        [0.5, 0.1, 0.1, 0.08, 0.06, 0.04, 0.02],
+        reached=700_000,
+        finished=True,
+    )
+    sw.main(
+        [
+            "table",
+            "--sweep",
+            str(_write(tmp_path / "small.json", small)),
+            "--records",
+            str(records),
+            "--out",
+            str(tmp_path / "t.md"),
+        ]
+    )
+    rows = [
+        line
+        for line in (tmp_path / "t.md").read_text().splitlines()
+        if line.startswith("| 1 ") or line.startswith("| 2 ")
+    ]
+    # ent01: s0 0.97, s1 (0.90 + 0.90) / 2 = 0.90 -> 0.935 ± 0.035, collision (0.02 + 0.1) / 2 = 0.06,
+    # timeout (0.01 + 0) / 2
+    assert rows == [
+        f"| 1 | base | {sweep['descriptions']['base']} | 0, 1 | 576 | 0.935 ± 0.015 | 0.045 | 0.020 | - "
+        "| 0.100, 0.920, 0.950 |",
+        f"| 2 | ent01 | {sweep['descriptions']['ent01']} | 0, 1 | 576 | 0.935 ± 0.035 | 0.060 | 0.005 | +0.000 "
+        "| 0.750, 0.930, 0.940 |",
+    ]
+    out = capsys.readouterr().out
+    assert "Not yet at 300,000 steps: lr5e4." in out
+    # last 5 of sweep_ent01_s1: 0.90, 0.92, 0.94, 0.96, 0.98 -> 0.940; collision 0.06; timeout 0
+    assert "| ent01 | 1 | 0.940 ± 0.000 | 0.060 | 0.000 |" in out.splitlines()
+    # --seeds 0: stage 1's ranking, seed 0 alone (ent01 0.97 above base 0.92); the stage-2 table keeps every
+    # finished run
+    sw.main(
+        ["table", "--sweep", str(_write(tmp_path / "small.json", small)), "--records", str(records), "--seeds", "0"]
+    )
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(" | ")[:6] for line in lines if line.startswith("| 1 ") or line.startswith("| 2 ")] == [
+        ["| 1", "ent01", sweep["descriptions"]["ent01"], "0", "288", "0.970"],
+        ["| 2", "base", sweep["descriptions"]["base"], "0", "288", "0.920"],
+    ]
+    assert "| ent01 | 1 | 0.940 ± 0.000 | 0.060 | 0.000 |" in lines
+
+
+def _write(path: Path, data: dict) -> Path:
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_every_shell_script_parses_and_names_existing_modules_and_files():
+    scripts = sorted((ROOT / "studies").rglob("*.sh"))
+    assert {p.name for p in scripts} >= {
+        "driving_study.sh",
+        "driving_tables.sh",
+        "driving_summary.sh",
+        "safety_study.sh",
+        "seed_groups.sh",
+        "predictor_study.sh",
+    }
+    import importlib.util
+
+    for script in scripts:
+        subprocess.run(["bash", "-n", str(script)], check=True)
+        text = script.read_text()
+        for module in re.findall(r"-m ((?:agents|studies|predictor|sharedspace_env)[\w.]*)", text):
+            assert importlib.util.find_spec(module) is not None, f"{script.name}: python -m {module}"
+        for path in re.findall(r"(?<![\w/$])((?:studies|agents)/[\w/.-]+\.(?:sh|py|json))", text):
+            assert (ROOT / path).is_file(), f"{script.name}: {path}"
+        assert "scripts/" not in text, script.name
+
+
+def test_the_recipe_list_command_answers_the_shell_scripts(capsys):
+    recipes.main(["prefix", "off-path"])
+    recipes.main(["summary", "ppo2_highway_"])
+    assert capsys.readouterr().out == "ppo2path_\ndriving_study_highway\n"
+    recipes.main(["labels"])
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == len(recipes.STUDY_RECIPES) and lines[15] == f"ppo2rs_|{recipes.HEADLINE_LABEL}"
