@@ -169,3 +169,31 @@ def test_sharedspace_command_dispatch(capsys):
     with pytest.raises(SystemExit) as e:
         main(["data", "--help"])
     assert e.value.code == 0 and "--plot" in capsys.readouterr().out
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _code_blocks(text: str, language: str) -> list[str]:
+    import re
+
+    return re.findall(rf"```{language}\n(.*?)```", text, flags=re.S)
+
+
+def test_the_readme_python_snippets_run(hbs, capsys):
+    blocks = _code_blocks((ROOT / "README.md").read_text(), "python")
+    assert len(blocks) >= 2  # the environment and the predictor in five lines
+    for block in blocks:
+        namespace: dict = {}
+        exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - the README's own code
+    mean, cov = namespace["mean"], namespace["cov"]  # the predictor snippet: (B, M, 6, 2) metres
+    assert mean.shape == (1, 2, 6, 2) and cov.shape == (1, 2, 6, 2, 2)
+    assert mean[0, 0, -1, 0] > 3.0 and mean[0, 1, -1, 0] < 7.0  # both keep walking on from x = 3 and x = 7
+    assert "(60, 16)" in capsys.readouterr().out  # the environment snippet printed its observation
+
+
+def test_the_readme_install_commands_are_what_ci_runs():
+    install = _code_blocks((ROOT / "README.md").read_text(), "bash")[0].strip().splitlines()
+    ci = [line.replace(" --quiet", "") for line in (ROOT / ".ci" / "run").read_text().splitlines()
+          if line.startswith(("pip install", "python -m pytest"))]
+    assert install == ci == ["pip install torch==2.13.0", 'pip install -e ".[dev]"', "python -m pytest"]
