@@ -315,3 +315,18 @@ def test_the_recipe_list_command_answers_the_shell_scripts(capsys):
     recipes.main(["labels"])
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == len(recipes.STUDY_RECIPES) and lines[15] == f"ppo2rs_|{recipes.HEADLINE_LABEL}"
+
+
+def test_every_result_file_the_documents_cite_exists():
+    # results/ keeps what the docs cite: a path (or glob) named in the README, docs/ or a model card matches a file
+    import glob
+
+    documents = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")),
+                 *sorted((ROOT / "agents/policies").glob("*/MODEL_CARD.md"))]
+    cited = 0
+    for document in documents:
+        for path in re.findall(r"results/agents/[\w\-.*\[\]/]+", document.read_text()):
+            path = path.rstrip(".,)")
+            assert glob.glob(str(ROOT / path)), f"{document.name} cites {path}, which matches no file"
+            cited += 1
+    assert cited > 20
