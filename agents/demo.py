@@ -22,6 +22,8 @@ import re
 import sys
 from typing import Any, Sequence
 
+from agents.errors import command
+
 DEFAULT_SCENARIO = 271
 DEFAULT_POLICY = "ppo_paper_pcg"  # trained with PCG forecasts (agents/policies/ppo_paper_pcg/MODEL_CARD.md)
 #: the forecaster drawn in the human driver's video (the replay itself needs none)
@@ -105,6 +107,7 @@ def outcome_line(driver: str, episode) -> str:
     return f"{driver}: {episode.outcome.replace('_', ' ')} after {r.steps} steps"
 
 
+@command
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the demo; bad input raises :class:`agents.errors.UserError` (one line at the command line)."""
     args = build_parser().parse_args(argv)
@@ -184,7 +187,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from agents.errors import cli_errors
-
-    with cli_errors():
-        sys.exit(main())
+    sys.exit(main())

@@ -1,8 +1,9 @@
 """User mistakes at the agents' command lines: one line ``error: ...`` and a non-zero exit, never a traceback.
 
 Library functions raise :class:`UserError` (or the data layer's errors) with a message that names the
-file, option or value and what was expected; the entry points turn them into one line with
-:func:`cli_errors`. :class:`ArgumentParser` does the same for argparse's own errors.
+file, option or value and what was expected; every command's ``main(argv)`` (:func:`command`) turns
+them into one line with :func:`cli_errors`. :class:`ArgumentParser` does the same for argparse's own
+errors.
 """
 
 from __future__ import annotations
@@ -10,8 +11,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import difflib
-import sys
-from collections.abc import Iterable, Iterator
+import functools
+from collections.abc import Callable, Iterable, Iterator
+from typing import TypeVar
+
+F = TypeVar("F", bound=Callable)
 
 
 class UserError(ValueError):
@@ -52,13 +56,20 @@ def cli_errors() -> Iterator[None]:
         raise SystemExit(message if message.startswith("error: ") else f"error: {message}") from None
 
 
+def command(main: F) -> F:
+    """Decorate a command's ``main(argv)``: a user mistake ends it with ``SystemExit("error: ...")``, as
+    argparse ends it for a bad flag, whether it runs from the shell or is called from Python."""
+
+    @functools.wraps(main)
+    def wrapper(*args, **kwargs):
+        with cli_errors():
+            return main(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """argparse with one-line errors: ``error: <prog>: <message> (see <prog> --help)``, exit status 2."""
 
     def error(self, message: str):  # noqa: D401 - argparse's hook
         self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
-
-
-def fail(message: str) -> None:
-    """Print ``error: message`` to stderr (for entry points that return an exit status)."""
-    print(f"error: {message}", file=sys.stderr)

@@ -43,7 +43,7 @@ from agents.config import (
     resolve_env_config,
     with_forecaster,
 )
-from agents.errors import ArgumentParser, UserError, check_choice, cli_errors, exception_message
+from agents.errors import ArgumentParser, UserError, check_choice, cli_errors, command, exception_message
 from agents.machine import resolve_device
 from agents.policy import (  # noqa: F401
     BASELINES,
@@ -754,6 +754,7 @@ def build_parser():
     return p
 
 
+@command
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command; returns the results (raises :class:`UserError` on bad input, see :func:`cli`)."""
     import torch

@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from agents.config import TrainConfig
-from agents.errors import ArgumentParser, UserError, cli_errors, exception_message
+from agents.errors import ArgumentParser, UserError, cli_errors, command, exception_message
 from agents.machine import cpu_model, package_versions, resolve_device
 from predictor.data.atomic import atomic_directory, atomic_write_bytes, atomic_write_text
 
@@ -619,6 +619,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, bool]:
     return TrainConfig.from_dict({**base, **overrides}, source="settings"), False
 
 
+@command
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     import torch
 

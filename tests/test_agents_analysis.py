@@ -67,12 +67,12 @@ def test_training_records_stand_in_for_lost_run_directories(vs, tmp_path, capsys
     runs, records = tmp_path / "runs", tmp_path / "records"
     _write_run(runs, "rec_pcg_s0", [_entry(100_000, 0.5, 0.25, 0.25), _entry(200_000, 0.9, 0.1, 0.0)])
     _write_run(runs, "rec_pcg_s3", [_entry(100_000, 0.8, 0.2, 0.0), _entry(200_000, 0.6, 0.3, 0.1)])
-    with pytest.raises(UserError, match="rec_pcg_s0: no final/ policy"):
+    with pytest.raises(SystemExit, match="rec_pcg_s0: no final/ policy"):
         tr.main([str(runs / "rec_pcg_s0"), "--out", str(records)])
     for name in ("rec_pcg_s0", "rec_pcg_s3"):
         (runs / name / "final").mkdir()
         (runs / name / "config.json").write_text(json.dumps({"seed": int(name[-1])}))
-    with pytest.raises(UserError, match="rec_pcg_s0/training_time.json: cannot be read"):
+    with pytest.raises(SystemExit, match="rec_pcg_s0/training_time.json: cannot be read"):
         tr.main([str(runs / "rec_pcg_s0"), "--out", str(records)])
     assert not records.exists()  # all or nothing
     for name in ("rec_pcg_s0", "rec_pcg_s3"):
@@ -93,7 +93,7 @@ def test_training_records_stand_in_for_lost_run_directories(vs, tmp_path, capsys
     (runs / "rec_pcg_s5" / "training_time.json").write_text(
         json.dumps({"sessions": [{**timing["sessions"][0], "stopped": False}]})
     )
-    with pytest.raises(UserError, match="rec_pcg_s5: no final/ policy and not stopped"):
+    with pytest.raises(SystemExit, match="rec_pcg_s5: no final/ policy and not stopped"):
         tr.main([str(runs / "rec_pcg_s5"), "--out", str(tmp_path / "stopped")])
     shutil.rmtree(runs / "rec_pcg_s5")
 
@@ -121,19 +121,19 @@ def test_training_records_stand_in_for_lost_run_directories(vs, tmp_path, capsys
     vs.main(["--runs", str(runs), "--records", str(records), "--last", "1"])
     assert "| rec_pcg | 3 (0, 3, 4) | 200k, 100k, 100k |" in capsys.readouterr().out
     (records / "rec_pcg_s0.json").write_text(json.dumps({"run": "rec_pcg_s0"}))
-    with pytest.raises(UserError, match="rec_pcg_s0.json: not a validation history"):
+    with pytest.raises(SystemExit, match="rec_pcg_s0.json: not a validation history"):
         vs.main(["--records", str(records)])
 
 
 def test_bad_history_names_the_file(vs, tmp_path):
     (tmp_path / "rec_s0").mkdir()
     (tmp_path / "rec_s0" / "selection.json").write_text("{not json")
-    with pytest.raises(UserError, match="rec_s0/selection.json"):
+    with pytest.raises(SystemExit, match="rec_s0/selection.json"):
         vs.main(["--runs", str(tmp_path)])
 
 
 def test_no_runs_is_an_error(vs, tmp_path):
-    with pytest.raises(UserError, match="no run directory"):
+    with pytest.raises(SystemExit, match="no run directory"):
         vs.main(["--runs", str(tmp_path)])
 
 
@@ -163,7 +163,7 @@ def test_splice_replaces_only_generated_tables(tmp_path, capsys):
         "after\n| other | table |\n|---|---|\n"
     )
     (tmp_path / "results/agents/validation_summary.md").write_text("no table\n")
-    with pytest.raises(UserError, match="validation_summary.md: no table"):
+    with pytest.raises(SystemExit, match="validation_summary.md: no table"):
         st.main(
             [
                 str(doc),
@@ -209,15 +209,15 @@ def test_failed_scenarios_names_the_bad_file_and_line(tmp_path):
     fs = failed_scenarios
     (tmp_path / "x.csv").write_text("scenario_id,outcome\n1,success\n")
     with pytest.raises(
-        UserError, match=r"x\.csv: not an agents.evaluate episode CSV \(missing columns \['start_offset'\]\)"
+        SystemExit, match=r"x\.csv: not an agents.evaluate episode CSV \(missing columns \['start_offset'\]\)"
     ):
         fs.main([f"A={tmp_path}/x.csv"])
     _episodes_csv(tmp_path / "y.csv", {1: "success", 2: "crashed"})
-    with pytest.raises(UserError, match=r"y\.csv, line 3: unknown outcome 'crashed'"):
+    with pytest.raises(SystemExit, match=r"y\.csv, line 3: unknown outcome 'crashed'"):
         fs.main([f"A={tmp_path}/y.csv"])
-    with pytest.raises(UserError, match="no file matches"):
+    with pytest.raises(SystemExit, match="no file matches"):
         fs.main([f"A={tmp_path}/none*.csv"])
-    with pytest.raises(UserError, match="expected LABEL=GLOB"):
+    with pytest.raises(SystemExit, match="expected LABEL=GLOB"):
         fs.main([str(tmp_path / "y.csv")])
 
 
@@ -255,7 +255,7 @@ def test_recipe_differences_by_hand(tmp_path):
     low, high = (float(x) for x in cells[5].split("[")[1].rstrip("]").split(", "))
     assert -0.7 <= low < -0.3 < high <= 0.0
     assert (tmp_path / "d.md").read_text() == text
-    with pytest.raises(UserError, match="at least one group"):
+    with pytest.raises(SystemExit, match="at least one group"):
         rd.main([_group(tmp_path, "ref", [ok, ok])])
 
 
@@ -282,7 +282,7 @@ def test_recipe_differences_names_a_file_with_other_episodes(tmp_path):
     ok = {sid: "success" for sid in range(4)}
     ref = _group(tmp_path, "ref", [ok])
     _episodes_csv(tmp_path / "short_s0.csv", {0: "success", 1: "success", 2: "success"})
-    with pytest.raises(UserError, match=r"short_s0\.csv: holds other episodes .*missing \[\(3, ''\)\]"):
+    with pytest.raises(SystemExit, match=r"short_s0\.csv: holds other episodes .*missing \[\(3, ''\)\]"):
         rd.main([ref, f"short={tmp_path}/short_s*.csv"])
 
 
@@ -296,13 +296,13 @@ def test_recipe_differences_names_the_split_from_the_result_json(tmp_path):
     text = rd.main(groups)
     assert "Episodes of the validation split." in text and "test split" not in text
     (tmp_path / "b_s0.json").write_text(json.dumps({"protocol": {"split": "test"}, "table": {}}))
-    with pytest.raises(UserError, match=r"different splits \(a_s0\.csv: validation; b_s0\.csv: test\)"):
+    with pytest.raises(SystemExit, match=r"different splits \(a_s0\.csv: validation; b_s0\.csv: test\)"):
         rd.main(groups)
     (tmp_path / "b_s0.json").unlink()
-    with pytest.raises(UserError, match=r"b_s0\.csv: no result JSON beside it"):
+    with pytest.raises(SystemExit, match=r"b_s0\.csv: no result JSON beside it"):
         rd.main(groups)
     (tmp_path / "b_s0.json").write_text("{")
-    with pytest.raises(UserError, match=r"b_s0\.json: not a result file"):
+    with pytest.raises(SystemExit, match=r"b_s0\.json: not a result file"):
         rd.main(groups)
 
 
@@ -353,9 +353,9 @@ def test_safety_filter_selection_pools_runs_and_breaks_ties_in_order(tmp_path, c
 def test_safety_filter_selection_refuses_test_results(tmp_path):
     sel = safety_filter
     _validation_result(tmp_path / "a_validation_offsets.json", "a", {"margin": 0.3}, 9, 0, split="test")
-    with pytest.raises(UserError, match="only validation results"):
+    with pytest.raises(SystemExit, match="only validation results"):
         sel.main([str(tmp_path)])
-    with pytest.raises(UserError, match="no \\*_validation_offsets.json"):
+    with pytest.raises(SystemExit, match="no \\*_validation_offsets.json"):
         sel.main([str(tmp_path / "empty")])
 
 

@@ -164,7 +164,7 @@ def test_summary_puts_measured_rows_beside_the_published_table(episodes, tmp_pat
     assert "| published (T-IV 2024) | Human driver (replay) | 58 | 1.00 | 0.00 | 0.00 | - | 16.10 ± 5.57 |" in text
     assert "fixed (highway, forecaster none, split test) | 4 | 0.50 [0.07, 0.93] | 0.25 [0.01, 0.81] |" in text
     assert (tmp_path / "summary.md").read_text() == text
-    with pytest.raises(ev.UserError, match="not a result file"):
+    with pytest.raises(SystemExit, match="not a result file"):
         ev.main(["--summarize", str(tmp_path / "summary.md")])
 
 
@@ -190,7 +190,7 @@ def test_seeds_summary_gives_mean_std_min_max_over_seed_files(episodes, tmp_path
     assert f"| ppo | 8 | {k} ({k / 8:.3f} [" in out["markdown"]
     assert out["markdown"].count("| 0 / 3 | 0 / 3 |") == 1  # 3 pooled collisions, none reversing or standing
     ev.write_results(tmp_path / "odd", "odd", {"split": "validation", "start_offsets": None}, episodes)
-    with pytest.raises(ev.UserError, match="split"):
+    with pytest.raises(SystemExit, match="split"):
         ev.main(["--seeds", f"ppo={tmp_path / 's0.json'},{tmp_path / 'odd.json'}"])
     with pytest.raises(SystemExit):
         ev.main(["--seeds", "no-equals-sign"])
@@ -267,7 +267,7 @@ def test_a_policy_runs_on_the_env_it_was_trained_on_and_says_so(tiny_run, tmp_pa
 def test_a_policy_that_does_not_say_its_env_is_refused_naming_the_flags(tiny_run, tmp_path):
     policy = _copy_policy(tiny_run, tmp_path / "noconfig", drop=["config.json"])
     with pytest.raises(
-        ev.UserError, match=r"does not say which env it was trained on .*--rules paper\|highway \[--env-config"
+        SystemExit, match=r"does not say which env it was trained on .*--rules paper\|highway \[--env-config"
     ):
         _evaluate(str(policy), out=tmp_path / "res")
     # told which env, it runs
@@ -277,7 +277,7 @@ def test_a_policy_that_does_not_say_its_env_is_refused_naming_the_flags(tiny_run
 
 def test_a_policy_without_its_normalisation_is_refused_unless_told(tiny_run, tmp_path, capsys):
     policy = _copy_policy(tiny_run, tmp_path / "nostats", drop=["normalization.json"])
-    with pytest.raises(ev.UserError, match=r"no observation statistics at .*normalization.json.*--no-normalization"):
+    with pytest.raises(SystemExit, match=r"no observation statistics at .*normalization.json.*--no-normalization"):
         _evaluate(str(policy), out=tmp_path / "res")
     results = _evaluate(str(policy), "--no-normalization", out=tmp_path / "res")
     assert "normalization  none (raw observations)" in capsys.readouterr().out
@@ -326,16 +326,16 @@ def test_an_sb3_zip_without_env_file_or_statistics_is_refused(tiny_run, tmp_path
     bare.mkdir()
     zipped = _sb3_save(tiny_run, bare, env_file=False, stats=False)
     with pytest.raises(
-        ev.UserError, match=r"no observation statistics at .*ppo_vecnormalize.pkl \(VecNormalize.save\)"
+        SystemExit, match=r"no observation statistics at .*ppo_vecnormalize.pkl \(VecNormalize.save\)"
     ):
         _evaluate(str(zipped), out=tmp_path / "res")
-    with pytest.raises(ev.UserError, match="does not say which env it was trained on"):
+    with pytest.raises(SystemExit, match="does not say which env it was trained on"):
         _evaluate(str(zipped), "--no-normalization", out=tmp_path / "res")
 
 
 def test_a_policy_trained_on_other_observations_is_refused(tiny_run, tmp_path):
     policy = _copy_policy(tiny_run, tmp_path / "p")
-    with pytest.raises(ev.UserError, match=r"trained on observations of shapes .*differs in \{'pedestrians'"):
+    with pytest.raises(SystemExit, match=r"trained on observations of shapes .*differs in \{'pedestrians'"):
         _evaluate(str(policy), "--env-config", '{"n_pedestrians": 4}', out=tmp_path / "res")
 
 
@@ -348,7 +348,7 @@ def test_result_files_are_named_after_the_policy_and_never_overwrite_another_pol
     assert sorted(p.name for p in out.glob("*.json")) == ["a_test.json", "b_test.json"]
     before = (out / "a_test.json").read_text()
     with pytest.raises(
-        ev.UserError, match=r"a_test.json holds the results of policy .*a'; not overwriting them .*--name"
+        SystemExit, match=r"a_test.json holds the results of policy .*a'; not overwriting them .*--name"
     ):
         _evaluate(str(b), "--name", "a", out=out)
     assert (out / "a_test.json").read_text() == before

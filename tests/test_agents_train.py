@@ -108,9 +108,9 @@ def test_resume_continues_the_step_count(tmp_path):
     assert timing["total_wall_time_s"] == pytest.approx(sum(s["wall_time_s"] for s in timing["sessions"]))
     assert all(s["cpu_model"] == cpu_model() and s["cpu_model"] for s in timing["sessions"])
     assert all(s["packages"]["torch"] == torch.__version__ and s["packages"]["numpy"] for s in timing["sessions"])
-    with pytest.raises(UserError, match="already holds a run"):
+    with pytest.raises(SystemExit, match="already holds a run"):
         train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "512", "--vec-env", "dummy"])
-    with pytest.raises(UserError, match="cannot change"):
+    with pytest.raises(SystemExit, match="cannot change"):
         train_main(["--resume", str(run), "--learning-rate", "0.1"])
 
 
@@ -213,7 +213,7 @@ def test_unknown_config_keys_are_rejected_with_the_valid_list(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"learnin_rate": 0.1}')
     with pytest.raises(
-        UserError, match=r"unknown keys \['learnin_rate'\] \(did you mean 'learning_rate'\?\); valid keys: \['env_id'"
+        SystemExit, match=r"unknown keys \['learnin_rate'\] \(did you mean 'learning_rate'\?\); valid keys: \['env_id'"
     ):
         train_main(["--config", str(bad)])
 
@@ -370,7 +370,7 @@ def test_stop_at_ends_the_session_resumably_with_the_whole_runs_schedule(tmp_pat
     from stable_baselines3 import PPO
 
     run = tmp_path / "run"
-    with pytest.raises(UserError, match="--stop-at 1024: expected"):
+    with pytest.raises(SystemExit, match="--stop-at 1024: expected"):
         train_main(TINY + ["--run-dir", str(run), "--total-timesteps", "1024", "--stop-at", "1024"])
     summary = train_main(
         TINY + ["--run-dir", str(run), "--total-timesteps", "1024", "--eval-freq", "256", "--stop-at", "512"]
@@ -418,7 +418,7 @@ def test_resume_from_a_corrupt_latest_checkpoint_falls_back_to_the_previous_one(
     for step in (run / "checkpoints").glob("step_*"):
         (step / "normalization.json").write_text("{")
     with pytest.raises(
-        UserError, match=r"--resume .*: no readable checkpoint \(step_768: JSONDecodeError.*; step_512: "
+        SystemExit, match=r"--resume .*: no readable checkpoint \(step_768: JSONDecodeError.*; step_512: "
     ):
         train_main(["--resume", str(run), "--total-timesteps", "1024"])
 

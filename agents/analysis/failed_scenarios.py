@@ -25,7 +25,7 @@ from agents.analysis.episodes import (
     read_outcomes,
     runs_sentence,
 )
-from agents.errors import ArgumentParser, cli_errors
+from agents.errors import ArgumentParser, command
 
 
 def read_failures(path: str) -> dict[tuple[int, str], str]:
@@ -66,6 +66,7 @@ def failure_table(groups: dict[str, list[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+@command
 def main(argv=None) -> str:
     parser = ArgumentParser(
         prog="python -m agents.analysis.failed_scenarios",
@@ -93,5 +94,4 @@ def main(argv=None) -> str:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

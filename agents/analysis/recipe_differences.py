@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.analysis.episodes import parse_groups, print_and_write, read_outcomes, runs_sentence
-from agents.errors import ArgumentParser, UserError, cli_errors
+from agents.errors import ArgumentParser, UserError, command
 
 #: rate name -> the outcomes it counts
 RATES = {"success": ("success",), "collision": ("collision",), "timeout": ("timeout",)}
@@ -140,6 +140,7 @@ def differences_table(groups: dict[str, list[str]], draws: int = 10_000, seed: i
     return "\n".join(lines) + "\n"
 
 
+@command
 def main(argv=None) -> str:
     parser = ArgumentParser(
         prog="python -m agents.analysis.recipe_differences",
@@ -185,5 +186,4 @@ def main(argv=None) -> str:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 from agents.analysis.episodes import print_and_write
-from agents.errors import ArgumentParser, UserError, cli_errors
+from agents.errors import ArgumentParser, UserError, command
 from sharedspace_env.safety import safety_options
 
 
@@ -119,6 +119,7 @@ def markdown(rows: dict[str, dict], chosen: str, directory: Path) -> str:
     )
 
 
+@command
 def main(argv: list[str] | None = None) -> str:
     p = ArgumentParser(
         prog="python -m agents.analysis.safety_filter",
@@ -156,5 +157,4 @@ def main(argv: list[str] | None = None) -> str:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

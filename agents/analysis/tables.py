@@ -15,7 +15,7 @@ import argparse
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from agents.errors import ArgumentParser, UserError, cli_errors
+from agents.errors import ArgumentParser, UserError, command
 
 #: a table's origin: a markdown file (relative to the project root) or a function giving the table's lines
 Source = str | Path | Callable[[], list[str]]
@@ -93,6 +93,7 @@ def _source_spec(text: str) -> tuple[str, str]:
     return header, path
 
 
+@command
 def main(argv=None) -> None:
     parser = ArgumentParser(
         prog="python -m agents.analysis.tables",
@@ -115,5 +116,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

@@ -18,7 +18,7 @@ import argparse
 import json
 from pathlib import Path
 
-from agents.errors import ArgumentParser, UserError, cli_errors
+from agents.errors import ArgumentParser, UserError, command
 
 #: record key -> the run directory's file it copies
 FILES = {"config": "config.json", "selection": "selection.json", "training_time": "training_time.json"}
@@ -50,6 +50,7 @@ def training_record(run_dir: Path) -> dict:
     return record
 
 
+@command
 def main(argv=None) -> None:
     parser = ArgumentParser(prog="python -m agents.analysis.training_record", description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -69,5 +70,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

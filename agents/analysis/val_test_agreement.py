@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.analysis.tables import first_table
-from agents.errors import ArgumentParser, UserError, cli_errors
+from agents.errors import ArgumentParser, UserError, command
 
 HEADER = "| run group | seeds"
 #: how a group name ends -> the forecaster its runs were trained (and validated) with
@@ -171,6 +171,7 @@ def agreement_markdown(validation: dict[str, tuple[list[int], float]], results: 
     return "\n".join(lines) + "\n"
 
 
+@command
 def main(argv=None) -> None:
     parser = ArgumentParser(
         prog="python -m agents.analysis.val_test_agreement",
@@ -201,5 +202,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

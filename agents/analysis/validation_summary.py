@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.errors import ArgumentParser, UserError, cli_errors
+from agents.errors import ArgumentParser, UserError, command
 
 RUN_NAME = re.compile(r"^(?P<group>.+)_s(?P<seed>\d+)$")
 
@@ -82,6 +82,7 @@ def summary_rows(groups: dict[str, dict[int, dict]], last: int) -> list[str]:
     return rows
 
 
+@command
 def main(argv=None) -> None:
     parser = ArgumentParser(
         prog="python -m agents.analysis.validation_summary",
@@ -135,5 +136,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

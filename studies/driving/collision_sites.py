@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.analysis.episodes import parse_groups, runs_sentence
-from agents.errors import ArgumentParser, UserError, cli_errors
+from agents.errors import ArgumentParser, UserError, command
 from sharedspace_env.scenarios import distance_to_polyline
 
 
@@ -204,6 +204,7 @@ def plot(results: dict[str, tuple[list[Site], np.ndarray]], env, path: str) -> N
     plt.close(fig)
 
 
+@command
 def main(argv: list[str] | None = None) -> None:
     parser = ArgumentParser(
         prog="python -m studies.driving.collision_sites",
@@ -253,5 +254,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

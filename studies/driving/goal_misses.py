@@ -15,9 +15,10 @@ import argparse
 
 import numpy as np
 
-from agents.errors import ArgumentParser, cli_errors
+from agents.errors import ArgumentParser, command
 
 
+@command
 def main(argv=None) -> None:
     parser = ArgumentParser(
         prog="python -m studies.driving.goal_misses",
@@ -60,5 +61,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.errors import ArgumentParser, UserError, cli_errors
+from agents.errors import ArgumentParser, UserError, command
 
 SWEEP = Path(__file__).resolve().parent / "ppo_sweep.json"
 #: the recipe the sweep changes one setting of
@@ -246,6 +246,7 @@ def _csv(text: str, kind):
     return [kind(x) for x in text.split(",") if x]
 
 
+@command
 def main(argv=None) -> None:
     parser = ArgumentParser(
         prog="python -m studies.driving.ppo_sweep",
@@ -284,5 +285,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

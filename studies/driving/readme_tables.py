@@ -17,7 +17,7 @@ import argparse
 from pathlib import Path
 
 from agents.analysis.tables import first_table
-from agents.errors import ArgumentParser, UserError, cli_errors
+from agents.errors import ArgumentParser, UserError, command
 from studies.driving.recipes import HEADLINE_LABEL
 
 CURRENT = HEADLINE_LABEL  # the headline recipe's row label
@@ -317,6 +317,7 @@ def larger_table(results: Path, spec=LARGER, header: str = LARGER_HEADER) -> lis
     return lines
 
 
+@command
 def main(argv=None) -> None:
     parser = ArgumentParser(
         prog="python -m studies.driving.readme_tables",
@@ -343,5 +344,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

@@ -17,7 +17,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from agents.errors import ArgumentParser, UserError, cli_errors, did_you_mean
+from agents.errors import ArgumentParser, UserError, command, did_you_mean
 
 #: the headline recipe's parts, as the table labels spell them
 HEADLINE_LABEL = "closest-approach columns, no forecast-collision reward, random start frames"
@@ -115,6 +115,7 @@ def tested_forecaster(run_dir: str | Path) -> str:
     return evaluation_forecaster(name)
 
 
+@command
 def main(argv=None) -> None:
     parser = ArgumentParser(
         prog="python -m studies.driving.recipes",
@@ -142,5 +143,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()

@@ -18,6 +18,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from agents.errors import command
+
 
 def heading_mismatches(scenarios: Iterable, dt: float, min_motion: float = 1.0, max_angle: float = 90.0) -> list[dict]:
     """Scenarios whose start heading is more than ``max_angle`` degrees off their later motion.
@@ -53,6 +55,7 @@ def heading_mismatches(scenarios: Iterable, dt: float, min_motion: float = 1.0, 
     return found
 
 
+@command
 def main(argv=None) -> list[dict]:
     from agents.errors import ArgumentParser
 
@@ -91,7 +94,4 @@ def main(argv=None) -> list[dict]:
 
 
 if __name__ == "__main__":
-    from agents.errors import cli_errors
-
-    with cli_errors():
-        main()
+    main()

@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 
 from agents.analysis.tables import Source, splice_files
-from agents.errors import ArgumentParser, cli_errors
+from agents.errors import ArgumentParser, command
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -45,6 +45,7 @@ SOURCES: dict[str, Source] = {
 }
 
 
+@command
 def main(argv=None) -> None:
     parser = ArgumentParser(
         prog="python -m studies.driving.tables",
@@ -59,5 +60,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    with cli_errors():
-        main()
+    main()
