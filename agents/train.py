@@ -530,6 +530,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--list-recipes", action="store_true", help="print the recipes and what each changes, then exit")
     p.add_argument("--config", help="JSON file of TrainConfig fields over the recipe's (flags override it)")
+    from agents.datasets import add_data_arguments
+
+    add_data_arguments(p)
     p.add_argument(
         "--resume",
         metavar="RUN_DIR",
@@ -584,17 +587,18 @@ def _config_file(path: str) -> dict[str, Any]:
 def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, bool]:
     """The run's TrainConfig: the recipe, then ``--config``, then the flags; or the run's own for ``--resume``."""
     from agents.config import merge_env_config
+    from agents.datasets import data_env_config
     from agents.recipes import HEADLINE, load_recipe
 
     names = [f.name for f in dataclasses.fields(TrainConfig) if f.name != "recipe"]
     overrides = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
+    data = data_env_config(args)  # the recording the run trains on (--data), merged into its env config
     if args.resume:
         if not (Path(args.resume) / "config.json").is_file():
             raise UserError(f"--resume {args.resume}: no run there (no config.json); start one with --run-dir")
-        if args.recipe or args.config:
-            raise UserError(
-                f"--resume {args.resume}: the run's settings are in its config.json; drop --recipe / --config"
-            )
+        if args.recipe or args.config or data:
+            raise UserError(f"--resume {args.resume}: the run's settings are in its config.json; drop --recipe, "
+                            "--config and --data")
         cfg = TrainConfig.load(Path(args.resume) / "config.json")
         changed = {k for k, v in overrides.items() if getattr(cfg, k) != v} - {"total_timesteps", "device"}
         if changed:
@@ -616,6 +620,8 @@ def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, bool]:
         overrides["env_config"] = merge_env_config(base["env_config"] if same_env else {}, overrides["env_config"])
     elif overrides.get("env_id", base["env_id"]) != base["env_id"]:
         overrides["env_config"] = {}  # the recipe's env options are its env's
+    if data:
+        overrides["env_config"] = {**overrides.get("env_config", base["env_config"]), **data}
     return TrainConfig.from_dict({**base, **overrides}, source="settings"), False
 
 

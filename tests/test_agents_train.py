@@ -11,7 +11,6 @@ from test_agents_standin_env import ENV_ID
 
 from agents import evaluate as ev
 from agents.config import TrainConfig
-from agents.errors import UserError
 from agents.machine import cpu_model
 from agents.policy import load_trained_policy
 from agents.train import main as train_main
