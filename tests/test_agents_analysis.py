@@ -455,3 +455,11 @@ def test_committed_val_test_agreement_regenerates(tmp_path, monkeypatch):
         ]
     )
     assert out.read_text() == (root / "results/agents/val_test_agreement.md").read_text()
+
+
+@pytest.mark.parametrize("module", [failed_scenarios, recipe_differences, safety_filter, tables, training_record,
+                                    val_test_agreement, validation_summary], ids=lambda m: m.__name__)
+def test_every_tool_has_help(module, capsys):
+    with pytest.raises(SystemExit) as exc:
+        module.main(["--help"])
+    assert exc.value.code == 0 and f"python -m {module.__name__}" in capsys.readouterr().out

@@ -330,3 +330,11 @@ def test_every_result_file_the_documents_cite_exists():
             assert glob.glob(str(ROOT / path)), f"{document.name} cites {path}, which matches no file"
             cited += 1
     assert cited > 20
+
+
+@pytest.mark.parametrize("module", [collision_sites, ppo_sweep, readme_tables, recipes, start_headings, study_tables],
+                         ids=lambda m: m.__name__)
+def test_every_study_tool_has_help(module, capsys):
+    with pytest.raises(SystemExit) as exc:
+        module.main(["--help"])
+    assert exc.value.code == 0 and f"python -m {module.__name__}" in capsys.readouterr().out
