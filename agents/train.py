@@ -1,8 +1,14 @@
 """Train a PPO driver on SharedSpace-v0 (stable-baselines3), selecting on the validation split.
 
-    python -m agents.train --run-dir runs/ppo_pcg --env-config '{"forecaster": "pcg"}'
-    python -m agents.train --resume runs/ppo_pcg            # continue where the last checkpoint stopped
-    python -m agents.train --run-dir runs/short --total-timesteps 1500000 --stop-at 500000   # resumable prefix
+    python -m agents.train --run-dir runs/headline_s0                     # the headline recipe (the defaults)
+    python -m agents.train --recipe off-path --run-dir runs/off_path_s0   # a named recipe (--list-recipes)
+    python -m agents.train --recipe headline --env-config '{"forecaster": "none"}' --seed 1   # flags override it
+    python -m agents.train --resume runs/headline_s0        # continue where the last checkpoint stopped
+    python -m agents.train --run-dir runs/short --stop-at 500000          # a resumable prefix of a 1.5 M-step run
+
+Settings, lowest precedence first: the recipe (``--recipe NAME``, default the headline recipe,
+``agents/recipes/``), a ``--config`` file of TrainConfig fields, the flags. ``--env-config`` is merged
+onto the recipe's env config (option dicts merged); with another ``--env-id`` it starts from nothing.
 
 Reading order: config -> vectorised envs (SubprocVecEnv workers, MaskedVecNormalize) -> PPO with
 the set extractor -> callbacks (progress bar, atomic checkpoints, validation-based model
@@ -34,7 +40,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from agents.config import TrainConfig
-from agents.machine import cpu_model, package_versions
+from agents.errors import ArgumentParser, UserError, cli_errors, command, exception_message
+from agents.machine import cpu_model, package_versions, resolve_device
 from predictor.data.atomic import atomic_directory, atomic_write_bytes, atomic_write_text
 
 
@@ -56,15 +63,25 @@ def make_env(env_id: str, env_config: dict[str, Any]):
     return thunk
 
 
-def check_recording(cfg: TrainConfig) -> None:
-    """Load SharedSpace-v0's recording here, through the env's own per-process loader, so that a
-    missing dataset or a malformed file is reported with the data layer's message before any worker
-    process starts (in-process envs then reuse the loaded recording)."""
-    if "SharedSpace" not in cfg.env_id:
-        return
-    from sharedspace_env.env import resolve_recording
+def check_env_config(cfg: TrainConfig) -> None:
+    """Make one env of the run here, in this process, so that a missing dataset, a malformed file or an
+    env config the env refuses is reported in one line before any worker process starts (in-process envs
+    then reuse the loaded recording)."""
+    import gymnasium as gym
 
-    resolve_recording(cfg.env_config.get("recording"))
+    from predictor.data.errors import USER_ERRORS
+
+    try:
+        gym.make(cfg.env_id, config=cfg.env_kwargs_config(cfg.train_split)).close()
+    except USER_ERRORS:
+        raise
+    except (KeyError, ValueError, TypeError) as exc:
+        raise UserError(
+            f"env config of the run (rules {cfg.rules!r}, env_config {json.dumps(cfg.env_config, default=str)}): "
+            f"{exception_message(exc)}"
+        ) from None
+    except gym.error.Error as exc:
+        raise UserError(f"--env-id {cfg.env_id}: {exc}") from None
 
 
 def make_vec_env(cfg: TrainConfig):
@@ -77,14 +94,20 @@ def make_vec_env(cfg: TrainConfig):
         venv = SubprocVecEnv(thunks, start_method="forkserver")
     else:
         venv = DummyVecEnv(thunks)
-    return MaskedVecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward, clip_obs=cfg.clip_obs,
-                              clip_reward=cfg.clip_reward, gamma=cfg.gamma)
+    return MaskedVecNormalize(
+        venv,
+        norm_obs=cfg.norm_obs,
+        norm_reward=cfg.norm_reward,
+        clip_obs=cfg.clip_obs,
+        clip_reward=cfg.clip_reward,
+        gamma=cfg.gamma,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # 2. The PPO model
 # ---------------------------------------------------------------------------------------------
-def make_model(cfg: TrainConfig, venv):
+def make_model(cfg: TrainConfig, venv, device: str = "cpu"):
     from stable_baselines3 import PPO
 
     from agents.extractor import SharedSpaceExtractor
@@ -98,11 +121,24 @@ def make_model(cfg: TrainConfig, venv):
         log_std_init=cfg.log_std_init,
     )
     return PPO(
-        "MultiInputPolicy", venv, learning_rate=learning_rate, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
-        n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
-        ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, target_kl=cfg.target_kl, max_grad_norm=cfg.max_grad_norm,
+        "MultiInputPolicy",
+        venv,
+        learning_rate=learning_rate,
+        n_steps=cfg.n_steps,
+        batch_size=cfg.batch_size,
+        n_epochs=cfg.n_epochs,
+        gamma=cfg.gamma,
+        gae_lambda=cfg.gae_lambda,
+        clip_range=cfg.clip_range,
+        ent_coef=cfg.ent_coef,
+        vf_coef=cfg.vf_coef,
+        target_kl=cfg.target_kl,
+        max_grad_norm=cfg.max_grad_norm,
         policy_kwargs=policy_kwargs,
-        tensorboard_log=str(Path(cfg.run_dir) / "tb"), seed=cfg.seed, device="cpu", verbose=0,
+        tensorboard_log=str(Path(cfg.run_dir) / "tb"),
+        seed=cfg.seed,
+        device=device,
+        verbose=0,
     )
 
 
@@ -142,14 +178,22 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
 
     from agents import evaluate as ev
     from agents.normalize import ObservationNormalizer
+    from agents.policy import TrainedPolicy
 
     run_dir = Path(cfg.run_dir)
 
     class TqdmCallback(BaseCallback):
         def _on_training_start(self) -> None:
             interactive = sys.stderr.isatty()  # in a log file: one line every 30 s, not every refresh
-            self.pbar = tqdm(total=stop_at or cfg.total_timesteps, initial=self.model.num_timesteps, unit="step", desc="PPO",
-                             dynamic_ncols=True, smoothing=0.05, mininterval=0.5 if interactive else 30.0)
+            self.pbar = tqdm(
+                total=stop_at or cfg.total_timesteps,
+                initial=self.model.num_timesteps,
+                unit="step",
+                desc="PPO",
+                dynamic_ncols=True,
+                smoothing=0.05,
+                mininterval=0.5 if interactive else 30.0,
+            )
 
         def _on_step(self) -> bool:
             if self.n_calls % 64 == 0:
@@ -170,20 +214,30 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
 
         def _on_step(self) -> bool:
             if cfg.eval_freq and self.model.num_timesteps >= state["next_eval"]:
-                state["next_eval"] += cfg.eval_freq * (1 + (self.model.num_timesteps - state["next_eval"]) // cfg.eval_freq)
+                state["next_eval"] += cfg.eval_freq * (
+                    1 + (self.model.num_timesteps - state["next_eval"]) // cfg.eval_freq
+                )
                 self.validate()
             return True
 
         def validate(self) -> dict[str, Any]:
             normalizer = ObservationNormalizer(self.training_env.stats_dict(), self.env.observation_space)
-            policy = ev.SB3Policy.from_model(self.model, normalizer, name="validation")  # frozen statistics snapshot
-            episodes = ev.run_protocol(self.env, policy, self.scenario_ids, start_offsets=cfg.eval_start_offsets, progress=False)
+            policy = TrainedPolicy.from_model(self.model, normalizer, name="validation")  # frozen statistics snapshot
+            episodes = ev.run_protocol(
+                self.env, policy, self.scenario_ids, start_offsets=cfg.eval_start_offsets, progress=False
+            )
             table = ev.benchmark_table(episodes)
             collisions = table["collision"]["count"] + table["vehicle_collision"]["count"]
-            entry = {"num_timesteps": int(self.model.num_timesteps), "wall_time": time.time(),
-                     "success_rate": table["success"]["rate"], "collision_rate": collisions / table["episodes"],
-                     "timeout_rate": table["timeout"]["rate"], "mean_return": table["mean_return"]["mean"],
-                     "episodes": table["episodes"], "split": cfg.val_split}
+            entry = {
+                "num_timesteps": int(self.model.num_timesteps),
+                "wall_time": time.time(),
+                "success_rate": table["success"]["rate"],
+                "collision_rate": collisions / table["episodes"],
+                "timeout_rate": table["timeout"]["rate"],
+                "mean_return": table["mean_return"]["mean"],
+                "episodes": table["episodes"],
+                "split": cfg.val_split,
+            }
             for key in ("success_rate", "collision_rate", "timeout_rate", "mean_return"):
                 self.logger.record(f"val/{key}", entry[key])
             best = state.get("best")
@@ -192,13 +246,25 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
                 save_policy_dir(run_dir / "best", self.model, self.training_env, cfg, extra={"selection": entry})
                 entry["selected"] = True
             state["history"].append(entry)
-            atomic_write_text(run_dir / "selection.json", json.dumps(
-                {"rule": "max validation success rate, ties: fewer collisions (pedestrian + vehicle), then higher mean return; first wins",
-                 "start_offsets": cfg.eval_start_offsets,
-                 "best": state["best"], "history": state["history"]}, indent=1) + "\n")
-            tqdm.write(f"[val @ {entry['num_timesteps']}] success {entry['success_rate']:.3f} collision "
-                       f"{entry['collision_rate']:.3f} timeout {entry['timeout_rate']:.3f}"
-                       + (" (new best)" if entry.get("selected") else ""))
+            atomic_write_text(
+                run_dir / "selection.json",
+                json.dumps(
+                    {
+                        "rule": "max validation success rate, ties: fewer collisions (pedestrian + vehicle), "
+                        "then higher mean return; first wins",
+                        "start_offsets": cfg.eval_start_offsets,
+                        "best": state["best"],
+                        "history": state["history"],
+                    },
+                    indent=1,
+                )
+                + "\n",
+            )
+            tqdm.write(
+                f"[val @ {entry['num_timesteps']}] success {entry['success_rate']:.3f} collision "
+                f"{entry['collision_rate']:.3f} timeout {entry['timeout_rate']:.3f}"
+                + (" (new best)" if entry.get("selected") else "")
+            )
             return entry
 
         def _on_training_end(self) -> None:
@@ -220,9 +286,12 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
             session["steps"], session["wall_time_s"] = n - session["start_steps"], time.time() - session["started"]
             state["next_checkpoint"] = (n // cfg.checkpoint_freq + 1) * cfg.checkpoint_freq
             ckpt_root = run_dir / "checkpoints"
-            save_policy_dir(ckpt_root / f"step_{n}", self.model, self.training_env, cfg,
-                            extra={**state, "num_timesteps": n})
-            atomic_write_text(ckpt_root / "latest.json", json.dumps({"step_dir": f"step_{n}", "num_timesteps": n}) + "\n")
+            save_policy_dir(
+                ckpt_root / f"step_{n}", self.model, self.training_env, cfg, extra={**state, "num_timesteps": n}
+            )
+            atomic_write_text(
+                ckpt_root / "latest.json", json.dumps({"step_dir": f"step_{n}", "num_timesteps": n}) + "\n"
+            )
             for old in sorted(ckpt_root.glob("step_*"), key=lambda p: int(p.name.split("_")[1]))[:-2]:
                 shutil.rmtree(old)  # keep the last two
 
@@ -242,7 +311,9 @@ def _append_session(path: Path, session: dict[str, Any]) -> dict[str, Any]:
     record["sessions"].append(session)
     record["num_timesteps"] = session["until_timesteps"]
     record["total_wall_time_s"] = round(sum(s["wall_time_s"] for s in record["sessions"]), 1)
-    record["env_steps_per_s"] = round(sum(s["steps"] for s in record["sessions"]) / max(record["total_wall_time_s"], 1e-9), 1)
+    record["env_steps_per_s"] = round(
+        sum(s["steps"] for s in record["sessions"]) / max(record["total_wall_time_s"], 1e-9), 1
+    )
     atomic_write_text(path, json.dumps(record, indent=1) + "\n")
     return record
 
@@ -252,11 +323,21 @@ def record_training_time(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
 
     A resumed run adds a session, so ``total_wall_time_s`` is the whole run's training time (without
     the time between sessions). Each session names its CPU and package versions (:mod:`agents.machine`): a
-    seeded run is bit-identical on one machine, not always across machines. Written atomically; returns the file's content."""
-    return _append_session(path, {"steps": summary["steps_this_session"], "wall_time_s": round(summary["wall_time_s"], 1),
-                                  "until_timesteps": summary["num_timesteps"], "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                                  "cpu_model": cpu_model(), "packages": package_versions(),
-                                  **({"stopped": True} if summary.get("stopped") else {})})
+    seeded run is bit-identical on one machine, not always across machines. Written atomically; returns the
+    file's content."""
+    return _append_session(
+        path,
+        {
+            "steps": summary["steps_this_session"],
+            "wall_time_s": round(summary["wall_time_s"], 1),
+            "until_timesteps": summary["num_timesteps"],
+            "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "cpu_model": cpu_model(),
+            "packages": package_versions(),
+            **({"device": summary["device"]} if "device" in summary else {}),
+            **({"stopped": True} if summary.get("stopped") else {}),
+        },
+    )
 
 
 def record_interrupted_session(path: Path, session: dict[str, Any]) -> dict[str, Any]:
@@ -265,12 +346,81 @@ def record_interrupted_session(path: Path, session: dict[str, Any]) -> dict[str,
     ``session``: the ``"session"`` entry of that checkpoint's ``state.json`` (start step, steps and wall
     seconds until the checkpoint, CPU and packages; written by the checkpoint callback). The steps it
     trained after the checkpoint are lost (the resumed session trains them again) and are not counted."""
-    return _append_session(path, {"steps": session["steps"], "wall_time_s": round(session["wall_time_s"], 1),
-                                  "until_timesteps": session["start_steps"] + session["steps"], "interrupted": True,
-                                  "cpu_model": session["cpu_model"], "packages": session["packages"]})
+    return _append_session(
+        path,
+        {
+            "steps": session["steps"],
+            "wall_time_s": round(session["wall_time_s"], 1),
+            "until_timesteps": session["start_steps"] + session["steps"],
+            "interrupted": True,
+            "cpu_model": session["cpu_model"],
+            "packages": session["packages"],
+        },
+    )
 
 
-def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (), stop_at: int | None = None) -> dict[str, Any]:
+def _checkpoint_step(path: Path) -> int:
+    try:
+        return int(path.name.split("_", 1)[1])
+    except (IndexError, ValueError):
+        return -1
+
+
+def checkpoint_candidates(run_dir: Path) -> list[Path]:
+    """The run's checkpoint directories, the one ``checkpoints/latest.json`` names first, then the others
+    newest first (``latest.json`` unreadable: newest first)."""
+    root = run_dir / "checkpoints"
+    steps = sorted(
+        (p for p in root.glob("step_*") if p.is_dir() and _checkpoint_step(p) >= 0), key=_checkpoint_step, reverse=True
+    )
+    try:
+        latest = root / json.loads((root / "latest.json").read_text())["step_dir"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return steps
+    return [latest] + [p for p in steps if p != latest]
+
+
+def load_checkpoint(run_dir: Path, venv, device: str = "cpu") -> tuple[Any, dict[str, Any]]:
+    """The PPO model (on ``venv``, whose normalisation statistics are restored) and the resumable state of
+    the run's latest readable checkpoint. A checkpoint that cannot be read is moved aside to
+    ``checkpoints/corrupt_<name>`` and the previous one is used, with a note saying so; none readable is a
+    :class:`UserError`."""
+    from stable_baselines3 import PPO
+
+    failures: list[str] = []
+    for step_dir in checkpoint_candidates(run_dir):
+        try:
+            model = PPO.load(
+                step_dir / "model.zip", env=venv, device=device, custom_objects={"tensorboard_log": str(run_dir / "tb")}
+            )
+            stats = json.loads((step_dir / "normalization.json").read_text())
+            state = json.loads((step_dir / "state.json").read_text())
+            venv.load_stats_dict(stats, source=str(step_dir / "normalization.json"))
+        except Exception as exc:  # noqa: BLE001 - a truncated zip, bad JSON, a torch error: try the one before
+            failures.append(f"{step_dir.name}: {type(exc).__name__}: {exc}")
+            if step_dir.is_dir():
+                aside = step_dir.with_name(f"corrupt_{step_dir.name}")
+                shutil.rmtree(aside, ignore_errors=True)
+                step_dir.rename(aside)
+            continue
+        if failures:
+            print(
+                f"note: --resume {run_dir}: {'; '.join(failures)}; moved aside to checkpoints/corrupt_*, resuming "
+                f"from the previous checkpoint {step_dir.name} ({model.num_timesteps} steps)",
+                file=sys.stderr,
+            )
+            atomic_write_text(
+                run_dir / "checkpoints" / "latest.json",
+                json.dumps({"step_dir": step_dir.name, "num_timesteps": int(model.num_timesteps)}) + "\n",
+            )
+        return model, state
+    detail = "; ".join(failures) if failures else "no checkpoints/step_* directory"
+    raise UserError(f"--resume {run_dir}: no readable checkpoint ({detail})")
+
+
+def train(
+    cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (), stop_at: int | None = None
+) -> dict[str, Any]:
     """Train according to ``cfg``; with ``resume`` continue from ``cfg.run_dir``'s latest checkpoint.
 
     ``callbacks``: more SB3 callbacks, run after the run's own (progress, validation, checkpoints).
@@ -279,24 +429,19 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
     continues the same run (a short-budget sweep whose runs can be finished later). The rollout in
     progress at the stop (fewer than ``n_steps * n_envs`` env steps) is counted but not trained on."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     if stop_at is not None and not 0 < stop_at < cfg.total_timesteps:
         raise ValueError(f"stop_at must be in (0, total_timesteps={cfg.total_timesteps}), got {stop_at}")
 
     torch.set_num_threads(1)
+    device = resolve_device(cfg.device)
     run_dir = Path(cfg.run_dir)
-    check_recording(cfg)
+    check_env_config(cfg)
     venv = make_vec_env(cfg)
     try:
         if resume:
-            latest = json.loads((run_dir / "checkpoints" / "latest.json").read_text())
-            step_dir = run_dir / "checkpoints" / latest["step_dir"]
-            model = PPO.load(step_dir / "model.zip", env=venv, device="cpu",
-                             custom_objects={"tensorboard_log": str(run_dir / "tb")})
-            venv.load_stats_dict(json.loads((step_dir / "normalization.json").read_text()), source=str(step_dir))
-            state = json.loads((step_dir / "state.json").read_text())
+            model, state = load_checkpoint(run_dir, venv, device)
             state.pop("num_timesteps", None)
             # the session that wrote this checkpoint was killed if training_time.json does not reach it:
             # record its work up to the checkpoint (the steps after it are lost and trained again)
@@ -311,39 +456,58 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
                 if state.get("best") is None or _selection_key(disk_best) > _selection_key(state["best"]):
                     state["best"] = disk_best
             if model.num_timesteps >= (stop_at or cfg.total_timesteps):
-                print(f"{run_dir}: already at {model.num_timesteps} >= {stop_at or cfg.total_timesteps} steps; nothing to do")
+                print(
+                    f"{run_dir}: already at {model.num_timesteps} >= {stop_at or cfg.total_timesteps} steps; "
+                    "nothing to do"
+                )
                 return {"num_timesteps": model.num_timesteps, "best": state.get("best")}
         else:
             if (run_dir / "checkpoints" / "latest.json").exists():
-                raise SystemExit(f"{run_dir} already holds a run; use --resume {run_dir} or another --run-dir")
+                raise UserError(f"{run_dir} already holds a run; use --resume {run_dir} or another --run-dir")
             run_dir.mkdir(parents=True, exist_ok=True)
-            model = make_model(cfg, venv)
+            model = make_model(cfg, venv, device)
             state = {"next_eval": cfg.eval_freq, "next_checkpoint": cfg.checkpoint_freq, "best": None, "history": []}
         cfg.save(run_dir / "config.json")
 
         remaining = cfg.total_timesteps - model.num_timesteps
         start, start_steps = time.time(), model.num_timesteps
-        state["session"] = {"start_steps": int(start_steps), "started": start, "cpu_model": cpu_model(),
-                            "packages": package_versions()}
+        state["session"] = {
+            "start_steps": int(start_steps),
+            "started": start,
+            "cpu_model": cpu_model(),
+            "packages": package_versions(),
+        }
 
         class StopAt(BaseCallback):  # SB3 ends learn() when a callback returns False (then saves the checkpoint)
             def _on_step(self) -> bool:
                 return stop_at is None or self.num_timesteps < stop_at
 
         # total_timesteps stays the whole run's, so SB3's progress (the lr schedule) is the same with or without stop_at
-        model.learn(total_timesteps=remaining, callback=CallbackList([*make_callbacks(cfg, state, stop_at), StopAt(), *callbacks]),
-                    reset_num_timesteps=not resume, tb_log_name="PPO")
+        model.learn(
+            total_timesteps=remaining,
+            callback=CallbackList([*make_callbacks(cfg, state, stop_at), StopAt(), *callbacks]),
+            reset_num_timesteps=not resume,
+            tb_log_name="PPO",
+        )
         wall = time.time() - start
         stopped = model.num_timesteps < cfg.total_timesteps
         if not stopped:
             save_policy_dir(run_dir / "final", model, venv, cfg, extra={"num_timesteps": int(model.num_timesteps)})
-        summary = {"num_timesteps": int(model.num_timesteps), "steps_this_session": int(model.num_timesteps - start_steps),
-                   "wall_time_s": wall, "env_steps_per_s": (model.num_timesteps - start_steps) / max(wall, 1e-9),
-                   "best": state.get("best"), "stopped": stopped}
+        summary = {
+            "num_timesteps": int(model.num_timesteps),
+            "steps_this_session": int(model.num_timesteps - start_steps),
+            "wall_time_s": wall,
+            "env_steps_per_s": (model.num_timesteps - start_steps) / max(wall, 1e-9),
+            "best": state.get("best"),
+            "stopped": stopped,
+            "device": device,
+        }
         record_training_time(run_dir / "training_time.json", summary)
         if stopped:
-            print(f"{run_dir}: stopped at {model.num_timesteps} of {cfg.total_timesteps} steps; continue with "
-                  f"`python -m agents.train --resume {run_dir}`")
+            print(
+                f"{run_dir}: stopped at {model.num_timesteps} of {cfg.total_timesteps} steps; continue with "
+                f"`python -m agents.train --resume {run_dir}`"
+            )
         print(json.dumps(summary, indent=1))
         return summary
     finally:
@@ -354,15 +518,39 @@ def train(cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (),
 # 6. Command line: every TrainConfig field is a flag; --config FILE gives the defaults
 # ---------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", help="JSON file of TrainConfig fields (flags override it)")
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its latest checkpoint "
-                   "(uses RUN_DIR/config.json; only --total-timesteps may be changed)")
-    p.add_argument("--stop-at", type=int, metavar="STEPS", help="end this session at STEPS env steps (checkpoint, "
-                   "no final/); the lr schedule still runs to --total-timesteps and --resume finishes the run")
+    from agents.recipes import HEADLINE
+
+    p = ArgumentParser(
+        prog="python -m agents.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--recipe",
+        default=None,
+        help=f"a named recipe (agents/recipes/<name>.json; default {HEADLINE}); --list-recipes lists them",
+    )
+    p.add_argument("--list-recipes", action="store_true", help="print the recipes and what each changes, then exit")
+    p.add_argument("--config", help="JSON file of TrainConfig fields over the recipe's (flags override it)")
+    from agents.datasets import add_data_arguments
+
+    add_data_arguments(p)
+    p.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        help="continue the run in RUN_DIR from its latest checkpoint "
+        "(uses RUN_DIR/config.json; only --total-timesteps and --device may be changed; an unreadable latest "
+        "checkpoint is moved aside and the previous one used)",
+    )
+    p.add_argument(
+        "--stop-at",
+        type=int,
+        metavar="STEPS",
+        help="end this session at STEPS env steps (checkpoint, "
+        "no final/); the lr schedule still runs to --total-timesteps and --resume finishes the run",
+    )
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
+        if f.name == "recipe":  # --recipe names the recipe the settings start from
+            continue
         flag = "--" + f.name.replace("_", "-")
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
         kind = hints[f.name]
@@ -371,44 +559,99 @@ def build_parser() -> argparse.ArgumentParser:
         elif kind in (int, float, str):
             p.add_argument(flag, type=kind, default=None, help=f"(default {default!r})")
         elif f.name == "net_arch":
-            p.add_argument(flag, type=lambda s: [int(x) for x in s.split(",")], default=None,
-                           help=f"comma-separated hidden sizes (default {','.join(map(str, default))})")
+            p.add_argument(
+                flag,
+                type=lambda s: [int(x) for x in s.split(",")],
+                default=None,
+                help=f"comma-separated hidden sizes (default {','.join(map(str, default))})",
+            )
         else:
-            p.add_argument(flag, type=json.loads, default=None, help=f"JSON (default {json.dumps(default)})")
+            p.add_argument(flag, type=_json_value, default=None, help=f"JSON (default {json.dumps(default)})")
     return p
 
 
+def _json_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({exc.msg} at column {exc.colno}): {text!r}") from None
+
+
+def _config_file(path: str) -> dict[str, Any]:
+    """The TrainConfig fields a ``--config`` file sets (only those; validated)."""
+    data = TrainConfig.load(path).to_dict()  # refuses unknown keys and bad values, naming the file
+    given = json.loads(Path(path).read_text())
+    return {k: data[k] for k in given}
+
+
 def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, bool]:
-    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+    """The run's TrainConfig: the recipe, then ``--config``, then the flags; or the run's own for ``--resume``."""
+    from agents.config import merge_env_config
+    from agents.datasets import data_env_config
+    from agents.recipes import HEADLINE, load_recipe
+
+    names = [f.name for f in dataclasses.fields(TrainConfig) if f.name != "recipe"]
+    overrides = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
+    data = data_env_config(args)  # the recording the run trains on (--data), merged into its env config
     if args.resume:
+        if not (Path(args.resume) / "config.json").is_file():
+            raise UserError(f"--resume {args.resume}: no run there (no config.json); start one with --run-dir")
+        if args.recipe or args.config or data:
+            raise UserError(f"--resume {args.resume}: the run's settings are in its config.json; drop --recipe, "
+                            "--config and --data")
         cfg = TrainConfig.load(Path(args.resume) / "config.json")
-        changed = {k for k, v in overrides.items() if getattr(cfg, k) != v} - {"total_timesteps"}
+        changed = {k for k, v in overrides.items() if getattr(cfg, k) != v} - {"total_timesteps", "device"}
         if changed:
-            raise SystemExit(f"--resume {args.resume}: cannot change {sorted(changed)} of a run; only --total-timesteps")
+            raise UserError(
+                f"--resume {args.resume}: cannot change {sorted(changed)} of a run; only --total-timesteps and --device"
+            )
         return cfg.replace(**overrides, run_dir=str(args.resume)), True
-    base = TrainConfig.load(args.config).to_dict() if args.config else {}
-    return TrainConfig.from_dict({**base, **overrides}), False
+    recipe = load_recipe(args.recipe or HEADLINE)
+    base: dict[str, Any] = {**recipe.config, "recipe": recipe.name}
+    if args.config:
+        given = _config_file(args.config)
+        if not args.recipe and "recipe" not in given:
+            given["recipe"] = None  # the file's settings, not a named recipe (its missing fields: the defaults)
+        base.update(given)
+    if "env_config" in overrides:
+        if not isinstance(overrides["env_config"], dict):
+            raise UserError(f"--env-config: expected a JSON object, got {overrides['env_config']!r}")
+        same_env = overrides.get("env_id", base["env_id"]) == base["env_id"]
+        overrides["env_config"] = merge_env_config(base["env_config"] if same_env else {}, overrides["env_config"])
+    elif overrides.get("env_id", base["env_id"]) != base["env_id"]:
+        overrides["env_config"] = {}  # the recipe's env options are its env's
+    if data:
+        overrides["env_config"] = {**overrides.get("env_config", base["env_config"]), **data}
+    return TrainConfig.from_dict({**base, **overrides}, source="settings"), False
 
 
+@command
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
     args = build_parser().parse_args(argv)
+    if args.list_recipes:
+        from agents.recipes import recipe_table
+
+        print(recipe_table(), end="")
+        return {}
     try:
         cfg, resume = config_from_args(args)
+    except UserError:
+        raise
     except ValueError as exc:
-        raise SystemExit(str(exc)) from None
+        raise UserError(str(exc)) from None
     if args.stop_at is not None and not 0 < args.stop_at < cfg.total_timesteps:
-        raise SystemExit(f"--stop-at {args.stop_at}: expected a step count between 0 and --total-timesteps ({cfg.total_timesteps})")
+        raise UserError(
+            f"--stop-at {args.stop_at}: expected a step count between 0 and --total-timesteps ({cfg.total_timesteps})"
+        )
     return train(cfg, resume=resume, stop_at=args.stop_at)
 
 
 def cli() -> int:
     """Console-script entry point (``main`` returns results for programmatic use; this returns 0)."""
-    from predictor.data.errors import user_errors
-
-    with user_errors():
+    with cli_errors():
         main()
     return 0
 

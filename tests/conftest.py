@@ -39,3 +39,10 @@ def dut():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every test that uses the ``hbs`` fixture carries the ``hbs`` marker (``-m "not hbs"`` deselects them)."""
+    for item in items:
+        if "hbs" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.hbs)

@@ -18,11 +18,6 @@ def load_example(name: str):
     return module
 
 
-@pytest.fixture
-def examples_on_path(monkeypatch):
-    monkeypatch.syspath_prepend(str(EXAMPLES))  # record_video imports quickstart, as when run as a script
-
-
 def test_quickstart(hbs, capsys):
     load_example("quickstart").main(["--scenario", "260"])
     out = capsys.readouterr().out
@@ -63,7 +58,7 @@ def test_evaluate_predictor(hbs, tmp_path, capsys):
     assert imread(out)[..., :3].std() > 0.01
 
 
-def test_record_video(hbs, tmp_path, examples_on_path):
+def test_record_video(hbs, tmp_path):
     load_example("record_video").main(["--out", str(tmp_path / "videos"), "--max-steps", "4"])
     videos = list((tmp_path / "videos").glob("*.mp4"))
     assert len(videos) == 1
@@ -82,6 +77,15 @@ def test_train_ppo(hbs, tmp_path):
     model = PPO.load(str(out) + ".zip", device="cpu")
     assert model.num_timesteps >= 256
     assert (tmp_path / "ppo_vecnormalize.pkl").is_file()
+    # evaluated as it was trained: the env's default rules (bicycle), constant-velocity forecasts, its statistics
+    from agents import evaluate as ev
+
+    results = ev.main(
+        ["--policy", str(out) + ".zip", "--scenarios", "248", "--out-dir", str(tmp_path / "res"), "--no-progress"]
+    )
+    protocol = results["paper"]["protocol"]
+    assert protocol["rules"] == "highway" and protocol["forecaster"] == "constant_velocity"
+    assert protocol["action"] == "ContinuousAction" and protocol["normalization"].endswith(".pkl")
 
 
 def test_demo(hbs, tmp_path, capsys):
@@ -91,21 +95,69 @@ def test_demo(hbs, tmp_path, capsys):
     assert main(["--scenario", "271", "--out", str(out), "--size", "320x240"]) == 0
     text = capsys.readouterr().out
     assert "recorded human driver" in text and "ppo_paper_pcg (pcg forecasts)" in text
+    assert "forecaster     pcg (bundled checkpoint pv-cg-env-holdout)" in text  # the header says what ran
     import imageio.v2 as imageio
 
     frames = imageio.mimread(out)
     assert len(frames) > 20 and np.asarray(frames[len(frames) // 2]).std() > 1
+    assert f"video: {out} ({len(frames)} frames written, 10 fps;" in text  # the frames in the file, not those captured
+    last = np.asarray(frames[-1])[..., :3]
+    assert (last[-8:] < 40).mean() > 0.5 and (last[-8:] > 200).any()  # the outcome line on its dark band
+
+
+def test_demo_refuses_black_frames_from_the_dummy_video_driver(hbs, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    out = tmp_path / "black.gif"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "agents.demo",
+            "--policy",
+            "human",
+            "--forecaster",
+            "none",
+            "--out",
+            str(out),
+            "--size",
+            "160x120",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert "Traceback" not in proc.stderr
+    if proc.returncode == 0:  # the env's viewer may switch to the offscreen driver itself: then the frames are drawn
+        import imageio.v2 as imageio
+
+        assert np.asarray(imageio.mimread(out)[-1]).std() > 1
+        return
+    assert proc.returncode == 1 and not out.exists()
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: ") and "SDL_VIDEODRIVER=offscreen" in last
+    assert "Traceback" not in proc.stderr and "recorded human driver" not in proc.stdout  # no episode table after it
 
 
 def test_demo_human_and_bad_policy(hbs, tmp_path, capsys):
     from agents.demo import main
 
-    assert main(["--policy", "human", "--forecaster", "none", "--out", str(tmp_path / "h.gif"), "--size", "320x240"]) == 0
+    assert (
+        main(["--policy", "human", "--forecaster", "none", "--out", str(tmp_path / "h.gif"), "--size", "320x240"]) == 0
+    )
     lines = capsys.readouterr().out.splitlines()
-    human_rows = [line for line in lines if line.startswith("human (replay)") or line.startswith("recorded human driver")]
+    human_rows = [
+        line for line in lines if line.startswith("human (replay)") or line.startswith("recorded human driver")
+    ]
     assert len(human_rows) == 2 and human_rows[0].split()[2:] == human_rows[1].split()[3:]  # same drive, same numbers
-    assert main(["--policy", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.gif")]) == 2
-    assert "no trained policy" in capsys.readouterr().err
+    from agents.cli import main as sharedspace
+
+    with pytest.raises(SystemExit, match="^error: no trained policy at .*nothing"):
+        sharedspace(["demo", "--policy", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.gif")])
 
 
 def test_sharedspace_command_dispatch(capsys):
@@ -117,3 +169,31 @@ def test_sharedspace_command_dispatch(capsys):
     with pytest.raises(SystemExit) as e:
         main(["data", "--help"])
     assert e.value.code == 0 and "--plot" in capsys.readouterr().out
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _code_blocks(text: str, language: str) -> list[str]:
+    import re
+
+    return re.findall(rf"```{language}\n(.*?)```", text, flags=re.S)
+
+
+def test_the_readme_python_snippets_run(hbs, capsys):
+    blocks = _code_blocks((ROOT / "README.md").read_text(), "python")
+    assert len(blocks) >= 2  # the environment and the predictor in five lines
+    for block in blocks:
+        namespace: dict = {}
+        exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - the README's own code
+    mean, cov = namespace["mean"], namespace["cov"]  # the predictor snippet: (B, M, 6, 2) metres
+    assert mean.shape == (1, 2, 6, 2) and cov.shape == (1, 2, 6, 2, 2)
+    assert mean[0, 0, -1, 0] > 3.0 and mean[0, 1, -1, 0] < 7.0  # both keep walking on from x = 3 and x = 7
+    assert "(60, 16)" in capsys.readouterr().out  # the environment snippet printed its observation
+
+
+def test_the_readme_install_commands_are_what_ci_runs():
+    install = _code_blocks((ROOT / "README.md").read_text(), "bash")[0].strip().splitlines()
+    ci = [line.replace(" --quiet", "") for line in (ROOT / ".ci" / "run").read_text().splitlines()
+          if line.startswith(("pip install", "python -m pytest"))]
+    assert install == ci == ["pip install torch==2.13.0", 'pip install -e ".[dev]"', "python -m pytest"]
