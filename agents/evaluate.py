@@ -556,21 +556,27 @@ def check_scenarios(
 
 
 def forecaster_description(config: dict[str, Any]) -> str:
-    """``"pcg (bundled checkpoint pv-cg-env-holdout)"``, ``"constant_velocity"``, ... from an env config."""
-    value = config.get("forecaster")
-    name = forecaster_name(value)
-    if name is None:
+    """``"pcg (bundled checkpoint pv-cg-env-holdout)"``, ``"constant_velocity"``, ... from an env config
+    (the env's defaults filled in and deprecated flat keys mapped, as the env itself resolves them)."""
+    import warnings
+
+    from sharedspace_env.config import FORECASTER, apply_config, default_config
+
+    if config.get("forecaster") is None and not any(k.startswith("pcg_") for k in config):
         return "the env's default"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        keep = {k: v for k, v in config.items() if k == "forecaster" or k.startswith("pcg_")}
+        options = FORECASTER.options(apply_config(default_config(), keep, warn=False)["forecaster"])
+    name = options["type"]
     if name not in ("pcg", "pcg_cached"):
         return name
-    options = value if isinstance(value, dict) else config
-    path = options.get("pcg_checkpoint") or options.get("checkpoint")
-    if options.get("pcg_predictor") or options.get("predictor"):
+    if options.get("predictor") is not None:
         return f"{name} (a predictor object passed in the config)"
-    if path:
-        return f"{name} (checkpoint {path})"
-    bundled = options.get("pcg_name") or options.get("name")
-    return f"{name} (bundled checkpoint {bundled})" if bundled else name
+    ck = str(options.get("checkpoint"))
+    from predictor.inference import BUNDLED
+
+    return f"{name} (bundled checkpoint {ck})" if ck in BUNDLED else f"{name} (checkpoint {ck})"
 
 
 def display_path(path: str | Path) -> str:

@@ -81,10 +81,17 @@ def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
     assert res["models"]["linear"]["sample_scale"] == [None] and "sample_scale of the learned checkpoints" in md
     assert "by interaction-grid occupancy" in md
     assert sum(m["joint"][f"n_{g}"]["mean"] for g in ("pgrid", "vgrid", "nogrid") if f"n_{g}" in m["joint"]) >= 1
-    # the model card reads the bundled checkpoints' metadata and this results file
+    # the model card reads the bundled checkpoints' metadata and their own results files
     from predictor.modelcard import render
 
+    import shutil
+
+    for name in ("pv-cg", "pv-cg-env-holdout"):
+        shutil.copy(tmp_path / "tables.json", tmp_path / f"bundled_{name}.json")
+    assert main(["evaluate", "--runs", f"pcg={paths['pcg']}", "--out", str(tmp_path), "--max-windows", "12", "--samples", "3",
+                 "--noise", "0,0.01", "--name", "bundled_pv-cg"]) == 0
     card = render(tmp_path, "abc123")
+    assert "Gaussian tracking noise" in card and "| PV-CollisionGrid |" in card
     assert "## `pv-cg` (pv-cg.pt)" in card and "## `pv-cg-env-holdout`" in card
     assert "| best-of-3 joint |" in card and "--holdout env-test" in card and "commit abc123" in card
     assert render(tmp_path, {"pv-cg": "def456"}).count("commit def456") == 1  # per checkpoint
