@@ -327,7 +327,7 @@ def evaluation_forecaster(forecaster: str | dict) -> str | dict:
     ``"pcg_cached"`` (ego-independent forecasts are for training speed only), the forecaster itself
     otherwise. Takes a name (returns a name) or ``{"type": name, **options}`` (returns the test
     forecaster's dict with the options it shares). The driving study's scripts
-    (``scripts/driving_study.sh``, ``safety_study.sh``, ``val_test_agreement.py``) all read this one rule."""
+    (``studies/driving/driving_study.sh``, ``safety_study.sh``, ``agents.analysis``) all read this one rule."""
     if isinstance(forecaster, dict):
         name = evaluation_forecaster(forecaster.get("type"))
         keep = getattr(_registered(name), "SCHEMA", Forecaster.SCHEMA).names

@@ -115,6 +115,7 @@ def test_collision_sites_replays_collisions_and_flags_appeared_pedestrians(tmp_p
 
 def test_the_study_recipe_list_names_shipped_recipes_and_matches_the_training_records():
     from agents.recipes import BOOKKEEPING, load_recipe, recipe_names
+    from sharedspace_env.config import DEPRECATED_KEYS
 
     assert {e.recipe for e in recipes.STUDY_RECIPES} <= set(recipe_names())
     assert len({e.prefix for e in recipes.STUDY_RECIPES}) == len(recipes.STUDY_RECIPES)
@@ -126,7 +127,11 @@ def test_the_study_recipe_list_names_shipped_recipes_and_matches_the_training_re
         entry = max((e for e in recipes.STUDY_RECIPES if path.stem.startswith(e.prefix)), key=lambda e: len(e.prefix))
         recipe = load_recipe(entry.recipe).config
         trained = {k: v for k, v in config.items() if k not in BOOKKEEPING}
-        assert {**trained, "env_config": {**trained["env_config"], "forecaster": "pcg_cached"}} == recipe, path.name
+        env_config = {**trained["env_config"], "forecaster": "pcg_cached"}
+        for old, (section, key) in DEPRECATED_KEYS.items():  # records older than the nested config schema
+            if old in env_config:
+                env_config[section] = {**env_config.get(section, {}), key: env_config.pop(old)}
+        assert {**trained, "env_config": env_config} == recipe, path.name
     with pytest.raises(UserError, match=r"prefix 'ppo2pat_': not in the study's recipe list.*did you mean 'ppo2path_'"):
         recipes.by_prefix("ppo2pat_")
 
