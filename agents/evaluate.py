@@ -138,34 +138,20 @@ def run_episode(
 ) -> Episode:
     """One episode of ``policy`` on ``scenario_id``; appends rendered frames to ``frames`` if given and
     calls ``on_step(env, info)`` after every step (e.g. to record the ego's state) if given."""
+    from sharedspace_env.episodes import run_episode as run
     from sharedspace_env.metrics import EpisodeRecord
 
-    options: dict[str, Any] = {"scenario_id": int(scenario_id)}
-    if start_offset is not None:
-        options["start_frame"] = int(start_offset)
     try:
-        obs, info = env.reset(seed=0, options=options)
+        infos, ret = run(env, policy.act, scenario_id, start_frame=start_offset, frames=frames,
+                         on_reset=policy.reset, on_step=on_step)
     except KeyError as exc:
-        if start_offset is None:
+        if start_offset is None or "start_frame" not in str(exc):
             raise
         raise RuntimeError(
             f"the env does not accept a start offset (reset option 'start_frame'), which the larger "
             f"protocol needs: {exc}"
         ) from None
-    policy.reset(env, obs, info)
-    infos, ret = [info], 0.0
-    if frames is not None:
-        frames.append(env.render())
-    while True:
-        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
-        infos.append(info)
-        ret += float(reward)
-        if frames is not None:
-            frames.append(env.render())
-        if on_step is not None:
-            on_step(env, info)
-        if terminated or truncated:
-            break
+    info = infos[-1]
     dt = float(getattr(env.unwrapped, "data_dt", 1.0 / policy_frequency(env)))  # s per decision
     record = EpisodeRecord.from_infos(infos, dt)
     interventions = sum(i.get("safety_filter", {}).get("mode", "pass") != "pass" for i in infos[1:])

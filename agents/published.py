@@ -1,4 +1,5 @@
-"""The published driving benchmark: the one copy of its table in the project.
+"""The published driving benchmark's table as the agents' tables print it (the numbers live in
+:mod:`sharedspace_env.published`).
 
 Golchoubian, Ghafurian, Dautenhahn, Azad, "Uncertainty-Aware DRL for Autonomous Vehicle Crowd
 Navigation in Shared Space", IEEE Transactions on Intelligent Vehicles, 2024: 58 HBS test scenarios,
@@ -8,15 +9,7 @@ path length (m) and intrusion ratio (%).
 
 from __future__ import annotations
 
-PUBLISHED = {
-    "DRL + PCG forecasts": (0.90, 0.05, 0.05, (14.50, 4.96), (45.41, 5.69), (1.80, 3.67)),
-    "DRL + uncertainty-aware PCG": (0.95, 0.03, 0.02, (14.62, 4.40), (46.06, 6.00), (3.11, 5.38)),
-    "DRL + ground-truth forecasts": (0.95, 0.02, 0.03, (14.47, 4.16), (45.60, 5.74), (2.24, 3.56)),
-    "DRL, no forecasts": (0.84, 0.07, 0.09, (13.41, 3.49), (46.25, 6.07), (3.79, 5.75)),
-    "Human driver (replay)": (1.00, 0.00, 0.00, (16.10, 5.57), (45.83, 6.59), (2.54, 3.93)),
-}
-#: the published agent's training budget, env steps
-PUBLISHED_TRAINING_STEPS = 40_000_000
+from sharedspace_env.published import PUBLISHED, PUBLISHED_HUMAN, PUBLISHED_TRAINING_STEPS  # noqa: F401 - the one copy
 
 
 def published_cells(name: str) -> list[str]:

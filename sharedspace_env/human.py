@@ -33,14 +33,9 @@ class HumanDriver:
 
 def run_episode(env, policy, scenario_id: int, seed: int = 0) -> EpisodeRecord:
     """Run one scenario to its end with ``policy.predict`` and return its record."""
-    obs, info = env.reset(seed=seed, options={"scenario_id": int(scenario_id)})
-    infos = [info]
-    done = False
-    while not done:
-        action, _ = policy.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        infos.append(info)
-        done = terminated or truncated
+    from .episodes import run_episode as run
+
+    infos, _ = run(env, lambda obs: policy.predict(obs, deterministic=True)[0], scenario_id, seed=seed)
     return EpisodeRecord.from_infos(infos, env.unwrapped.data_dt)
 
 

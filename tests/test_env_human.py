@@ -13,13 +13,7 @@ import pytest
 from sharedspace_env.__main__ import main
 from sharedspace_env.human import HumanDriver, evaluate_human_driver
 
-PUBLISHED = {
-    "nav_time": (16.10, 5.57),
-    "path_length": (45.83, 6.59),
-    "intrusion_ratio": (2.54, 3.93),
-    "intrusion_min_distance": (0.62, 0.29),
-    "intrusion_speed": (2.07, 1.66),
-}
+from sharedspace_env.published import PUBLISHED_HUMAN as PUBLISHED
 
 
 @pytest.mark.hbs
