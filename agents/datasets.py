@@ -1,37 +1,39 @@
 """The one place where the agents' commands (``agents.train``, ``agents.evaluate``, ``sharedspace demo``)
-take their dataset option, ``--data``, and turn it into env-config entries.
+take their dataset options and turn them into env-config entries.
 
-Today ``--data`` is a recording CSV in the data layer's schema (or a directory holding ``hbs.csv``)
-and becomes the env's ``"recording"`` entry; without it the env loads HBS through the data layer
-(``SHAREDSPACE_DATA``, the user cache, or a download). When the data layer's
-``predictor.data.add_data_arguments`` / ``dataset_from_args`` land, these two functions call them and
-return ``{"dataset": ...}``; the commands need no other change.
+The options are the data layer's (:func:`predictor.data.add_data_arguments`): ``--data hbs | dut | PATH``
+(a CSV in the data layer's schema, one or many scenes), ``--scene ID``, ``--resample HZ``,
+``--no-download``. Without ``--data`` the env's own default (HBS) is used. The result is the env's
+``"dataset"`` entry: a name the env resolves itself (``"hbs"``, ``"dut"``, a path; recorded as such in a
+run's config), or a resolved :class:`predictor.data.Dataset` when ``--scene`` or ``--resample`` ask for a
+derived one.
 """
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
-
-from agents.errors import UserError
 
 
 def add_data_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--data`` to ``parser``."""
-    parser.add_argument("--data", default=None, metavar="PATH",
-                        help="recording CSV in the data layer's schema, or a directory holding hbs.csv "
-                        "(default: HBS from SHAREDSPACE_DATA, the user cache or a download)")
+    """Add ``--data``, ``--scene``, ``--resample``, ``--no-download`` to ``parser`` (default: the env's, HBS)."""
+    from predictor.data import add_data_arguments as add
+
+    add(parser, default=None)
 
 
 def data_env_config(args: argparse.Namespace) -> dict[str, Any]:
-    """The env-config entries that ``--data`` stands for (``{}`` without it)."""
+    """The env-config entries that the data options stand for (``{}`` without ``--data``).
+
+    A plain name or path stays a string (a trained run's ``config.json`` then names its data); with
+    ``--scene`` / ``--resample`` the dataset is loaded here, so a bad value is reported before any env is
+    built. Raises the data layer's one-line errors."""
     data = getattr(args, "data", None)
-    if data is None:
+    scene, hz = getattr(args, "scene", None), getattr(args, "resample", None)
+    if data is None and scene is None and hz is None:
         return {}
-    path = Path(data).expanduser()
-    if path.is_dir():
-        path = path / "hbs.csv"
-    if not path.is_file():
-        raise UserError(f"--data {data}: no such file (expected a recording CSV, or a directory holding hbs.csv)")
-    return {"recording": str(path)}
+    from predictor.data import load_dataset
+
+    spec = data or "hbs"
+    ds = load_dataset(spec, scene=scene, resample_hz=hz, download=not getattr(args, "no_download", False))
+    return {"dataset": ds if (scene is not None or hz is not None) else spec}

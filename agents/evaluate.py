@@ -614,7 +614,28 @@ def default_result_name(policy: Policy, setup: EvaluationSetup, safety: dict[str
     if isinstance(policy, TrainedPolicy) and setup.trained_forecaster and setup.forecaster:
         if setup.forecaster != evaluation_forecaster(setup.trained_forecaster):
             name += f"_eval-{setup.forecaster}"
+    data = dataset_tag(setup.env_config)
+    if data != "hbs":  # the same policy on another dataset gets files of its own
+        name += f"_on-{data}"
     return name + ("-filtered" if safety is not None else "")
+
+
+def dataset_tag(env_config: dict[str, Any]) -> str:
+    """A short file-name-safe name of an env config's dataset: ``hbs`` (the default), ``dut``, a CSV's stem,
+    a dataset's name with its scene when only one scene is kept."""
+    import re
+
+    value = env_config.get("dataset", env_config.get("recording"))
+    if value is None:
+        return "hbs"
+    if isinstance(value, str):
+        text = Path(value).stem if ("/" in value or value.endswith(".csv")) else value
+    else:
+        text = str(getattr(value, "name", None) or getattr(value, "source", "data"))
+        scenes = getattr(value, "scenes", None)
+        if scenes is not None and len(scenes) == 1 and text != "hbs":
+            text += f"-{scenes[0].scene_id}"
+    return re.sub(r"[^A-Za-z0-9_.+-]+", "-", Path(text).stem if "/" in text else text).strip("-") or "data"
 
 
 # ---------------------------------------------------------------------------------------------

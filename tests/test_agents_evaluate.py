@@ -386,3 +386,19 @@ def test_evaluation_setup_tests_pcg_cached_policies_with_online_pcg_and_merges_o
     assert ev.evaluation_setup(policy, "test").env_config["forecaster"] == {"type": "pcg", "context_range": 20.0}
     with pytest.raises(ev.UserError, match=r"--forecaster 'pgc': expected one of .*\(did you mean 'pcg'\?\)"):
         ev.evaluation_setup(policy, "test", forecaster="pgc")
+
+
+@pytest.mark.dut
+def test_evaluate_on_dut_writes_files_of_its_own(dut, tmp_path):
+    """agents.evaluate takes --data dut (--scene): the human drivers of a DUT test clip, files named after the data."""
+    import json
+
+    from agents.evaluate import main
+    from predictor.data.dut import DUT_SPLIT
+
+    clip = DUT_SPLIT["test"][1]
+    main(["--policy", "human", "--data", "dut", "--scene", clip, "--out-dir", str(tmp_path), "--no-progress"])
+    payload = json.loads((tmp_path / f"human_on-dut-{clip}_test.json").read_text())
+    assert payload["table"]["episodes"] >= 1 and payload["table"]["success"]["rate"] == 1.0
+    with pytest.raises(SystemExit, match="error: .*did you mean 'dut'"):
+        main(["--policy", "human", "--data", "dutt", "--out-dir", str(tmp_path), "--no-progress"])
