@@ -62,12 +62,16 @@ def test_flags_override_the_recipe_and_env_config_merges_onto_it(tmp_path):
     cfg = _config("--config", str(path), "--n-epochs", "7")
     assert (cfg.recipe, cfg.learning_rate, cfg.n_epochs, cfg.ent_coef) == (None, 1e-4, 7, 0.001)  # not a named recipe
     assert _config("--recipe", "goal-30", "--config", str(path)).recipe == "goal-30"
-    # --data names the recording the run trains on
+    # --data names the dataset the run trains on (the data layer's options and one-line errors)
+    from predictor.data import DataError
+    from predictor.data.synthetic import random_plaza, write_csv
+
     csv = tmp_path / "plaza.csv"
-    csv.write_text("frame_id,agent_id,pos_x,pos_y,label,timestamp\n")
+    write_csv(random_plaza(60, vehicles=3, seed=1), csv)
     cfg = _config("--recipe", "goal-30", "--data", str(csv))
-    assert cfg.env_config["recording"] == str(csv) and cfg.env_config["reward"]["goal"] == 30.0
-    with pytest.raises(UserError, match="--data .*nowhere.csv: no such file"):
+    assert cfg.env_config["dataset"] == str(csv) and cfg.env_config["reward"]["goal"] == 30.0
+    assert _config("--data", "dut").env_config["dataset"] == "dut"
+    with pytest.raises(DataError, match="nowhere.csv: no such file"):
         _config("--data", str(tmp_path / "nowhere.csv"))
     # another env id: the recipe's env options are not carried over
     assert _config("--env-id", "Other-v0", "--env-config", '{"n": 1}').env_config == {"n": 1}
