@@ -299,7 +299,9 @@ def test_every_shell_script_parses_and_names_existing_modules_and_files():
         "driving_summary.sh",
         "safety_study.sh",
         "seed_groups.sh",
-        "predictor_study.sh",
+        "run.sh",
+        "tables.sh",
+        "bundle.sh",
     }
     import importlib.util
 

@@ -22,6 +22,11 @@ done
 $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables
 $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables --noise 0,0.01,0.02,0.05
 $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables --noise 0,0.01,0.02 --noise-model random-walk
+# the reference-code protocol switches (does the ordering depend on the protocol?) and the paper's independent sampling
+for p in a c d acd; do
+  $PY -m predictor evaluate --data hbs --runs vanilla-lstm=$(seeds hbs/vanilla-lstm) pcg=$(seeds hbs/pcg) --protocol $p --out "$OUT" --name protocol-$p
+done
+$PY -m predictor evaluate --data hbs --runs pcg=$R/hbs/pcg-s0/best.pt --sampling independent --out "$OUT" --name pcg-independent-sampling
 # whose noise breaks a clean-trained model: the target's own track or its neighbours'
 $PY -m predictor evaluate --data hbs --runs pcg=$(seeds hbs/pcg) pcg@noise=$(seeds hbs-noise/pcg) constant-velocity=$R/hbs/cv/best.pt \
   --out "$OUT" --name tables --noise 0,0.01,0.05 --noise-agents neighbours
