@@ -1,0 +1,1087 @@
+"""The batched simulation core of ``SharedSpace-v0``: N episodes stepped at once in numpy.
+
+:class:`SharedSpaceCore` holds the state of N independent episodes as arrays (the ego of episode
+``i`` is row ``i``) and steps them all in one pass: ego kinematics for every action type of
+:mod:`sharedspace_env.action` (the kinematic bicycle of ``ContinuousAction`` as the env's
+``BicycleEgo`` integrates it, the paper's ``Unicycle`` with its options, the recorded human driver
+``Replay``), the crowd through a :class:`~sharedspace_env.crowd.CrowdModel`, collision checks at
+every simulation tick (ego circle or rectangle, the ``pedestrian_overlap`` and ``other_vehicles``
+rules, ``collision_appeared``), intrusion and minimum distance, goal, out of bounds, timeout, every
+reward term of :mod:`sharedspace_env.reward`, the observation of :mod:`sharedspace_env.observation`
+(every option) and the info dict. The only Python loops on the step path run over the ticks of one
+decision (5) and the forecast horizon (6); per-episode Python work happens at resets only (drawing a
+scenario from the episode's own ``np.random.Generator``, which is what reproduces the single env's
+draws for the same seeds).
+
+It reproduces the single env (:class:`sharedspace_env.env.SharedSpaceEnv`) value for value:
+``python -m sharedspace_env.equivalence`` checks every observation, reward and info entry on the HBS
+test scenarios. Its configuration is the env's: :meth:`CoreSpec.from_env_config` builds a
+single env from the same config dict (so validation, defaults, scenarios, spaces and the forecaster's
+model are the env's own) and reads what the core needs from it.
+
+>>> spec = CoreSpec.from_env_config({**PAPER_CONFIG, "forecaster": "pcg_cached", "split": "test"})
+>>> core = SharedSpaceCore(spec, num_envs=64)
+>>> out = core.reset(seeds=list(range(64)))             # out.obs["pedestrians"]: (64, 60, 16)
+>>> step = core.step(np.zeros((64, 2)), autoreset="same_step")
+
+Most users want the vector envs of :mod:`sharedspace_env.vector` instead.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from predictor.data import AgentClass
+
+from .crowd import CROWD_MODELS, CrowdModel, CrowdState, CrowdTable, EgoTrack
+from .forecast_cache import BATCH_FORECASTERS
+from .forecasters import FORECAST_HORIZON, OBS_LEN
+from .observation import CURVATURE_BOUND, OBSERVATION_KEYS
+from .replay import ReplayWindow
+from .scenarios import HISTORY_FRAMES
+
+#: options of the observation (nested schema: ``config["observation"][key]``)
+OBSERVATION_OPTIONS = ("type", "max_pedestrians", "max_vehicles", "sensor_range", "forecast_covariance", "flatten",
+                       "closest_approach", "goal_arc", "plaza_position")
+#: observation options that today's flat schema keeps at the top level of the config
+FLAT_OBSERVATION_KEYS = ("max_pedestrians", "max_vehicles", "sensor_range", "forecast_covariance", "flatten")
+#: options of the forecaster (nested schema: ``config["forecaster"] = {"type": name, ...}``)
+FORECASTER_OPTIONS = ("type", "checkpoint", "predictor", "context_range", "precompute")
+_FLAT_FORECASTER_KEYS = {"predictor": "pcg_predictor", "context_range": "pcg_context_range", "precompute": "pcg_precompute"}
+#: the autoreset modes of :meth:`SharedSpaceCore.step`
+AUTORESET_MODES = ("next_step", "same_step", "disabled")
+
+
+def _did_you_mean(name: str, valid) -> str:
+    close = difflib.get_close_matches(str(name), [str(v) for v in valid], n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+# ---------------------------------------------------------------------------------------------
+# configuration
+# ---------------------------------------------------------------------------------------------
+def to_env_schema(config: dict | None, defaults: dict) -> dict:
+    """``config`` in the schema the installed single env accepts.
+
+    Accepts today's flat keys and the nested schema (``"observation": {"max_pedestrians", ...}``,
+    ``"forecaster": {"type", "checkpoint", "predictor", "context_range", "precompute"}``). When the
+    env's own defaults (``defaults``) are flat, nested entries are moved to their flat keys; a nested
+    env gets the config unchanged (it maps the flat keys itself).
+    """
+    cfg = dict(config or {})
+    if "max_pedestrians" not in defaults:  # the env has the nested schema
+        return cfg
+    obs = cfg.get("observation")
+    if isinstance(obs, dict):
+        moved = [k for k in FLAT_OBSERVATION_KEYS if k in obs]
+        for k in moved:
+            if k in cfg:
+                raise ValueError(f"config key {k!r} is given twice: at the top level and in config['observation']")
+        cfg.update({k: obs[k] for k in moved})
+        cfg["observation"] = {k: v for k, v in obs.items() if k not in moved}
+    fc = cfg.get("forecaster")
+    if isinstance(fc, dict):
+        fc = dict(fc)
+        unknown = sorted(set(fc) - set(FORECASTER_OPTIONS))
+        if unknown:
+            raise KeyError(f"unknown forecaster option {unknown[0]!r}{_did_you_mean(unknown[0], FORECASTER_OPTIONS)}; "
+                           f"valid: {list(FORECASTER_OPTIONS)}")
+        if "type" not in fc:
+            raise ValueError("config['forecaster'] as a dict needs a 'type' (e.g. {'type': 'pcg_cached'})")
+        cfg["forecaster"] = fc.pop("type")
+        if fc.get("checkpoint") is not None:
+            from predictor.inference import BUNDLED
+
+            ck = fc.pop("checkpoint")
+            cfg["pcg_name" if isinstance(ck, str) and ck in BUNDLED else "pcg_checkpoint"] = ck
+        for key, flat in _FLAT_FORECASTER_KEYS.items():
+            if key in fc:
+                cfg[flat] = fc[key]
+    return cfg
+
+
+def _observation_option(cfg: dict, key: str):
+    obs = cfg.get("observation")
+    if isinstance(obs, dict) and key in obs:
+        return obs[key]
+    if key in cfg:
+        return cfg[key]
+    if key in ("closest_approach", "goal_arc", "plaza_position"):
+        return False
+    raise KeyError(f"the env's config has no observation option {key!r} (neither config['observation'][{key!r}] "
+                   f"nor config[{key!r}])")
+
+
+def _forecaster_option(cfg: dict, key: str, flat: str, default):
+    fc = cfg.get("forecaster")
+    if isinstance(fc, dict) and key in fc:
+        return fc[key]
+    return cfg.get(flat, default)
+
+
+@dataclass(frozen=True)
+class LaneGeometry:
+    """The plaza lane's on-road test (highway-env ``StraightLane.on_lane``): metres."""
+
+    start: np.ndarray  # (2,)
+    direction: np.ndarray  # (2,)
+    direction_lateral: np.ndarray  # (2,)
+    length: float
+    width: float
+    vehicle_length: float
+
+    def on_lane(self, positions: np.ndarray) -> np.ndarray:
+        """``positions (n, 2)`` -> (n,) bool, as ``lane.on_lane(position)``."""
+        delta = positions - self.start
+        lon = delta[:, 0] * self.direction[0] + delta[:, 1] * self.direction[1]
+        lat = delta[:, 0] * self.direction_lateral[0] + delta[:, 1] * self.direction_lateral[1]
+        return (np.abs(lat) <= self.width / 2 + 0) & (-self.vehicle_length <= lon) & (lon < self.length + self.vehicle_length)
+
+
+@dataclass(frozen=True, eq=False)
+class CoreSpec:
+    """Everything the core needs from an env config, resolved by the single env itself.
+
+    Build with :meth:`from_env_config`; ``config`` is the single env's resolved config dict.
+    """
+
+    config: dict
+    recording: Any
+    scenarios: Any
+    data_dt: float
+    substeps: int
+    sim_dt: float
+    plaza_bounds: np.ndarray
+    lane: LaneGeometry
+    action_type: str
+    action_params: dict
+    ego_shape: str
+    ego_length: float
+    ego_width: float
+    ego_radius: float
+    ego_model_length: float  # the bicycle's wheelbase-like LENGTH: the rectangle's length, or 2 * radius
+    pedestrian_radius: float
+    vehicle_radius: float
+    cyclist_radius: float
+    other_vehicles: str
+    pedestrian_overlap: str
+    discomfort_distance: float
+    goal_radius: float
+    goal_margin: float
+    split: str
+    scenario_id: int | None
+    random_start_frames: int
+    max_pedestrians: int
+    max_vehicles: int
+    sensor_range: float
+    forecast_covariance: bool
+    flatten: bool
+    closest_approach: bool
+    goal_arc: bool
+    plaza_position: bool
+    observation_space: Any
+    action_space: Any
+    forecaster: str
+    provides_forecasts: bool
+    predictor: Any
+    context_range: float
+    reward: dict
+    pedestrians: str = "replay"
+
+    @classmethod
+    def from_env_config(cls, config: dict | None = None) -> "CoreSpec":
+        """The spec of ``SharedSpace-v0`` made with ``config`` (flat or nested schema).
+
+        A single :class:`~sharedspace_env.env.SharedSpaceEnv` is made from the same config: its
+        validation, defaults, scenario set, spaces and forecaster model are the core's. Raises the
+        env's own errors for a bad config.
+        """
+        from .env import SharedSpaceEnv
+
+        defaults = SharedSpaceEnv.default_config()
+        user = dict(config or {})
+        if "pedestrians" in defaults:
+            pedestrians = user.get("pedestrians", defaults["pedestrians"])
+        else:  # the env has no crowd-model option yet: the core's own
+            pedestrians = user.pop("pedestrians", "replay")
+        if pedestrians not in CROWD_MODELS:
+            raise ValueError(f"unknown pedestrians model {pedestrians!r}{_did_you_mean(pedestrians, CROWD_MODELS)}; "
+                             f"expected one of {sorted(CROWD_MODELS)}")
+        template = SharedSpaceEnv(config=to_env_schema(user, defaults))
+        try:
+            return cls._from_env(template, pedestrians)
+        finally:
+            template.close()
+
+    @classmethod
+    def _from_env(cls, env, pedestrians: str) -> "CoreSpec":
+        cfg = env.config
+        action = dict(cfg["action"])
+        kind = action["type"]
+        at = env.action_type
+        if kind == "ContinuousAction":
+            params = {"acceleration_range": tuple(float(v) for v in at.acceleration_range),
+                      "steering_range": tuple(float(v) for v in at.steering_range),
+                      "speed_range": tuple(float(v) for v in at.speed_range)}
+        elif kind == "Unicycle":
+            params = {"speed_range": tuple(float(v) for v in at.speed_range), "max_heading_change": float(at.max_heading_change)}
+        elif kind == "Replay":
+            params = {}
+        else:
+            raise ValueError(f"the batched core does not implement action type {kind!r}; it has {sorted(KINEMATICS)}")
+        lane = env.vehicle.lane
+        forecaster = cfg["forecaster"]["type"] if isinstance(cfg["forecaster"], dict) else cfg["forecaster"]
+        if forecaster not in BATCH_FORECASTERS:
+            raise ValueError(f"the batched core does not implement forecaster {forecaster!r}; it has {sorted(BATCH_FORECASTERS)}")
+        protocol_splits = env.scenarios.protocol.splits
+        circle = cfg["ego_shape"] == "circle"
+        return cls(
+            config=dict(cfg),
+            recording=env.recording,
+            scenarios=env.scenarios,
+            data_dt=float(env.data_dt),
+            substeps=int(cfg["simulation_frequency"] // cfg["policy_frequency"]),
+            sim_dt=1.0 / cfg["simulation_frequency"],
+            plaza_bounds=np.array(env.plaza_bounds, dtype=np.float64),
+            lane=LaneGeometry(np.array(lane.start, float), np.array(lane.direction, float), np.array(lane.direction_lateral, float),
+                              float(lane.length), float(lane.width), float(lane.VEHICLE_LENGTH)),
+            action_type=kind,
+            action_params=params,
+            ego_shape=cfg["ego_shape"],
+            ego_length=float(cfg["ego_length"]),
+            ego_width=float(cfg["ego_width"]),
+            ego_radius=float(cfg["ego_radius"]),
+            ego_model_length=float(2 * cfg["ego_radius"] if circle else cfg["ego_length"]),
+            pedestrian_radius=float(cfg["pedestrian_radius"]),
+            vehicle_radius=float(cfg["vehicle_radius"]),
+            cyclist_radius=float(cfg["cyclist_radius"]),
+            other_vehicles=cfg["other_vehicles"],
+            pedestrian_overlap=cfg["pedestrian_overlap"],
+            discomfort_distance=float(cfg["discomfort_distance"]),
+            goal_radius=float(cfg["goal_radius"]),
+            goal_margin=float(cfg["goal_margin"]),
+            split=cfg["split"] or ("train" if "train" in protocol_splits else "all"),
+            scenario_id=cfg["scenario_id"],
+            random_start_frames=int(cfg["random_start_frames"]),
+            max_pedestrians=int(_observation_option(cfg, "max_pedestrians")),
+            max_vehicles=int(_observation_option(cfg, "max_vehicles")),
+            sensor_range=float(_observation_option(cfg, "sensor_range")),
+            forecast_covariance=bool(_observation_option(cfg, "forecast_covariance")),
+            flatten=bool(_observation_option(cfg, "flatten")),
+            closest_approach=bool(_observation_option(cfg, "closest_approach")),
+            goal_arc=bool(_observation_option(cfg, "goal_arc")),
+            plaza_position=bool(_observation_option(cfg, "plaza_position")),
+            observation_space=env.observation_space,
+            action_space=env.action_space,
+            forecaster=forecaster,
+            provides_forecasts=bool(env.forecaster.provides_forecasts),
+            predictor=getattr(env.forecaster, "predictor", None),
+            context_range=float(_forecaster_option(cfg, "context_range", "pcg_context_range", 30.0)),
+            reward=dict(cfg["reward"]),
+            pedestrians=pedestrians,
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# scenarios
+# ---------------------------------------------------------------------------------------------
+class ScenarioTable:
+    """The scenarios of a :class:`~sharedspace_env.scenarios.ScenarioSet` as arrays (index = position
+    in ascending scenario id).
+
+    Attributes:
+        ids, agent_id, column, first_frame, max_steps, length: (S,) int.
+        split: (S,) object (str or None).
+        track: (S, L_max, 2) metres, each car's track padded with its last position.
+        goal: (S, 2) metres.
+    """
+
+    def __init__(self, scenarios) -> None:
+        self.scenario_set = scenarios
+        self.ids = np.asarray(scenarios.ids, dtype=np.int64)
+        self.scenarios = [scenarios[int(i)] for i in self.ids]
+        self.index_of = {int(i): k for k, i in enumerate(self.ids)}
+        self.agent_id = np.array([sc.agent_id for sc in self.scenarios], dtype=np.int64)
+        self.column = np.array([sc.column for sc in self.scenarios], dtype=np.int64)
+        self.first_frame = np.array([sc.first_frame for sc in self.scenarios], dtype=np.int64)
+        self.max_steps = np.array([sc.max_steps for sc in self.scenarios], dtype=np.int64)
+        self.length = np.array([len(sc.track) for sc in self.scenarios], dtype=np.int64)
+        self.split = np.array([sc.split for sc in self.scenarios], dtype=object)
+        L = int(self.length.max())
+        self.track = np.empty((len(self.ids), L, 2))
+        for k, sc in enumerate(self.scenarios):
+            self.track[k, : len(sc.track)] = sc.track
+            self.track[k, len(sc.track) :] = sc.track[-1]
+        self.goal = self.track[np.arange(len(self.ids)), self.length - 1].copy()
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+# ---------------------------------------------------------------------------------------------
+# ego kinematics, one class per action type
+# ---------------------------------------------------------------------------------------------
+class _Kinematics:
+    """Ego kinematics of one action type over the core's state arrays."""
+
+    def __init__(self, spec: CoreSpec) -> None:
+        self.spec = spec
+
+    def reset(self, core: "SharedSpaceCore", envs: np.ndarray) -> None:
+        """After the recorded start state was written for ``envs``."""
+
+    def act(self, core: "SharedSpaceCore", actions: np.ndarray) -> None:
+        """A new decision: ``actions (N, 2)`` validated and clipped."""
+
+    def tick(self, core: "SharedSpaceCore", k: int) -> None:
+        """Sub-tick ``k`` (0-based) of the decision: update ``core.position/heading/speed``."""
+        raise NotImplementedError
+
+    def steering_effort(self, actions: np.ndarray) -> np.ndarray:
+        return np.abs(actions[:, 1])
+
+    def reversing(self, core: "SharedSpaceCore") -> np.ndarray:
+        return core.speed < 0
+
+
+class BicycleKinematics(_Kinematics):
+    """``ContinuousAction`` on the env's ``BicycleEgo``: highway-env's kinematic bicycle, the speed
+    clamped into the speed range after every sub-step."""
+
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
+        p = spec.action_params
+        self.acc_range, self.steer_range = p["acceleration_range"], p["steering_range"]
+        self.v_min, self.v_max = p["speed_range"]
+        self.half_length = spec.ego_model_length / 2
+
+    def reset(self, core, envs):
+        core.speed[envs] = np.clip(core.speed[envs], self.v_min, self.v_max)
+        core.acceleration[envs] = 0.0
+        core.steering[envs] = 0.0
+
+    def act(self, core, actions):
+        a, s = self.acc_range, self.steer_range
+        core.acceleration = a[0] + (actions[:, 0] - -1.0) * (a[1] - a[0]) / (1.0 - -1.0)  # highway-env's lmap
+        core.steering = s[0] + (actions[:, 1] - -1.0) * (s[1] - s[0]) / (1.0 - -1.0)
+
+    def tick(self, core, k):
+        dt = self.spec.sim_dt
+        v = core.speed
+        # highway-env's clip_actions (it rewrites the stored action)
+        acc = core.acceleration
+        acc = np.where(v > self.v_max, np.minimum(acc, 1.0 * (self.v_max - v)), np.where(v < self.v_min, np.maximum(acc, 1.0 * (self.v_min - v)), acc))
+        core.acceleration = acc
+        beta = np.arctan(0.5 * np.tan(core.steering))
+        h = core.heading + beta
+        core.position = core.position + np.stack([v * np.cos(h) * dt, v * np.sin(h) * dt], axis=1)
+        core.heading = core.heading + v * np.sin(beta) / self.half_length * dt
+        core.speed = np.minimum(np.maximum(v + acc * dt, self.v_min), self.v_max)
+
+
+class UnicycleKinematics(_Kinematics):
+    """The paper's unicycle: each decision sets the speed and turns the heading at its first tick."""
+
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
+        self.lo, self.hi = spec.action_params["speed_range"]
+        self.max_turn = spec.action_params["max_heading_change"]
+
+    def reset(self, core, envs):
+        core.pending_turn[envs] = 0.0
+
+    def act(self, core, actions):
+        core.speed = self.lo + (actions[:, 0] + 1.0) * (self.hi - self.lo) / 2.0
+        core.pending_turn = actions[:, 1] * self.max_turn
+
+    def tick(self, core, k):
+        turn = core.pending_turn
+        core.heading = np.where(turn != 0, core.heading + turn, core.heading)
+        core.pending_turn = np.zeros_like(turn)
+        step = core.speed * self.spec.sim_dt
+        core.position = core.position + np.stack([step * np.cos(core.heading), step * np.sin(core.heading)], axis=1)
+
+
+class ReplayKinematics(_Kinematics):
+    """The recorded car (the human-driver reference), interpolated between data frames; it stays at
+    its last position once its track ends. Actions are ignored."""
+
+    def tick(self, core, k):
+        S = self.spec.substeps
+        table = core.scenario_table
+        scn = core.scenario
+        L = table.length[scn]
+        t = core.tick + k + 1  # ticks since reset, this one included
+        seg = core.start + (t - 1) // S
+        row = core.start + t // S
+        frac = (t % S) / S
+        track = table.track
+        last = L - 1
+        p_row = track[scn, np.minimum(row, last)]
+        p_next = track[scn, np.minimum(row + 1, last)]
+        interp = np.where((frac == 0.0)[:, None], p_row, p_row + frac[:, None] * (p_next - p_row))
+        d = track[scn, np.minimum(seg + 1, last)] - track[scn, np.minimum(seg, last)]
+        speed = np.hypot(d[:, 0], d[:, 1]) / self.spec.data_dt
+        ended = seg + 1 >= L
+        core.position = np.where(ended[:, None], track[scn, last], interp)
+        core.speed = np.where(ended, 0.0, speed)
+        core.heading = np.where(~ended & (speed > 0), np.arctan2(d[:, 1], d[:, 0]), core.heading)
+
+    def steering_effort(self, actions):
+        return np.zeros(len(actions))
+
+    def reversing(self, core):
+        return np.zeros(core.num_envs, dtype=bool)
+
+
+#: registry: config["action"]["type"] -> kinematics class
+KINEMATICS: dict[str, type[_Kinematics]] = {
+    "ContinuousAction": BicycleKinematics,
+    "Unicycle": UnicycleKinematics,
+    "Replay": ReplayKinematics,
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# the batch outputs
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class Scene:
+    """The perception inputs of ``n`` envs at their current decision state (gathered, so the state
+    may change afterwards, e.g. by a reset).
+
+    ``sel (n, J)``: crowd slots of the observed agents, the ``P`` pedestrian rows first (nearest
+    first), then the vehicle rows; ``sel_valid`` marks real rows.
+    """
+
+    envs: np.ndarray
+    ego_position: np.ndarray  # (n, 2) m
+    heading: np.ndarray  # (n,) rad
+    speed: np.ndarray  # (n,) m/s
+    ego_history: np.ndarray  # (n, O, 2) m
+    goal: np.ndarray  # (n, 2) m
+    goal_distance: np.ndarray  # (n,) m
+    time_left: np.ndarray  # (n,) s
+    crowd: CrowdState
+    sel: np.ndarray  # (n, J) int
+    sel_valid: np.ndarray  # (n, J) bool
+    sel_is_pedestrian: np.ndarray  # (n, J) bool
+    sel_positions: np.ndarray  # (n, J, 2) m world
+    sel_velocities: np.ndarray  # (n, J, 2) m/s world
+    num_pedestrian_rows: int
+
+
+@dataclass
+class ResetBatch:
+    """What ``reset`` returns for the reset envs ``envs (k,)``: observations (leading axis k) and the
+    info dict as arrays (k,) (``"rewards"`` is empty at a reset, as in the single env)."""
+
+    envs: np.ndarray
+    obs: Any
+    info: dict
+
+
+@dataclass
+class StepBatch:
+    """What ``step`` returns.
+
+    ``stepped (n,)``: envs that took a step; ``obs``, ``reward``, ``terminated``, ``truncated`` and
+    ``info`` have leading axis n (the state after the step, before any reset). ``reset``: the envs
+    reset in this call (``ResetBatch``, or None): with ``"next_step"`` the envs whose episode had
+    ended (they did not step); with ``"same_step"`` the envs whose episode ended in this step (their
+    final observation is in ``obs``).
+    """
+
+    stepped: np.ndarray
+    obs: Any
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    info: dict
+    reset: ResetBatch | None
+
+
+#: info keys of the single env, in its order
+INFO_KEYS = ("scenario_id", "agent_id", "split", "start_frame", "step", "time", "is_success", "collision",
+             "collision_appeared", "vehicle_collision", "out_of_bounds", "timeout", "min_distance", "intrusion",
+             "speed", "distance_travelled", "distance_to_goal", "rewards")
+#: reward terms, in the single env's order (the reward is their sum in this order)
+REWARD_TERMS = ("event", "intrusion", "progress", "forecast_collision", "steering", "reversing", "off_path")
+
+
+# ---------------------------------------------------------------------------------------------
+# the core
+# ---------------------------------------------------------------------------------------------
+class SharedSpaceCore:
+    """N episodes of ``SharedSpace-v0`` as arrays.
+
+    :param spec: from :meth:`CoreSpec.from_env_config`.
+    :param num_envs: N.
+    :param forecast_cache_dir: directory of the ``pcg_cached`` forecast table (default: the user
+        cache; False: memory only).
+    :param progress: show a progress bar while the forecast table is computed.
+
+    State arrays (leading axis N): ``position (N, 2)`` m, ``heading`` rad, ``speed`` m/s, ...
+    An episode that has ended may be stepped once more (e.g. inside a vector env's step); its values
+    are then meaningless until it is reset.
+    """
+
+    def __init__(self, spec: CoreSpec, num_envs: int, *, forecast_cache_dir=None, progress: bool = False) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.spec = spec
+        self.num_envs = N = int(num_envs)
+        self.forecast_cache_dir = forecast_cache_dir
+        self.progress = progress
+        self.scenario_table = ScenarioTable(spec.scenarios)
+        windows = [ReplayWindow.build(spec.recording, sc, FORECAST_HORIZON) for sc in self.scenario_table.scenarios]
+        self.crowd: CrowdModel = CROWD_MODELS[spec.pedestrians](CrowdTable(windows), N, spec.substeps)
+        self.kinematics = KINEMATICS[spec.action_type](spec)
+        # radius by agent class + 1 (padding slots -1 get 0)
+        radius = np.zeros(max(int(c) for c in AgentClass) + 2)
+        radius[int(AgentClass.PEDESTRIAN) + 1] = spec.pedestrian_radius
+        radius[int(AgentClass.VEHICLE) + 1] = spec.vehicle_radius
+        radius[int(AgentClass.CYCLIST) + 1] = spec.cyclist_radius
+        self._radius = radius
+        split_ids = spec.scenarios.split_ids(spec.split) if spec.split else spec.scenarios.ids
+        self._split_ids = np.asarray(split_ids, dtype=np.int64)
+        self._rngs: list = [None] * N
+        self._init_observation()
+        # state
+        self.scenario = np.zeros(N, np.int64)
+        self.start = np.full(N, HISTORY_FRAMES - 1, np.int64)
+        self.max_steps = np.ones(N, np.int64)
+        self.step_count = np.zeros(N, np.int64)
+        self.tick = np.zeros(N, np.int64)
+        self.position = np.zeros((N, 2))
+        self.heading = np.zeros(N)
+        self.speed = np.zeros(N)
+        self.acceleration = np.zeros(N)
+        self.steering = np.zeros(N)
+        self.pending_turn = np.zeros(N)
+        self.ego_history = np.zeros((N, HISTORY_FRAMES, 2))
+        self.distance = np.zeros(N)
+        self.goal_distance = np.zeros(N)
+        self.progress_made = np.zeros(N)
+        self.min_distance = np.full(N, np.inf)
+        self.collision = np.zeros(N, bool)
+        self.vehicle_collision = np.zeros(N, bool)
+        self.collision_appeared = np.zeros(N, bool)
+        self.success = np.zeros(N, bool)
+        self.out_of_bounds = np.zeros(N, bool)
+        self.over = np.ones(N, bool)  # no episode yet
+        self.started = np.zeros(N, bool)
+        self._crowd_state: CrowdState | None = None
+        self.forecaster = BATCH_FORECASTERS[spec.forecaster](self)
+
+    # -------------------------------------------------------------------------- observation setup
+    def _init_observation(self) -> None:
+        spec = self.spec
+        space = spec.observation_space
+        P, V = spec.max_pedestrians, spec.max_vehicles
+        ego_len = 7 + 2 * spec.goal_arc + 2 * spec.plaza_position
+        self.row_width = 4 + 2 * FORECAST_HORIZON + 3 * FORECAST_HORIZON * spec.forecast_covariance + 2 * spec.closest_approach
+        W = self.row_width
+        if spec.flatten:
+            lo, hi = space.low, space.high
+            sizes = {"ego": ego_len, "pedestrians": P * W, "pedestrians_mask": P, "vehicles": V * W, "vehicles_mask": V}
+            bounds, at = {}, 0
+            for key in OBSERVATION_KEYS:
+                bounds[key] = (lo[at : at + sizes[key]], hi[at : at + sizes[key]])
+                at += sizes[key]
+            ego_lo, ego_hi = bounds["ego"]
+            row_lo, row_hi = bounds["pedestrians"][0][:W], bounds["pedestrians"][1][:W]
+        else:
+            ego_lo, ego_hi = space["ego"].low, space["ego"].high
+            row_lo, row_hi = space["pedestrians"].low[0], space["pedestrians"].high[0]
+        self._ego_lo, self._ego_hi = np.asarray(ego_lo, np.float32), np.asarray(ego_hi, np.float32)
+        self._row_lo, self._row_hi = np.asarray(row_lo, np.float32), np.asarray(row_hi, np.float32)
+        self._plaza_centre = spec.plaza_bounds.mean(axis=0)
+
+    # -------------------------------------------------------------------------- geometry
+    def surface_distance(self, rel: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """Metres from the ego's outline to points at ``rel (..., 2)`` from its centre (negative
+        inside); ``heading`` broadcast against ``rel[..., 0]``."""
+        spec = self.spec
+        if spec.ego_shape == "circle":
+            return np.hypot(rel[..., 0], rel[..., 1]) - spec.ego_radius
+        c, s = np.cos(heading), np.sin(heading)
+        qx = np.abs(c * rel[..., 0] + s * rel[..., 1]) - 0.5 * spec.ego_length
+        qy = np.abs(-s * rel[..., 0] + c * rel[..., 1]) - 0.5 * spec.ego_width
+        outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
+        return outside + np.minimum(np.maximum(qx, qy), 0.0)
+
+    def _contacts(self, d: np.ndarray, present: np.ndarray, agent_class: np.ndarray, appeared: np.ndarray | None,
+                  envs=slice(None)) -> None:
+        """Collision flags of ``envs`` from surface distances ``d (..., n, K)`` m (ticks first).
+
+        ``appeared (n, K)`` at a step's decision tick: a first pedestrian collision counts as
+        ``collision_appeared`` when every pedestrian hit was absent at the step's decision frame.
+        None: the agents were all present at that frame (ticks between frames, a reset state)."""
+        axes = tuple(range(d.ndim - 2)) + (d.ndim - 1,)
+        inside = present & (d < 0)
+        if self.spec.pedestrian_overlap == "collision":
+            ped = inside & (agent_class == int(AgentClass.PEDESTRIAN))
+            hit = ped.any(axis=axes)
+            before = self.collision[envs]
+            first = hit & ~before
+            new = np.zeros_like(first) if appeared is None else (appeared | ~ped).all(axis=1)
+            self.collision_appeared[envs] = np.where(first, new, self.collision_appeared[envs])
+            self.collision[envs] = before | hit
+        if self.spec.other_vehicles == "collide":
+            veh = inside & (agent_class != int(AgentClass.PEDESTRIAN))
+            self.vehicle_collision[envs] = self.vehicle_collision[envs] | veh.any(axis=axes)
+
+    def _decision_contacts(self, state: CrowdState, envs, appeared: bool) -> None:
+        """Minimum pedestrian distance and contacts at the decision state of ``envs``."""
+        pos, heading = self.position[envs], self.heading[envs]
+        d = self.surface_distance(state.positions - pos[:, None, :], heading[:, None]) - self._radius[state.agent_class + 1]
+        ped = state.present & (state.agent_class == int(AgentClass.PEDESTRIAN))
+        self.min_distance[envs] = np.where(ped, d, np.inf).min(axis=1)
+        self._contacts(d, state.present, state.agent_class, state.appeared if appeared else None, envs)
+
+    # -------------------------------------------------------------------------- reset
+    def _resolve(self, envs: np.ndarray, seeds, scenario_ids, start_frames) -> tuple[np.ndarray, np.ndarray]:
+        """(scenario index (k,), start track index (k,)) for each reset env, drawn from its own
+        generator as the single env draws them."""
+        from gymnasium.utils import seeding
+
+        spec, table = self.spec, self.scenario_table
+        scn = np.empty(len(envs), np.int64)
+        start = np.empty(len(envs), np.int64)
+        for j, e in enumerate(envs):  # per reset only: each env's own random stream
+            e = int(e)
+            seed = seeds[j]
+            if seed is not None or self._rngs[e] is None:
+                self._rngs[e], _ = seeding.np_random(seed)
+            rng = self._rngs[e]
+            sid = scenario_ids[j] if scenario_ids[j] is not None else spec.scenario_id
+            if sid is None:
+                if len(self._split_ids) == 0:
+                    raise ValueError(f"split {spec.split!r} has no scenarios in {spec.recording.source}")
+                sid = int(self._split_ids[rng.integers(len(self._split_ids))])
+            try:
+                sc = spec.scenarios[sid]
+            except KeyError as exc:
+                raise KeyError(f"env {e}: {exc.args[0]}") from None
+            s = start_frames[j]
+            if s is None:
+                lo = HISTORY_FRAMES - 1
+                hi = min(lo + spec.random_start_frames, len(sc.track) - 2)
+                s = lo if hi <= lo else int(rng.integers(lo, hi + 1))
+            try:
+                s = sc.check_start(s)
+            except ValueError as exc:
+                raise ValueError(f"env {e}: {exc}") from None
+            scn[j] = table.index_of[int(sc.scenario_id)]
+            start[j] = s
+        return scn, start
+
+    def _reset_state(self, envs: np.ndarray, scn: np.ndarray, start: np.ndarray) -> None:
+        table, spec = self.scenario_table, self.spec
+        self.scenario[envs] = scn
+        self.start[envs] = start
+        self.max_steps[envs] = table.max_steps[scn] - (start - (HISTORY_FRAMES - 1))
+        track = table.track
+        d = track[scn, start] - track[scn, start - 1]
+        self.position[envs] = track[scn, start]
+        self.heading[envs] = np.arctan2(d[:, 1], d[:, 0])
+        self.speed[envs] = np.hypot(d[:, 0], d[:, 1]) / spec.data_dt
+        self.kinematics.reset(self, envs)
+        self.ego_history[envs] = track[scn[:, None], start[:, None] + np.arange(-(HISTORY_FRAMES - 1), 1)[None, :]]
+        self.step_count[envs] = 0
+        self.tick[envs] = 0
+        self.distance[envs] = 0.0
+        for flag in (self.collision, self.vehicle_collision, self.collision_appeared, self.success, self.out_of_bounds):
+            flag[envs] = False
+        self.over[envs] = False
+        self.started[envs] = True
+        self.progress_made[envs] = 0.0
+        self.crowd.reset(envs, scn, start)
+        state = self.crowd.decision_state(envs)
+        if self._crowd_state is None:
+            self._crowd_state = self.crowd.decision_state()
+        fields = {}
+        for name in state.__dataclass_fields__:  # fresh arrays: a scene gathered before may still read the old ones
+            value = getattr(self._crowd_state, name).copy()
+            value[envs] = getattr(state, name)
+            fields[name] = value
+        self._crowd_state = CrowdState(**fields)
+        self._decision_contacts(state, envs, appeared=False)
+        g = table.goal[scn] - self.position[envs]
+        self.goal_distance[envs] = np.hypot(g[:, 0], g[:, 1])
+
+    def reset(self, envs: Sequence[int] | np.ndarray | None = None, *, seeds: Sequence[int | None] | int | None = None,
+              scenario_ids: Sequence[int | None] | None = None, start_frames: Sequence[int | None] | None = None) -> ResetBatch:
+        """Start new episodes in ``envs`` (default all).
+
+        :param seeds: one per env (None: keep the env's generator, or make a random one); an int
+            ``s`` means ``s, s + 1, ...`` (Gymnasium's convention).
+        :param scenario_ids: one per env (None: the config's ``scenario_id``, else a draw from the split).
+        :param start_frames: one per env (None: 5, or a draw within ``random_start_frames``).
+        """
+        envs = np.arange(self.num_envs) if envs is None else np.asarray(envs, dtype=np.int64).reshape(-1)
+        k = len(envs)
+        if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+            seeds = [int(seeds) + i for i in range(k)]
+        seeds = [None] * k if seeds is None else list(seeds)
+        scenario_ids = [None] * k if scenario_ids is None else list(scenario_ids)
+        start_frames = [None] * k if start_frames is None else list(start_frames)
+        for name, values in (("seeds", seeds), ("scenario_ids", scenario_ids), ("start_frames", start_frames)):
+            if len(values) != k:
+                raise ValueError(f"{name} must have one entry per reset env ({k}), got {len(values)}")
+        scn, start = self._resolve(envs, seeds, scenario_ids, start_frames)
+        self._reset_state(envs, scn, start)
+        scene = self._scene(envs)
+        mean, cov = self.forecaster.compute(self.forecaster.request(scene))
+        return ResetBatch(envs, self._observe(scene, mean, cov), self._info(scene, None))
+
+    # -------------------------------------------------------------------------- step
+    def check_actions(self, actions, envs: np.ndarray | None = None) -> np.ndarray:
+        """``actions (N, 2)`` as float64 clipped into [-1, 1]; a wrong shape or a non-finite action of
+        one of ``envs`` (default all) raises ``ValueError`` naming the env."""
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"actions must be a numeric array of shape ({self.num_envs}, 2): {exc}") from None
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2) (num_envs, 2), got {a.shape}")
+        finite = np.isfinite(a).all(axis=1)
+        check = np.ones(self.num_envs, bool) if envs is None else np.isin(np.arange(self.num_envs), envs)
+        bad = np.nonzero(~finite & check)[0]
+        if len(bad):
+            e = int(bad[0])
+            raise ValueError(f"the action of env {e} must be finite, got {a[e].tolist()} (NaN/inf would corrupt the ego state)")
+        return np.clip(np.where(finite[:, None], a, 0.0), -1.0, 1.0)
+
+    def _advance(self, actions: np.ndarray) -> None:
+        """One decision step of every env (kinematics, crowd, contacts, decision state)."""
+        spec = self.spec
+        S, N = spec.substeps, self.num_envs
+        track = np.empty((S + 1, N, 2))
+        headings = np.empty((S, N))
+        speeds = np.empty((S, N))
+        track[0] = self.position
+        self.kinematics.act(self, actions)
+        for k in range(S):  # the ticks of one decision
+            self.kinematics.tick(self, k)
+            track[k + 1] = self.position
+            headings[k] = self.heading
+            speeds[k] = self.speed
+        self.tick += S
+        step = self.crowd.advance(EgoTrack(track[1:], headings, speeds))
+        if S > 1:  # the ticks between the decision frames
+            rel = step.tick_positions - track[1:S, :, None, :]
+            d = self.surface_distance(rel, headings[: S - 1, :, None]) - self._radius[step.tick_class + 1]
+            self._contacts(d, step.tick_present, step.tick_class, None)
+        self._crowd_state = step.decision
+        self._decision_contacts(step.decision, slice(None), appeared=True)
+        moved = np.diff(track, axis=0)  # (S, N, 2)
+        self.distance += np.ascontiguousarray(np.hypot(moved[..., 0], moved[..., 1]).T).sum(axis=1)
+        self.ego_history = np.concatenate([self.ego_history[:, 1:], self.position[:, None, :]], axis=1)
+        g = self.scenario_table.goal[self.scenario] - self.position
+        prev = self.goal_distance
+        self.goal_distance = np.hypot(g[:, 0], g[:, 1])
+        self.progress_made = prev - self.goal_distance
+        self.success = (self.goal_distance <= spec.goal_radius - spec.goal_margin) & ~(self.collision | self.vehicle_collision)
+        self.out_of_bounds = ~spec.lane.on_lane(self.position)
+        self.step_count += 1
+
+    def step(self, actions, *, autoreset: str = "next_step") -> StepBatch:
+        """Step every live env with ``actions (N, 2)`` in [-1, 1] (clipped; non-finite refused).
+
+        ``autoreset``: ``"next_step"`` (Gymnasium's default: an env whose episode ended at the
+        previous call is reset instead of stepped, its action ignored), ``"same_step"`` (an env whose
+        episode ends now is reset in this call; SB3's convention) or ``"disabled"`` (stepping an ended
+        episode is an error).
+        """
+        if autoreset not in AUTORESET_MODES:
+            raise ValueError(f"autoreset must be one of {AUTORESET_MODES}, got {autoreset!r}")
+        if not self.started.all():
+            e = int(np.nonzero(~self.started)[0][0])
+            raise RuntimeError(f"env {e} was never reset; call reset() before step()")
+        if autoreset == "next_step":
+            reset_envs = np.nonzero(self.over)[0]
+            stepped = np.nonzero(~self.over)[0]
+        else:
+            if self.over.any():
+                e = int(np.nonzero(self.over)[0][0])
+                raise RuntimeError(f"the episode of env {e} is over (terminated or truncated); reset it before stepping")
+            reset_envs = np.zeros(0, np.int64)
+            stepped = np.arange(self.num_envs)
+        actions = self.check_actions(actions, stepped)
+        self._advance(actions)
+        terminated = self.collision | self.vehicle_collision | self.success | self.out_of_bounds
+        truncated = (self.step_count >= self.max_steps) & ~terminated
+        all_stepped = len(stepped) == self.num_envs
+        sel = slice(None) if all_stepped else stepped
+        scene = self._scene(None if all_stepped else stepped)
+        request = self.forecaster.request(scene)
+        terms_in = {"actions": actions[sel], "reversing": self.kinematics.reversing(self)[sel]}
+        info_state = self._info_state(sel)
+        term, trunc = terminated[sel].copy(), truncated[sel].copy()
+        self.over[stepped] = (terminated | truncated)[stepped]
+        if autoreset == "same_step":
+            reset_envs = np.nonzero(self.over)[0]
+        reset_scene = None
+        if len(reset_envs):
+            scn, start = self._resolve(reset_envs, [None] * len(reset_envs), [None] * len(reset_envs), [None] * len(reset_envs))
+            self._reset_state(reset_envs, scn, start)
+            reset_scene = self._scene(reset_envs)
+            joined = self.forecaster.join([request, self.forecaster.request(reset_scene)])
+            mean, cov = self.forecaster.compute(joined)  # one forecast computation for both
+            n = len(scene.envs)
+            split = lambda x: (None, None) if x is None else (x[:n], x[n:])  # noqa: E731
+            (mean, r_mean), (cov, r_cov) = split(mean), split(cov)
+        else:
+            mean, cov = self.forecaster.compute(request)
+        obs = self._observe(scene, mean, cov)
+        rewards, terms = self._reward(scene, mean, terms_in, info_state)
+        info = self._info(scene, terms, info_state, truncated=trunc)
+        reset = None
+        if reset_scene is not None:
+            reset = ResetBatch(reset_envs, self._observe(reset_scene, r_mean, r_cov), self._info(reset_scene, None))
+        return StepBatch(scene.envs, obs, rewards, term, trunc, info, reset)
+
+    # -------------------------------------------------------------------------- perception
+    def _scene(self, envs: np.ndarray | None) -> Scene:
+        spec = self.spec
+        ix = slice(None) if envs is None else envs
+        st = self._crowd_state if envs is None else _subset(self._crowd_state, envs)
+        pos = self.position[ix]
+        rel = st.positions - pos[:, None, :]
+        d2 = rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1]
+        visible = st.present & (d2 <= spec.sensor_range**2)
+        is_ped = st.agent_class == int(AgentClass.PEDESTRIAN)
+        K = st.present.shape[1]
+        P = min(spec.max_pedestrians, K)
+        V = 0 if spec.other_vehicles == "ignore" else min(spec.max_vehicles, K)
+
+        def nearest(cand, count):
+            order = np.argsort(np.where(cand, d2, np.inf), axis=1, kind="stable")[:, :count]
+            return order, np.take_along_axis(cand, order, 1)
+
+        p_sel, p_ok = nearest(visible & is_ped, P)
+        v_sel, v_ok = nearest(visible & ~is_ped, V)
+        sel = np.concatenate([p_sel, v_sel], axis=1)
+        valid = np.concatenate([p_ok, v_ok], axis=1)
+        n = len(pos)
+        sel_ped = np.zeros((n, P + V), bool)
+        sel_ped[:, :P] = True
+        idx = sel[:, :, None]
+        time_left = (self.max_steps[ix] - self.step_count[ix]) * spec.data_dt
+        return Scene(
+            envs=np.arange(self.num_envs) if envs is None else np.asarray(envs),
+            ego_position=pos.copy(),
+            heading=self.heading[ix].copy(),
+            speed=self.speed[ix].copy(),
+            ego_history=self.ego_history[ix].copy(),
+            goal=self.scenario_table.goal[self.scenario[ix]],
+            goal_distance=self.goal_distance[ix].copy(),
+            time_left=time_left,
+            crowd=st,
+            sel=sel,
+            sel_valid=valid,
+            sel_is_pedestrian=sel_ped,
+            sel_positions=np.take_along_axis(st.positions, idx, 1),
+            sel_velocities=np.take_along_axis(st.velocities, idx, 1),
+            num_pedestrian_rows=P,
+        )
+
+    def _observe(self, scene: Scene, mean: np.ndarray | None, cov: np.ndarray | None):
+        spec = self.spec
+        n, J = scene.sel.shape
+        H = FORECAST_HORIZON
+        pos, h, speed = scene.ego_position, scene.heading, scene.speed
+        c, s = np.cos(h), np.sin(h)
+        cc, ss = c[:, None], s[:, None]
+
+        def rotate(v):  # world -> ego frame: (v @ rot.T) with rot = [[c, s], [-s, c]]
+            cb, sb = c.reshape((n,) + (1,) * (v.ndim - 2)), s.reshape((n,) + (1,) * (v.ndim - 2))
+            return np.stack([v[..., 0] * cb + v[..., 1] * sb, v[..., 0] * -sb + v[..., 1] * cb], axis=-1)
+
+        g = scene.goal - pos
+        goal_x = c * g[:, 0] + s * g[:, 1]
+        goal_y = -s * g[:, 0] + c * g[:, 1]
+        ego = [speed, c, s, goal_x, goal_y, scene.goal_distance, scene.time_left]
+        if spec.goal_arc:  # observation.goal_arc, vectorised
+            d2 = goal_x * goal_x + goal_y * goal_y
+            at_goal = d2 < 1e-12
+            curv = np.where(at_goal, 0.0, np.clip(2.0 * goal_y / np.where(at_goal, 1.0, d2), -CURVATURE_BOUND, CURVATURE_BOUND))
+            ego += [curv, curv * speed]
+        ego = np.stack(ego, axis=1).astype(np.float32)
+        if spec.plaza_position:
+            ego = np.concatenate([ego, (pos - self._plaza_centre).astype(np.float32)], axis=1)
+        ego = np.clip(ego, self._ego_lo, self._ego_hi)
+
+        W = self.row_width
+        rows = np.zeros((n, J, W))
+        rel_pos = rotate(scene.sel_positions - pos[:, None, :])
+        ego_vel = np.stack([speed * c, speed * s], axis=1)
+        rows[:, :, 0:2] = rel_pos
+        rows[:, :, 2:4] = rotate(scene.sel_velocities - ego_vel[:, None, :])
+        if mean is not None:
+            fc_rel = rotate(mean - pos[:, None, None, :])  # (n, J, H, 2)
+            rows[:, :, 4 : 4 + 2 * H] = fc_rel.reshape(n, J, 2 * H)
+        else:
+            fc_rel = None
+        if spec.forecast_covariance and cov is not None:
+            # rot @ cov @ rot.T, entry by entry in matmul's order
+            c4, s4 = c[:, None, None], s[:, None, None]
+            a, b, d = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]
+            b2 = cov[..., 1, 0]
+            t00, t01 = c4 * a + s4 * b2, c4 * b + s4 * d  # first row of rot @ cov
+            t10, t11 = -s4 * a + c4 * b2, -s4 * b + c4 * d
+            var_x = t00 * c4 + t01 * s4
+            var_y = t10 * -s4 + t11 * c4
+            cov_xy = t00 * -s4 + t01 * c4
+            rows[:, :, 4 + 2 * H : 4 + 5 * H] = np.stack([var_x, var_y, cov_xy], axis=-1).reshape(n, J, 3 * H)
+        if spec.closest_approach:
+            future = fc_rel if (self.forecaster.provides_forecasts and fc_rel is not None) else np.repeat(rel_pos[:, :, None, :], H, axis=2)
+            steps = np.arange(1, H + 1)
+            ego_x = speed[:, None] * spec.data_dt * steps[None, :]  # (n, H)
+            dist = np.hypot(future[..., 0] - ego_x[:, None, :], future[..., 1])
+            rows[:, :, -2] = dist.min(axis=2)
+            rows[:, :, -1] = (dist.argmin(axis=2) + 1) * spec.data_dt
+        rows = np.where(scene.sel_valid[:, :, None], rows, 0.0).astype(np.float32)
+        np.clip(rows, self._row_lo, self._row_hi, out=rows)
+        P = scene.num_pedestrian_rows
+        peds = np.zeros((n, spec.max_pedestrians, W), np.float32)
+        pmask = np.zeros((n, spec.max_pedestrians), np.float32)
+        peds[:, :P] = rows[:, :P]
+        pmask[:, :P] = scene.sel_valid[:, :P]
+        vehs = np.zeros((n, spec.max_vehicles, W), np.float32)
+        vmask = np.zeros((n, spec.max_vehicles), np.float32)
+        V = J - P
+        vehs[:, :V] = rows[:, P:]
+        vmask[:, :V] = scene.sel_valid[:, P:]
+        obs = {"ego": ego, "pedestrians": peds, "pedestrians_mask": pmask, "vehicles": vehs, "vehicles_mask": vmask}
+        if spec.flatten:
+            return np.concatenate([obs[k].reshape(n, -1) for k in OBSERVATION_KEYS], axis=1)
+        return obs
+
+    # -------------------------------------------------------------------------- reward and info
+    def _off_path(self, envs) -> np.ndarray:
+        """Metres from the ego to its scenario's recorded track (the polyline)."""
+        table = self.scenario_table
+        scn = self.scenario[envs]
+        track = table.track[scn]  # (n, L, 2)
+        a, b = track[:, :-1], track[:, 1:]
+        ab = b - a
+        length2 = np.maximum((ab**2).sum(-1), 1e-12)
+        p = self.position[envs][:, None, :]
+        t = np.clip(((p - a) * ab).sum(-1) / length2, 0.0, 1.0)
+        nearest = a + t[..., None] * ab
+        diff = p - nearest
+        d = np.hypot(diff[..., 0], diff[..., 1])
+        segments = np.arange(track.shape[1] - 1)[None, :] < (table.length[scn] - 1)[:, None]
+        return np.where(segments, d, np.inf).min(axis=1)
+
+    def _reward(self, scene: Scene, mean, terms_in: dict, st: dict) -> tuple[np.ndarray, dict]:
+        cfg = self.spec.reward
+        n = len(scene.envs)
+        if self.forecaster.provides_forecasts and mean is not None:
+            rel = mean - scene.ego_position[:, None, None, :]
+            d2 = (rel**2).sum(-1)  # (n, J, H)
+            ped_rows = scene.sel_valid & scene.sel_is_pedestrian
+            hit = ((d2 < cfg["forecast_collision_distance"] * cfg["forecast_collision_distance"]) & ped_rows[:, :, None]).any(1)
+            hit_step = np.where(hit.any(1), hit.argmax(1) + 1, 0)
+        else:
+            hit_step = np.zeros(n, np.int64)
+        collision, vehicle, success, oob = st["collision"], st["vehicle_collision"], st["success"], st["out_of_bounds"]
+        event = np.where(collision, cfg["collision"], np.where(vehicle, cfg["vehicle_collision"],
+                         np.where(success, cfg["goal"], np.where(oob, cfg["out_of_bounds"], 0.0))))
+        min_d = st["min_distance"]
+        disc = self.spec.discomfort_distance
+        intruding = min_d < disc
+        with np.errstate(invalid="ignore"):
+            intrusion = np.where(intruding & ~collision, cfg["intrusion_weight"] * (min_d - disc), 0.0)
+        if cfg["speed_dependent_intrusion"]:
+            intrusion = np.where(intruding & ~collision, intrusion * (1.0 + np.abs(st["speed"]) / cfg["intrusion_max_speed"]), 0.0)
+        progress = np.where(intruding, 0.0, cfg["progress_weight"] * st["progress"])
+        with np.errstate(over="ignore"):
+            forecast = np.where(hit_step > 0, cfg["forecast_collision"] * np.power(float(cfg["forecast_collision_decay"]), -(hit_step - 1.0)), 0.0)
+        steering = -cfg["steering_weight"] * self.kinematics.steering_effort(terms_in["actions"])
+        reversing = np.where(terms_in["reversing"], -cfg["reverse_penalty"], 0.0)
+        off_path = st["off_path"]
+        off = -cfg["off_path_weight"] * np.maximum(0.0, off_path - cfg["off_path_tolerance"])
+        terms = {"event": event, "intrusion": intrusion, "progress": progress, "forecast_collision": forecast,
+                 "steering": steering, "reversing": reversing, "off_path": off}
+        total = np.zeros(n)
+        for name in REWARD_TERMS:  # the single env's order of summation
+            total = total + terms[name]
+        return total, {k: np.asarray(v, dtype=np.float64) * np.ones(n) for k, v in terms.items()}
+
+    def _info_state(self, ix) -> dict:
+        """The per-env values the step's info and reward report (copied before any reset)."""
+        out = {
+            "collision": self.collision[ix].copy(),
+            "vehicle_collision": self.vehicle_collision[ix].copy(),
+            "collision_appeared": self.collision_appeared[ix].copy(),
+            "success": self.success[ix].copy(),
+            "out_of_bounds": self.out_of_bounds[ix].copy(),
+            "min_distance": self.min_distance[ix].copy(),
+            "speed": self.speed[ix].copy(),
+            "progress": self.progress_made[ix].copy(),
+            "distance": self.distance[ix].copy(),
+            "step": self.step_count[ix].copy(),
+            "scenario": self.scenario[ix].copy(),
+            "start": self.start[ix].copy(),
+        }
+        if self.spec.reward["off_path_weight"]:
+            envs = np.arange(self.num_envs)[ix]
+            out["off_path"] = self._off_path(envs)
+        else:
+            out["off_path"] = np.zeros(len(out["speed"]))
+        return out
+
+    def _info(self, scene: Scene, terms: dict | None, st: dict | None = None, truncated: np.ndarray | None = None) -> dict:
+        """The single env's info dict as arrays (leading axis n)."""
+        if st is None:
+            st = self._info_state(scene.envs)
+            truncated = np.zeros(len(scene.envs), bool)  # a reset state is never over by time
+        table = self.scenario_table
+        scn = st["scenario"]
+        return {
+            "scenario_id": table.ids[scn],
+            "agent_id": table.agent_id[scn],
+            "split": table.split[scn],
+            "start_frame": st["start"],
+            "step": st["step"],
+            "time": st["step"] * self.spec.data_dt,
+            "is_success": st["success"],
+            "collision": st["collision"],
+            "collision_appeared": st["collision_appeared"],
+            "vehicle_collision": st["vehicle_collision"],
+            "out_of_bounds": st["out_of_bounds"],
+            "timeout": truncated,
+            "min_distance": st["min_distance"],
+            "intrusion": st["min_distance"] < self.spec.discomfort_distance,
+            "speed": st["speed"],
+            "distance_travelled": st["distance"],
+            "distance_to_goal": scene.goal_distance,
+            "rewards": {} if terms is None else terms,
+        }
+
+
+def _subset(state: CrowdState, idx) -> CrowdState:
+    return CrowdState(**{k: getattr(state, k)[idx] for k in state.__dataclass_fields__})
+
+
+def info_dicts(info: dict, n: int) -> list[dict]:
+    """The info arrays of a batch as ``n`` single-env info dicts (Python scalars, as the env gives)."""
+    keys = [k for k in INFO_KEYS if k != "rewards" and k in info]
+    columns = [info[k].tolist() for k in keys]
+    rewards = info.get("rewards") or {}
+    r_keys = [k for k in REWARD_TERMS if k in rewards]
+    r_cols = [rewards[k].tolist() for k in r_keys]
+    out = []
+    for i, values in enumerate(zip(*columns)):
+        d = dict(zip(keys, values))
+        d["rewards"] = {k: col[i] for k, col in zip(r_keys, r_cols)}
+        out.append(d)
+    return out if keys else [{"rewards": {}} for _ in range(n)]

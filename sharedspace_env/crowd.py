@@ -1,0 +1,270 @@
+"""The crowd of the batched core (:mod:`sharedspace_env.core`): every road user other than the ego, for
+N parallel episodes, as a replaceable strategy.
+
+The core reads the crowd **only** through a :class:`CrowdModel`: the positions it checks collisions
+against at every simulation tick, the agents it observes and forecasts at every decision, and the
+history the online forecaster sees all come from the model. A reactive model (pedestrians that yield
+to or avoid the ego) subclasses :class:`CrowdModel`, deviates from the recording, and every consumer
+sees its actual positions.
+
+Layout. Each episode replays one scenario's :class:`~sharedspace_env.replay.ReplayWindow` (the env's
+own class, so the single env and the core cannot drift). The recorded crowd of every scenario is
+packed into one :class:`CrowdTable`: a *table row* is one data frame of one scenario's window, and
+the agents present at that frame sit in its ``K`` *slots* (ascending window column; ``K`` = the
+largest number of agents present at one frame, padding slots have ``present == False``). A decision
+state lives on its table row's slots; the ticks between two decision frames live on the slots of the
+earlier one.
+
+Interface (shapes: ``N`` episodes, ``K`` slots, ``S`` ticks per decision, ``O`` history frames,
+``H`` horizon):
+
+- :meth:`CrowdModel.reset` ``(envs (k,), scenarios (k,), start_rows (k,))``: start episodes;
+- :meth:`CrowdModel.decision_state` ``(envs)`` -> :class:`CrowdState` at the current decision frame;
+- :meth:`CrowdModel.advance` ``(ego: EgoTrack)`` -> :class:`CrowdStep`: one decision step of ``S``
+  ticks for all N episodes, given the ego's positions at every tick (the ego moves first; its motion
+  within a step does not depend on the crowd), then the crowd stands at the next decision frame;
+- :meth:`CrowdModel.history` ``(state, obs_len)`` -> positions ``(n, O, K, 2)`` and presence of each
+  slot's agent over the last ``O`` decision frames, as the crowd actually was (the online forecaster's
+  input);
+- :meth:`CrowdModel.recorded_future` ``(state, horizon, slots)`` -> the recording's future of the
+  given slots (the ground-truth forecaster; with a reactive model it is the recorded, not the actual,
+  future).
+
+:class:`ReplayCrowd` is today's behaviour: positions linearly interpolated between data frames, and
+an agent present at a tick only if it is present at both frames around it.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from predictor.data import AgentClass
+
+from .replay import ReplayWindow
+
+
+@dataclass
+class CrowdState:
+    """The crowd of ``n`` episodes at one instant.
+
+    Attributes:
+        row: (n,) int, the table row (scenario window, data frame) of the state; the data clock.
+        agent: (n, K) int, each slot's agent as its column in the episode's replay window; -1 padding.
+        agent_class: (n, K) int8 :class:`~predictor.data.AgentClass` codes; -1 padding.
+        positions: (n, K, 2) metres, world frame; 0 where absent.
+        present: (n, K) bool.
+        velocities: (n, K, 2) m/s (the recording's backward differences for a replayed agent).
+        appeared: (n, K) bool, present now but absent at the previous decision frame.
+    """
+
+    row: np.ndarray
+    agent: np.ndarray
+    agent_class: np.ndarray
+    positions: np.ndarray
+    present: np.ndarray
+    velocities: np.ndarray
+    appeared: np.ndarray
+
+
+@dataclass
+class EgoTrack:
+    """The ego of N episodes over the ``S`` ticks of one decision step (after each tick).
+
+    Attributes:
+        positions: (S, N, 2) metres.
+        headings: (S, N) rad.
+        speeds: (S, N) m/s.
+    """
+
+    positions: np.ndarray
+    headings: np.ndarray
+    speeds: np.ndarray
+
+
+@dataclass
+class CrowdStep:
+    """The crowd over one decision step of N episodes.
+
+    Attributes:
+        tick_positions: (S - 1, N, K, 2) metres at the ticks between the two decision frames, on the
+            slots of the earlier decision state.
+        tick_present: (S - 1, N, K) bool.
+        tick_class: (N, K) int8 agent classes of those slots.
+        decision: the :class:`CrowdState` at the next decision frame (tick ``S``).
+    """
+
+    tick_positions: np.ndarray
+    tick_present: np.ndarray
+    tick_class: np.ndarray
+    decision: CrowdState
+
+
+class CrowdTable:
+    """The recorded crowd of every scenario, one table row per (scenario window, data frame).
+
+    Built from the scenarios' :class:`ReplayWindow` objects (index ``i`` = the core's scenario index).
+
+    Attributes:
+        offsets: (num_scenarios,) int, table row of window row 0 of each scenario.
+        rows: (num_scenarios,) int, window rows of each scenario.
+        num_slots: K.
+        agent: (G, K) int16 window column of each slot, -1 padding.
+        agent_class: (G, K) int8, -1 padding.
+        present: (G, K) bool.
+        positions, velocities: (G, K, 2) float64, the window's values.
+        step_delta: (G, K, 2), the window's ``step_delta`` (towards the next frame).
+        present_both: (G, K) bool, present at the row and the next.
+        appeared: (G, K) bool, present at the row and absent at the previous one.
+        slot_of: (G, max_agents + 1) int8, the slot of a window column at a row (-1 if absent; the
+            last column is all -1, the target of padding slots).
+        agent_ids: (num_scenarios, max_agents) int64 recording ids of the window columns (-1 padding).
+    """
+
+    def __init__(self, windows: Sequence[ReplayWindow]) -> None:
+        if not windows:
+            raise ValueError("a crowd table needs at least one scenario window")
+        rows = np.array([w.present.shape[0] for w in windows], dtype=np.int64)
+        counts = [w.present.sum(1) for w in windows]
+        K = max(1, int(max(int(c.max()) if c.size else 0 for c in counts)))
+        if K > 127:
+            raise ValueError(f"{K} agents present at one frame: the crowd table stores slots as int8 (at most 127)")
+        max_agents = max(w.num_agents for w in windows)
+        G = int(rows.sum())
+        self.offsets = np.concatenate([[0], np.cumsum(rows)[:-1]]).astype(np.int64)
+        self.rows = rows
+        self.num_slots = K
+        self.max_agents = max_agents
+        self.agent = np.full((G, K), -1, np.int16)
+        self.agent_class = np.full((G, K), -1, np.int8)
+        self.present = np.zeros((G, K), bool)
+        self.positions = np.zeros((G, K, 2))
+        self.velocities = np.zeros((G, K, 2))
+        self.step_delta = np.zeros((G, K, 2))
+        self.present_both = np.zeros((G, K), bool)
+        self.appeared = np.zeros((G, K), bool)
+        self.slot_of = np.full((G, max_agents + 1), -1, np.int8)
+        self.agent_ids = np.full((len(windows), max_agents), -1, np.int64)
+        for i, w in enumerate(windows):
+            off = int(self.offsets[i])
+            self.agent_ids[i, : w.num_agents] = w.agent_ids
+            slot = np.cumsum(w.present, axis=1) - 1  # (W, M) slot of each present agent
+            r, c = np.nonzero(w.present)
+            s = slot[r, c]
+            g = off + r
+            self.slot_of[g, c] = s
+            self.agent[g, s] = c
+            self.agent_class[g, s] = w.agent_class[c]
+            self.present[g, s] = True
+            self.positions[g, s] = w.positions[r, c]
+            self.velocities[g, s] = w.velocities[r, c]
+            self.step_delta[g, s] = w.step_delta[r, c]
+            self.present_both[g, s] = w.present_both[r, c]
+            self.appeared[g, s] = (r > 0) & ~w.present[np.maximum(r - 1, 0), c]
+        self.is_pedestrian = self.agent_class == int(AgentClass.PEDESTRIAN)
+
+    @property
+    def num_rows(self) -> int:
+        return int(self.present.shape[0])
+
+    def state(self, rows: np.ndarray) -> CrowdState:
+        """The recorded crowd at table ``rows (n,)`` (fresh arrays)."""
+        return CrowdState(
+            row=np.asarray(rows, dtype=np.int64).copy(),
+            agent=self.agent[rows].astype(np.int64),
+            agent_class=self.agent_class[rows],
+            positions=self.positions[rows],
+            present=self.present[rows],
+            velocities=self.velocities[rows],
+            appeared=self.appeared[rows],
+        )
+
+    def gather(self, rows: np.ndarray, agents: np.ndarray, values: str = "positions"):
+        """Recorded values of window columns ``agents (n, ...)`` at table ``rows`` (broadcastable):
+        ``(values (..., 2), present (...))``, 0 where absent. ``agents`` -1 = none."""
+        cols = np.where(agents < 0, self.max_agents, agents)
+        slot = self.slot_of[rows, cols].astype(np.int64)
+        present = slot >= 0
+        out = getattr(self, values)[rows, np.maximum(slot, 0)]
+        out = np.where(present[..., None], out, 0.0)
+        return out, present
+
+
+class CrowdModel(ABC):
+    """The crowd of N parallel episodes (see the module docstring for the interface).
+
+    ``table`` is the recorded crowd (:class:`CrowdTable`); a model may deviate from it, but its slot
+    layout (row = data frame of the episode's scenario, slot = a recorded agent) is the one the core
+    and the forecasters use.
+    """
+
+    def __init__(self, table: CrowdTable, num_envs: int, substeps: int) -> None:
+        self.table = table
+        self.num_envs = int(num_envs)
+        self.substeps = int(substeps)
+
+    @abstractmethod
+    def reset(self, envs: np.ndarray, scenarios: np.ndarray, start_rows: np.ndarray) -> None:
+        """Start episodes in env slots ``envs (k,)`` on scenario indices ``scenarios (k,)`` at window
+        rows ``start_rows (k,)`` (the decision frame where the ego takes over)."""
+
+    @abstractmethod
+    def decision_state(self, envs: np.ndarray | None = None) -> CrowdState:
+        """The crowd at the current decision frame of ``envs (n,)`` (default all), fresh arrays."""
+
+    @abstractmethod
+    def advance(self, ego: EgoTrack) -> CrowdStep:
+        """One decision step of all N episodes given the ego's track over its ``S`` ticks."""
+
+    @abstractmethod
+    def history(self, state: CrowdState, obs_len: int) -> tuple[np.ndarray, np.ndarray]:
+        """Positions ``(n, O, K, 2)`` m and presence ``(n, O, K)`` of ``state``'s slots over the last
+        ``obs_len`` decision frames (oldest first, the state's own frame last), as the crowd was."""
+
+    def recorded_future(self, state: CrowdState, horizon: int, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The recording's positions ``(n, J, H, 2)`` and presence ``(n, J, H)`` of the agents in
+        ``slots (n, J)`` of ``state`` at the next ``horizon`` data frames."""
+        agents = np.take_along_axis(state.agent, slots, 1)  # (n, J)
+        rows = state.row[:, None, None] + np.arange(1, horizon + 1)[None, None, :]  # (n, 1, H)
+        return self.table.gather(rows, agents[:, :, None])
+
+
+class ReplayCrowd(CrowdModel):
+    """The recorded crowd, as the single env replays it: linear interpolation between data frames;
+    present at a tick only if present at both frames around it. Ignores the ego."""
+
+    def __init__(self, table: CrowdTable, num_envs: int, substeps: int) -> None:
+        super().__init__(table, num_envs, substeps)
+        self._row = np.zeros(self.num_envs, dtype=np.int64)  # table row of each env's decision frame
+        self._last = np.zeros(self.num_envs, dtype=np.int64)  # last row a step may reach (stays in the window)
+        self._fractions = (np.arange(1, self.substeps) / self.substeps)[:, None, None, None]  # (S-1, 1, 1, 1)
+
+    def reset(self, envs, scenarios, start_rows) -> None:
+        off = self.table.offsets[scenarios]
+        self._row[envs] = off + start_rows
+        self._last[envs] = off + self.table.rows[scenarios] - 1
+
+    def decision_state(self, envs=None) -> CrowdState:
+        rows = self._row if envs is None else self._row[envs]
+        return self.table.state(rows)
+
+    def advance(self, ego: EgoTrack) -> CrowdStep:
+        t = self.table
+        g = self._row
+        pos = t.positions[g]  # (N, K, 2)
+        ticks = pos[None] + self._fractions * t.step_delta[g][None]  # (S-1, N, K, 2)
+        present = np.broadcast_to(t.present_both[g], ticks.shape[:-1])
+        # a finished episode may be stepped once more before its reset: stay inside its window
+        self._row = np.minimum(g + 1, self._last)
+        return CrowdStep(ticks, present, t.agent_class[g], t.state(self._row))
+
+    def history(self, state, obs_len):
+        rows = state.row[:, None] - np.arange(obs_len - 1, -1, -1)[None, :]  # (n, O)
+        return self.table.gather(rows[:, :, None], state.agent[:, None, :])
+
+
+#: registry of crowd models: config["pedestrians"] -> class(table, num_envs, substeps)
+CROWD_MODELS: dict[str, type[CrowdModel]] = {"replay": ReplayCrowd}
