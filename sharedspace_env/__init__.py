@@ -20,7 +20,8 @@ ENTRY_POINT = "sharedspace_env.env:SharedSpaceEnv"
 def register() -> None:
     """Register ``SharedSpace-v0`` with gymnasium (idempotent)."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point=ENTRY_POINT, disable_env_checker=False)
+        gymnasium.register(id=ENV_ID, entry_point=ENTRY_POINT, disable_env_checker=False,
+                           vector_entry_point="sharedspace_env.vector:SharedSpaceVectorEnv")
 
 
 register()

@@ -50,14 +50,16 @@ def _mm(x: np.ndarray, w):
     return torch.mm(torch.from_numpy(np.ascontiguousarray(x)), w).numpy()
 
 
-def kernel_profile(weight) -> tuple[int, str] | None:
-    """How torch's BLAS multiplies ``x (M, K) @ weight`` on this machine, as ``(threshold, small)``.
+def kernel_profile(weight) -> tuple[int, int, str] | None:
+    """How torch's BLAS multiplies ``x (M, K) @ weight`` on this machine, as ``(t, p, small)``.
 
-    Calls with at least ``threshold`` rows give every row the same bits whatever ``M`` and the row's
-    place; calls with fewer rows use another kernel whose rows equal one-row calls. ``small`` says how
-    to reproduce those rows in bulk: ``"bmm"`` (a batched product of one-row matrices gives the same
-    bits) or ``"chunks"`` (calls of fewer than ``threshold`` rows). ``None``: no such rule holds (the
-    caller must make one call per scene). Measured once per weight matrix (random inputs, seed 0).
+    Model: a row's bits depend only on its content, on whether the call has at least ``t`` rows,
+    and on its place in the call modulo ``p`` (BLAS kernels treat small calls and the rows of a
+    block differently). It is verified on random inputs (seed 0) over many call sizes, starting rows
+    and places, the last rows of each call included; ``small`` says how to reproduce rows of calls
+    smaller than ``t`` in bulk: ``"bmm"`` (a batched product of one-row matrices gives their bits),
+    ``"calls"`` (one call per scene) or ``"none"`` (``t == 1``). ``None``: the model does not hold, so
+    the caller makes one call per scene. Measured once per weight matrix.
     """
     import torch
 
@@ -66,68 +68,99 @@ def kernel_profile(weight) -> tuple[int, str] | None:
         return _PROFILES[key][1]
     rng = np.random.default_rng(0)
     x = rng.standard_normal((_CALIBRATION_ROWS, weight.shape[0])).astype(np.float32)
-    big = _mm(x, weight)
-    single = np.stack([_mm(x[i : i + 1], weight)[0] for i in range(16)])
-    threshold = None
+    configs = [(s, m) for s in (0, 1, 2, 3, 5, 7) for m in list(range(1, 21)) + [31, 64, 255, 1024]]
+    configs += [(0, _CALIBRATION_ROWS), (1, _CALIBRATION_ROWS - 1)]
+    rows = []  # (row of x, call size, place in the call, bits)
+    for s, m in configs:
+        out = _mm(x[s : s + m], weight)
+        for place in sorted(set(range(min(m, 40))) | set(range(max(0, m - 12), m))):
+            rows.append((s + place, m, place, out[place].tobytes()))
     profile = None
-    for m in range(1, 17):
-        out = _mm(x[:m], weight)
-        if np.array_equal(out, big[:m]):
-            threshold = threshold or m
-        elif threshold is not None or not np.array_equal(out, single[:m]):
-            break  # irregular: a small call that matches neither rule, or a large one that differs
-    else:
-        if threshold is not None:
-            ok = all(np.array_equal(_mm(x[s : s + m], weight), big[s : s + m])
-                     for s, m in ((0, 31), (7, 64), (3, 255), (100, 1024), (1, _CALIBRATION_ROWS - 1)) if m >= threshold)
-            if ok:
-                small = "none"
-                if threshold > 1:
-                    bm = torch.bmm(torch.from_numpy(x[:16, None, :]), weight.expand(16, *weight.shape)).numpy()[:, 0]
-                    small = "bmm" if np.array_equal(bm, single) else "chunks"
-                profile = (threshold, small)
+    for p in (1, 2, 4, 8):
+        for t in range(1, 9):
+            seen: dict = {}
+            if all(seen.setdefault((i, m >= t, place % p), bits) == bits for i, m, place, bits in rows):
+                profile = (t, p)
+                break
+        if profile:
+            break
+    if profile is not None:
+        t, p = profile
+        small = "none"
+        if t > 1:
+            single = [_mm(x[i : i + 1], weight)[0].tobytes() for i in range(t)]
+            all_single = all(bits == single[place] for i, m, place, bits in rows if m < t and i == place)
+            bm = torch.bmm(torch.from_numpy(x[:16, None, :]), weight.expand(16, *weight.shape)).numpy()[:, 0]
+            bmm_single = all(bm[i].tobytes() == _mm(x[i : i + 1], weight)[0].tobytes() for i in range(16))
+            small = "bmm" if all_single and bmm_single else "calls"
+        profile = (t, p, small)
     _PROFILES[key] = (weight, profile)  # the weight is held so that its id is not reused
     return profile
 
 
 class ExactMatmul:
-    """``x @ weight`` for the rows of many single-scene calls at once, each row with the bits its own
-    call (of ``call_rows`` rows) would give."""
+    """``x @ weight`` for the rows of many single-scene calls at once, each row with the bits it gets
+    in its own call (of ``call_rows`` rows, at place ``call_place``), by :func:`kernel_profile`'s model:
+    each scene's rows go to places of the same residue modulo ``p`` in one large call."""
 
-    def __init__(self, weight, profile: tuple[int, str]) -> None:
+    def __init__(self, weight, profile: tuple[int, int, str]) -> None:
         self.weight = weight
-        self.threshold, self.small = profile
+        self.threshold, self.period, self.small = profile
 
-    def __call__(self, x: np.ndarray, call_rows: np.ndarray) -> np.ndarray:
-        """``x (R, F)`` float32; ``call_rows (R,)``: the row count of the call each row belongs to."""
+    def __call__(self, x: np.ndarray, call_rows: np.ndarray, call_place: np.ndarray) -> np.ndarray:
+        """``x (R, F)`` float32, the rows of each call consecutive and in order; ``call_rows (R,)``
+        the size of each row's call, ``call_place (R,)`` its place in it."""
         import torch
 
         t = self.threshold
-        if t <= 1 or not (call_rows < t).any():
-            return self._large(x)
-        small = call_rows < t
+        if t <= 1 and self.period == 1:
+            return self._large(x, call_rows, call_place)
         out = np.empty((x.shape[0], self.weight.shape[1]), np.float32)
+        small = call_rows < t
         if (~small).any():
-            out[~small] = self._large(x[~small])
-        xs = np.ascontiguousarray(x[small])
-        if self.small == "bmm":
-            n = xs.shape[0]
-            out[small] = torch.bmm(torch.from_numpy(xs[:, None, :]), self.weight.expand(n, *self.weight.shape)).numpy()[:, 0]
-        else:
-            step = t - 1
-            out[small] = np.concatenate([_mm(xs[i : i + step], self.weight) for i in range(0, xs.shape[0], step)])
+            out[~small] = self._large(x[~small], call_rows[~small], call_place[~small])
+        if small.any():
+            xs = np.ascontiguousarray(x[small])
+            if self.small == "bmm":
+                n = xs.shape[0]
+                out[small] = torch.bmm(torch.from_numpy(xs[:, None, :]), self.weight.expand(n, *self.weight.shape)).numpy()[:, 0]
+            else:  # one call per scene
+                starts = np.nonzero(call_place[small] == 0)[0]
+                ends = np.append(starts[1:], xs.shape[0])
+                out[small] = np.concatenate([_mm(xs[a:b], self.weight) for a, b in zip(starts, ends)])
         return out
 
-    def _large(self, x: np.ndarray) -> np.ndarray:
-        """Rows of large calls, in pieces within the calibrated range (every piece >= threshold rows)."""
+    def _large(self, x: np.ndarray, call_rows: np.ndarray, call_place: np.ndarray) -> np.ndarray:
+        """Rows of calls of at least ``t`` rows: every call's rows start at a multiple of ``p``, in
+        pieces within the calibrated size (a call is never split)."""
+        p = self.period
         n = x.shape[0]
-        if n <= _CALIBRATION_ROWS - 1:
-            return _mm(x, self.weight)
-        piece = _CALIBRATION_ROWS // 2
-        bounds = list(range(0, n, piece)) + [n]
-        if bounds[-1] - bounds[-2] < self.threshold:  # a short tail joins the previous piece
-            bounds.pop(-2)
-        return np.concatenate([_mm(x[a:b], self.weight) for a, b in zip(bounds[:-1], bounds[1:])])
+        first = np.nonzero(call_place == 0)[0]  # the first row of each call
+        size = call_rows[first]
+        padded = -(-size // p) * p
+        start = np.concatenate([[0], np.cumsum(padded)[:-1]])
+        call = np.cumsum(call_place == 0) - 1  # the call of each row
+        dest = start[call] + call_place
+        total = int(padded.sum())
+        limit = _CALIBRATION_ROWS - p
+        if total <= limit:
+            if p == 1 and total == n:
+                return _mm(x, self.weight)
+            buf = np.zeros((total, x.shape[1]), np.float32)
+            buf[dest] = x
+            return _mm(buf, self.weight)[dest]
+        out = np.empty((n, self.weight.shape[1]), np.float32)
+        piece_of_call = start // (limit // 2)  # calls grouped into pieces of at most limit // 2 (+ one call) rows
+        for piece in np.unique(piece_of_call):
+            calls = np.nonzero(piece_of_call == piece)[0]
+            rows = np.isin(call, calls)
+            base = start[calls[0]]
+            end = int(start[calls[-1]] + padded[calls[-1]])
+            buf = np.zeros((end - base, x.shape[1]), np.float32)
+            d = dest[rows] - base
+            buf[d] = x[rows]
+            out[rows] = _mm(buf, self.weight)[d]
+        return out
 
 
 def _exact_rollout(fast):
@@ -153,18 +186,19 @@ class ExactBatchRollout:
         self.mm_cell = ExactMatmul(fast.W_cell, profiles[1])
         self.mm_head = ExactMatmul(fast.W_head, profiles[2])
 
-    def _embed(self, disp, gp, gv, call_rows):
+    def _embed(self, disp, gp, gv, call_rows, call_place):
         f = self.fast
         parts = [disp] + ([gp] if f.use_p else []) + ([gv] if f.use_v else [])
         x = np.concatenate(parts, -1).astype(np.float32) if len(parts) > 1 else disp.astype(np.float32)
         lead = x.shape[:-1]
-        per_row = int(np.prod(lead[1:], dtype=np.int64))  # rows of the call per rolled-out agent
-        rows = np.repeat(call_rows * per_row, per_row)
-        return np.maximum(self.mm_embed(x.reshape(-1, x.shape[-1]), rows) + f.b_embed, 0.0).reshape(*lead, -1)
+        per = int(np.prod(lead[1:], dtype=np.int64))  # rows of the call per rolled-out agent (frames)
+        rows = np.repeat(call_rows * per, per)
+        place = (call_place[:, None] * per + np.arange(per)[None, :]).reshape(-1)
+        return np.maximum(self.mm_embed(x.reshape(-1, x.shape[-1]), rows, place) + f.b_embed, 0.0).reshape(*lead, -1)
 
-    def _cell(self, x, h, c, call_rows):
+    def _cell(self, x, h, c, call_rows, call_place):
         f = self.fast
-        z = self.mm_cell(np.concatenate([x, h], 1), call_rows)
+        z = self.mm_cell(np.concatenate([x, h], 1), call_rows, call_place)
         z += f.b
         H = f.H
         s = z[:, : 3 * H]
@@ -195,7 +229,9 @@ class ExactBatchRollout:
         R = len(bi)
         if R == 0:
             return mean, cov, rolled
-        call_rows = rolled.sum(1)[bi]  # (R,) rows of each agent's own scene call
+        per_scene = rolled.sum(1)
+        call_rows = per_scene[bi]  # (R,) rows of each agent's own scene call, and its place in it
+        call_place = np.arange(R) - (np.cumsum(per_scene) - per_scene)[bi]
         need = f.use_p or f.use_v
         not_self = np.arange(M)[None, :] != mi[:, None]
         if need:
@@ -209,9 +245,9 @@ class ExactBatchRollout:
         act = present[bi, :, mi]
         h = np.zeros((R, f.H), np.float32)
         c = np.zeros((R, f.H), np.float32)
-        x_obs = self._embed(disp_r, gp_r, gv_r, call_rows)
+        x_obs = self._embed(disp_r, gp_r, gv_r, call_rows, call_place)
         for t in range(O):
-            hn, cn = self._cell(x_obs[:, t], h, c, call_rows)
+            hn, cn = self._cell(x_obs[:, t], h, c, call_rows, call_place)
             a = act[:, t : t + 1]
             h, c = np.where(a, hn, h), np.where(a, cn, c)
         veh_now = present[:, -1] & is_veh
@@ -222,7 +258,7 @@ class ExactBatchRollout:
         acc = np.zeros((R, 2, 2), np.float32)
         cur = positions[bi, -1, mi]
         for k in range(pred_len):
-            raw = self.mm_head(h, call_rows) + f.b_head
+            raw = self.mm_head(h, call_rows, call_place) + f.b_head
             sx, sy = np.exp(np.clip(raw[:, 2], -8.0, 6.0)), np.exp(np.clip(raw[:, 3], -8.0, 6.0))
             rho = np.tanh(raw[:, 4]) * 0.999
             d = raw[:, :2]
@@ -239,7 +275,7 @@ class ExactBatchRollout:
                 gpk, gvk = f.grids(cur, d / dt, pos[bi], vel[bi], pres_k[bi] & not_self, is_ped[bi], is_veh[bi])
             else:
                 gpk = gvk = None
-            h, c = self._cell(self._embed(d, gpk, gvk, call_rows), h, c, call_rows)
+            h, c = self._cell(self._embed(d, gpk, gvk, call_rows, call_place), h, c, call_rows, call_place)
         return mean, cov, rolled
 
 
