@@ -454,11 +454,12 @@ class Scene:
     """The perception inputs of ``n`` envs at their current decision state (gathered, so the state
     may change afterwards, e.g. by a reset).
 
-    ``sel (n, J)``: crowd slots of the observed agents, the ``P`` pedestrian rows first (nearest
-    first), then the vehicle rows; ``sel_valid`` marks real rows.
+    The observed agents are ``R`` rows over all envs, in env order and nearest first within an env:
+    row ``r`` is crowd slot ``row_slot[r]`` of env ``row_env[r]`` (an index into this scene's ``n``
+    envs), observation row ``row_out[r]`` of its group (pedestrians or vehicles).
     """
 
-    envs: np.ndarray
+    envs: np.ndarray  # (n,) env indices of the core
     ego_position: np.ndarray  # (n, 2) m
     heading: np.ndarray  # (n,) rad
     speed: np.ndarray  # (n,) m/s
@@ -466,13 +467,13 @@ class Scene:
     goal: np.ndarray  # (n, 2) m
     goal_distance: np.ndarray  # (n,) m
     time_left: np.ndarray  # (n,) s
-    crowd: CrowdState
-    sel: np.ndarray  # (n, J) int
-    sel_valid: np.ndarray  # (n, J) bool
-    sel_is_pedestrian: np.ndarray  # (n, J) bool
-    sel_positions: np.ndarray  # (n, J, 2) m world
-    sel_velocities: np.ndarray  # (n, J, 2) m/s world
-    num_pedestrian_rows: int
+    crowd: CrowdState  # (n, K) slots
+    row_env: np.ndarray  # (R,) int
+    row_slot: np.ndarray  # (R,) int
+    row_out: np.ndarray  # (R,) int
+    row_is_pedestrian: np.ndarray  # (R,) bool
+    row_positions: np.ndarray  # (R, 2) m world
+    row_velocities: np.ndarray  # (R, 2) m/s world
 
 
 @dataclass
@@ -615,34 +616,53 @@ class SharedSpaceCore:
         outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
         return outside + np.minimum(np.maximum(qx, qy), 0.0)
 
-    def _contacts(self, d: np.ndarray, present: np.ndarray, agent_class: np.ndarray, appeared: np.ndarray | None,
-                  envs=slice(None)) -> None:
-        """Collision flags of ``envs`` from surface distances ``d (..., n, K)`` m (ticks first).
+    def _contacts(self, d: np.ndarray, env: np.ndarray, agent_class: np.ndarray, appeared: np.ndarray | None, envs=None) -> None:
+        """Collision flags from surface distances ``d (..., P)`` m (ticks first) to ``P`` agents of
+        envs ``env (P,)`` (indices into ``envs``, default all).
 
-        ``appeared (n, K)`` at a step's decision tick: a first pedestrian collision counts as
+        ``appeared (P,)`` at a step's decision tick: a first pedestrian collision counts as
         ``collision_appeared`` when every pedestrian hit was absent at the step's decision frame.
         None: the agents were all present at that frame (ticks between frames, a reset state)."""
-        axes = tuple(range(d.ndim - 2)) + (d.ndim - 1,)
-        inside = present & (d < 0)
+        n = self.num_envs if envs is None else len(envs)
+        ix = slice(None) if envs is None else envs
+        inside = (d < 0).any(axis=tuple(range(d.ndim - 1))) if d.ndim > 1 else d < 0  # (P,)
+        is_ped = agent_class == int(AgentClass.PEDESTRIAN)
         if self.spec.pedestrian_overlap == "collision":
-            ped = inside & (agent_class == int(AgentClass.PEDESTRIAN))
-            hit = ped.any(axis=axes)
-            before = self.collision[envs]
+            ped = inside & is_ped
+            hit = np.zeros(n, bool)
+            hit[env[ped]] = True
+            before = self.collision[ix]
             first = hit & ~before
-            new = np.zeros_like(first) if appeared is None else (appeared | ~ped).all(axis=1)
-            self.collision_appeared[envs] = np.where(first, new, self.collision_appeared[envs])
-            self.collision[envs] = before | hit
+            if first.any():
+                new = np.zeros(n, bool)
+                if appeared is not None:  # every pedestrian hit had just appeared
+                    old = np.zeros(n, bool)
+                    old[env[ped & ~appeared]] = True
+                    new = ~old
+                self.collision_appeared[ix] = np.where(first, new, self.collision_appeared[ix])
+            self.collision[ix] = before | hit
         if self.spec.other_vehicles == "collide":
-            veh = inside & (agent_class != int(AgentClass.PEDESTRIAN))
-            self.vehicle_collision[envs] = self.vehicle_collision[envs] | veh.any(axis=axes)
+            veh = inside & ~is_ped
+            if veh.any():
+                hit = np.zeros(n, bool)
+                hit[env[veh]] = True
+                self.vehicle_collision[ix] = self.vehicle_collision[ix] | hit
 
     def _decision_contacts(self, state: CrowdState, envs, appeared: bool) -> None:
-        """Minimum pedestrian distance and contacts at the decision state of ``envs``."""
-        pos, heading = self.position[envs], self.heading[envs]
-        d = self.surface_distance(state.positions - pos[:, None, :], heading[:, None]) - self._radius[state.agent_class + 1]
-        ped = state.present & (state.agent_class == int(AgentClass.PEDESTRIAN))
-        self.min_distance[envs] = np.where(ped, d, np.inf).min(axis=1)
-        self._contacts(d, state.present, state.agent_class, state.appeared if appeared else None, envs)
+        """Minimum pedestrian distance and contacts at the decision state of ``envs`` (None: all)."""
+        ix = slice(None) if envs is None else envs
+        e, k = np.nonzero(state.present)
+        cls = state.agent_class[e, k]
+        d = self.surface_distance(state.positions[e, k] - self.position[ix][e], self.heading[ix][e]) - self._radius[cls + 1]
+        n = len(state.present)
+        ped = cls == int(AgentClass.PEDESTRIAN)
+        nearest = np.full(n, np.inf)
+        if ped.any():  # pairs are env-major: one minimum per run of an env's pedestrians
+            pe, pd = e[ped], d[ped]
+            starts = np.concatenate([[0], np.nonzero(pe[1:] != pe[:-1])[0] + 1])
+            nearest[pe[starts]] = np.minimum.reduceat(pd, starts)
+        self.min_distance[ix] = nearest
+        self._contacts(d, e, cls, state.appeared[e, k] if appeared else None, envs)
 
     # -------------------------------------------------------------------------- reset
     def _resolve(self, envs: np.ndarray, seeds, scenario_ids, start_frames) -> tuple[np.ndarray, np.ndarray]:
@@ -751,7 +771,10 @@ class SharedSpaceCore:
         if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2) (num_envs, 2), got {a.shape}")
         finite = np.isfinite(a).all(axis=1)
-        check = np.ones(self.num_envs, bool) if envs is None else np.isin(np.arange(self.num_envs), envs)
+        check = np.ones(self.num_envs, bool)
+        if envs is not None:
+            check[:] = False
+            check[envs] = True
         bad = np.nonzero(~finite & check)[0]
         if len(bad):
             e = int(bad[0])
@@ -774,12 +797,13 @@ class SharedSpaceCore:
             speeds[k] = self.speed
         self.tick += S
         step = self.crowd.advance(EgoTrack(track[1:], headings, speeds))
-        if S > 1:  # the ticks between the decision frames
-            rel = step.tick_positions - track[1:S, :, None, :]
-            d = self.surface_distance(rel, headings[: S - 1, :, None]) - self._radius[step.tick_class + 1]
-            self._contacts(d, step.tick_present, step.tick_class, None)
+        if S > 1 and len(step.tick_env):  # the ticks between the decision frames
+            e = step.tick_env
+            rel = step.tick_positions - track[1:S, e, :]
+            d = self.surface_distance(rel, headings[: S - 1, e]) - self._radius[step.tick_class + 1]
+            self._contacts(np.where(step.tick_present, d, np.inf), e, step.tick_class, None)
         self._crowd_state = step.decision
-        self._decision_contacts(step.decision, slice(None), appeared=True)
+        self._decision_contacts(step.decision, None, appeared=True)
         moved = np.diff(track, axis=0)  # (S, N, 2)
         self.distance += np.ascontiguousarray(np.hypot(moved[..., 0], moved[..., 1]).T).sum(axis=1)
         self.ego_history = np.concatenate([self.ego_history[:, 1:], self.position[:, None, :]], axis=1)
@@ -834,7 +858,7 @@ class SharedSpaceCore:
             reset_scene = self._scene(reset_envs)
             joined = self.forecaster.join([request, self.forecaster.request(reset_scene)])
             mean, cov = self.forecaster.compute(joined)  # one forecast computation for both
-            n = len(scene.envs)
+            n = len(scene.row_env)
             split = lambda x: (None, None) if x is None else (x[:n], x[n:])  # noqa: E731
             (mean, r_mean), (cov, r_cov) = split(mean), split(cov)
         else:
@@ -849,6 +873,7 @@ class SharedSpaceCore:
 
     # -------------------------------------------------------------------------- perception
     def _scene(self, envs: np.ndarray | None) -> Scene:
+        """Perception inputs of ``envs`` (None: all): the nearest pedestrians and vehicles in range."""
         spec = self.spec
         ix = slice(None) if envs is None else envs
         st = self._crowd_state if envs is None else _subset(self._crowd_state, envs)
@@ -858,21 +883,25 @@ class SharedSpaceCore:
         visible = st.present & (d2 <= spec.sensor_range**2)
         is_ped = st.agent_class == int(AgentClass.PEDESTRIAN)
         K = st.present.shape[1]
-        P = min(spec.max_pedestrians, K)
-        V = 0 if spec.other_vehicles == "ignore" else min(spec.max_vehicles, K)
-
-        def nearest(cand, count):
+        groups = [(visible & is_ped, min(spec.max_pedestrians, K), True)]
+        if spec.other_vehicles != "ignore":
+            groups.append((visible & ~is_ped, min(spec.max_vehicles, K), False))
+        envs_r, slots_r, out_r, ped_r = [], [], [], []
+        for cand, count, ped in groups:  # nearest first; ties by slot, i.e. by window column
+            if count == 0:
+                continue
             order = np.argsort(np.where(cand, d2, np.inf), axis=1, kind="stable")[:, :count]
-            return order, np.take_along_axis(cand, order, 1)
-
-        p_sel, p_ok = nearest(visible & is_ped, P)
-        v_sel, v_ok = nearest(visible & ~is_ped, V)
-        sel = np.concatenate([p_sel, v_sel], axis=1)
-        valid = np.concatenate([p_ok, v_ok], axis=1)
-        n = len(pos)
-        sel_ped = np.zeros((n, P + V), bool)
-        sel_ped[:, :P] = True
-        idx = sel[:, :, None]
+            e, j = np.nonzero(np.take_along_axis(cand, order, 1))
+            envs_r.append(e)
+            slots_r.append(order[e, j])
+            out_r.append(j)
+            ped_r.append(np.full(len(e), ped))
+        if len(envs_r) == 2:  # env order, pedestrians before vehicles within an env
+            key = np.concatenate([envs_r[0] * 2, envs_r[1] * 2 + 1])
+            order = np.argsort(key, kind="stable")
+            envs_r, slots_r, out_r, ped_r = ([np.concatenate(x)[order]] for x in (envs_r, slots_r, out_r, ped_r))
+        row_env = envs_r[0] if envs_r else np.zeros(0, np.int64)
+        row_slot = slots_r[0] if slots_r else np.zeros(0, np.int64)
         time_left = (self.max_steps[ix] - self.step_count[ix]) * spec.data_dt
         return Scene(
             envs=np.arange(self.num_envs) if envs is None else np.asarray(envs),
@@ -884,27 +913,23 @@ class SharedSpaceCore:
             goal_distance=self.goal_distance[ix].copy(),
             time_left=time_left,
             crowd=st,
-            sel=sel,
-            sel_valid=valid,
-            sel_is_pedestrian=sel_ped,
-            sel_positions=np.take_along_axis(st.positions, idx, 1),
-            sel_velocities=np.take_along_axis(st.velocities, idx, 1),
-            num_pedestrian_rows=P,
+            row_env=row_env,
+            row_slot=row_slot,
+            row_out=out_r[0] if out_r else np.zeros(0, np.int64),
+            row_is_pedestrian=ped_r[0] if ped_r else np.zeros(0, bool),
+            row_positions=st.positions[row_env, row_slot],
+            row_velocities=st.velocities[row_env, row_slot],
         )
 
     def _observe(self, scene: Scene, mean: np.ndarray | None, cov: np.ndarray | None):
+        """The observations of the scene's envs (leading axis n); ``mean (R, H, 2)`` / ``cov (R, H, 2, 2)``
+        the forecasts of its rows (None: no forecasts / point forecasts)."""
         spec = self.spec
-        n, J = scene.sel.shape
+        n = len(scene.envs)
         H = FORECAST_HORIZON
         pos, h, speed = scene.ego_position, scene.heading, scene.speed
         c, s = np.cos(h), np.sin(h)
-        cc, ss = c[:, None], s[:, None]
-
-        def rotate(v):  # world -> ego frame: (v @ rot.T) with rot = [[c, s], [-s, c]]
-            cb, sb = c.reshape((n,) + (1,) * (v.ndim - 2)), s.reshape((n,) + (1,) * (v.ndim - 2))
-            return np.stack([v[..., 0] * cb + v[..., 1] * sb, v[..., 0] * -sb + v[..., 1] * cb], axis=-1)
-
-        g = scene.goal - pos
+        g = scene.goal - pos  # the goal in the ego frame: rot @ (goal - position), rot = [[c, s], [-s, c]]
         goal_x = c * g[:, 0] + s * g[:, 1]
         goal_y = -s * g[:, 0] + c * g[:, 1]
         ego = [speed, c, s, goal_x, goal_y, scene.goal_distance, scene.time_left]
@@ -918,47 +943,53 @@ class SharedSpaceCore:
             ego = np.concatenate([ego, (pos - self._plaza_centre).astype(np.float32)], axis=1)
         ego = np.clip(ego, self._ego_lo, self._ego_hi)
 
+        e = scene.row_env
+        R = len(e)
+        cr, sr = c[e], s[e]  # (R,)
+
+        def rotate(v, cb, sb):  # world -> ego frame, (v @ rot.T)
+            return np.stack([v[..., 0] * cb + v[..., 1] * sb, v[..., 0] * -sb + v[..., 1] * cb], axis=-1)
+
         W = self.row_width
-        rows = np.zeros((n, J, W))
-        rel_pos = rotate(scene.sel_positions - pos[:, None, :])
+        rows = np.empty((R, W))
+        rel_pos = rotate(scene.row_positions - pos[e], cr, sr)
+        rows[:, 0:2] = rel_pos
         ego_vel = np.stack([speed * c, speed * s], axis=1)
-        rows[:, :, 0:2] = rel_pos
-        rows[:, :, 2:4] = rotate(scene.sel_velocities - ego_vel[:, None, :])
+        rows[:, 2:4] = rotate(scene.row_velocities - ego_vel[e], cr, sr)
+        fc_rel = None
         if mean is not None:
-            fc_rel = rotate(mean - pos[:, None, None, :])  # (n, J, H, 2)
-            rows[:, :, 4 : 4 + 2 * H] = fc_rel.reshape(n, J, 2 * H)
+            fc_rel = rotate(mean - pos[e][:, None, :], cr[:, None], sr[:, None])  # (R, H, 2)
+            rows[:, 4 : 4 + 2 * H] = fc_rel.reshape(R, 2 * H)
         else:
-            fc_rel = None
-        if spec.forecast_covariance and cov is not None:
-            # rot @ cov @ rot.T, entry by entry in matmul's order
-            c4, s4 = c[:, None, None], s[:, None, None]
-            a, b, d = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]
-            b2 = cov[..., 1, 0]
-            t00, t01 = c4 * a + s4 * b2, c4 * b + s4 * d  # first row of rot @ cov
-            t10, t11 = -s4 * a + c4 * b2, -s4 * b + c4 * d
-            var_x = t00 * c4 + t01 * s4
-            var_y = t10 * -s4 + t11 * c4
-            cov_xy = t00 * -s4 + t01 * c4
-            rows[:, :, 4 + 2 * H : 4 + 5 * H] = np.stack([var_x, var_y, cov_xy], axis=-1).reshape(n, J, 3 * H)
+            rows[:, 4 : 4 + 2 * H] = 0.0
+        if spec.forecast_covariance:
+            if cov is not None:  # rot @ cov @ rot.T, entry by entry in matmul's order
+                c4, s4 = cr[:, None], sr[:, None]
+                a00, a01, a10, a11 = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 0], cov[..., 1, 1]
+                t00, t01 = c4 * a00 + s4 * a10, c4 * a01 + s4 * a11
+                t10, t11 = -s4 * a00 + c4 * a10, -s4 * a01 + c4 * a11
+                rows[:, 4 + 2 * H : 4 + 5 * H] = np.stack([t00 * c4 + t01 * s4, t10 * -s4 + t11 * c4, t00 * -s4 + t01 * c4], axis=-1).reshape(R, 3 * H)
+            else:
+                rows[:, 4 + 2 * H : 4 + 5 * H] = 0.0
         if spec.closest_approach:
-            future = fc_rel if (self.forecaster.provides_forecasts and fc_rel is not None) else np.repeat(rel_pos[:, :, None, :], H, axis=2)
-            steps = np.arange(1, H + 1)
-            ego_x = speed[:, None] * spec.data_dt * steps[None, :]  # (n, H)
-            dist = np.hypot(future[..., 0] - ego_x[:, None, :], future[..., 1])
-            rows[:, :, -2] = dist.min(axis=2)
-            rows[:, :, -1] = (dist.argmin(axis=2) + 1) * spec.data_dt
-        rows = np.where(scene.sel_valid[:, :, None], rows, 0.0).astype(np.float32)
+            future = fc_rel if (self.forecaster.provides_forecasts and fc_rel is not None) else np.repeat(rel_pos[:, None, :], H, axis=1)
+            ego_x = speed[e][:, None] * spec.data_dt * np.arange(1, H + 1)[None, :]  # (R, H)
+            dist = np.hypot(future[..., 0] - ego_x, future[..., 1])
+            rows[:, -2] = dist.min(axis=1)
+            rows[:, -1] = (dist.argmin(axis=1) + 1) * spec.data_dt
+        rows = rows.astype(np.float32)
         np.clip(rows, self._row_lo, self._row_hi, out=rows)
-        P = scene.num_pedestrian_rows
+        ped = scene.row_is_pedestrian
         peds = np.zeros((n, spec.max_pedestrians, W), np.float32)
         pmask = np.zeros((n, spec.max_pedestrians), np.float32)
-        peds[:, :P] = rows[:, :P]
-        pmask[:, :P] = scene.sel_valid[:, :P]
+        peds[e[ped], scene.row_out[ped]] = rows[ped]
+        pmask[e[ped], scene.row_out[ped]] = 1.0
         vehs = np.zeros((n, spec.max_vehicles, W), np.float32)
         vmask = np.zeros((n, spec.max_vehicles), np.float32)
-        V = J - P
-        vehs[:, :V] = rows[:, P:]
-        vmask[:, :V] = scene.sel_valid[:, P:]
+        if not ped.all():
+            veh = ~ped
+            vehs[e[veh], scene.row_out[veh]] = rows[veh]
+            vmask[e[veh], scene.row_out[veh]] = 1.0
         obs = {"ego": ego, "pedestrians": peds, "pedestrians_mask": pmask, "vehicles": vehs, "vehicles_mask": vmask}
         if spec.flatten:
             return np.concatenate([obs[k].reshape(n, -1) for k in OBSERVATION_KEYS], axis=1)
@@ -985,10 +1016,16 @@ class SharedSpaceCore:
         cfg = self.spec.reward
         n = len(scene.envs)
         if self.forecaster.provides_forecasts and mean is not None:
-            rel = mean - scene.ego_position[:, None, None, :]
-            d2 = (rel**2).sum(-1)  # (n, J, H)
-            ped_rows = scene.sel_valid & scene.sel_is_pedestrian
-            hit = ((d2 < cfg["forecast_collision_distance"] * cfg["forecast_collision_distance"]) & ped_rows[:, :, None]).any(1)
+            # earliest forecast step at which an observed pedestrian's forecast is within reach of the ego
+            ped = scene.row_is_pedestrian
+            rel = mean[ped] - scene.ego_position[scene.row_env[ped]][:, None, :]
+            d2 = (rel**2).sum(-1)  # (Rp, H)
+            reach = cfg["forecast_collision_distance"] * cfg["forecast_collision_distance"]
+            H = d2.shape[1]
+            hits = np.nonzero((d2 < reach).ravel())[0]
+            hit = np.zeros(n * H, bool)
+            hit[scene.row_env[ped][hits // H] * H + hits % H] = True
+            hit = hit.reshape(n, H)
             hit_step = np.where(hit.any(1), hit.argmax(1) + 1, 0)
         else:
             hit_step = np.zeros(n, np.int64)

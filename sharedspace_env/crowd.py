@@ -26,8 +26,8 @@ Interface (shapes: ``N`` episodes, ``K`` slots, ``S`` ticks per decision, ``O`` 
 - :meth:`CrowdModel.history` ``(state, obs_len)`` -> positions ``(n, O, K, 2)`` and presence of each
   slot's agent over the last ``O`` decision frames, as the crowd actually was (the online forecaster's
   input);
-- :meth:`CrowdModel.recorded_future` ``(state, horizon, slots)`` -> the recording's future of the
-  given slots (the ground-truth forecaster; with a reactive model it is the recorded, not the actual,
+- :meth:`CrowdModel.recorded_future` ``(state, horizon, envs, slots)`` -> the recording's future of
+  the given (env, slot) agents (the ground-truth forecaster; with a reactive model it is the recorded, not the actual,
   future).
 
 :class:`ReplayCrowd` is today's behaviour: positions linearly interpolated between data frames, and
@@ -89,17 +89,21 @@ class EgoTrack:
 class CrowdStep:
     """The crowd over one decision step of N episodes.
 
+    The ticks between the two decision frames list the agents present there as ``P`` (env, slot)
+    pairs (slots of the earlier decision state), env-major:
+
     Attributes:
-        tick_positions: (S - 1, N, K, 2) metres at the ticks between the two decision frames, on the
-            slots of the earlier decision state.
-        tick_present: (S - 1, N, K) bool.
-        tick_class: (N, K) int8 agent classes of those slots.
+        tick_env: (P,) int env index; tick_slot: (P,) int slot; tick_class: (P,) int8 agent class.
+        tick_positions: (S - 1, P, 2) metres at ticks 1 .. S - 1.
+        tick_present: (S - 1, P) bool (a model may let an agent leave between frames).
         decision: the :class:`CrowdState` at the next decision frame (tick ``S``).
     """
 
+    tick_env: np.ndarray
+    tick_slot: np.ndarray
+    tick_class: np.ndarray
     tick_positions: np.ndarray
     tick_present: np.ndarray
-    tick_class: np.ndarray
     decision: CrowdState
 
 
@@ -224,12 +228,12 @@ class CrowdModel(ABC):
         """Positions ``(n, O, K, 2)`` m and presence ``(n, O, K)`` of ``state``'s slots over the last
         ``obs_len`` decision frames (oldest first, the state's own frame last), as the crowd was."""
 
-    def recorded_future(self, state: CrowdState, horizon: int, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The recording's positions ``(n, J, H, 2)`` and presence ``(n, J, H)`` of the agents in
-        ``slots (n, J)`` of ``state`` at the next ``horizon`` data frames."""
-        agents = np.take_along_axis(state.agent, slots, 1)  # (n, J)
-        rows = state.row[:, None, None] + np.arange(1, horizon + 1)[None, None, :]  # (n, 1, H)
-        return self.table.gather(rows, agents[:, :, None])
+    def recorded_future(self, state: CrowdState, horizon: int, envs: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The recording's positions ``(R, H, 2)`` and presence ``(R, H)`` over the next ``horizon``
+        data frames of the agents in slots ``slots (R,)`` of ``state``'s envs ``envs (R,)``."""
+        agents = state.agent[envs, slots]  # (R,)
+        rows = state.row[envs][:, None] + np.arange(1, horizon + 1)[None, :]  # (R, H)
+        return self.table.gather(rows, agents[:, None])
 
 
 class ReplayCrowd(CrowdModel):
@@ -240,7 +244,7 @@ class ReplayCrowd(CrowdModel):
         super().__init__(table, num_envs, substeps)
         self._row = np.zeros(self.num_envs, dtype=np.int64)  # table row of each env's decision frame
         self._last = np.zeros(self.num_envs, dtype=np.int64)  # last row a step may reach (stays in the window)
-        self._fractions = (np.arange(1, self.substeps) / self.substeps)[:, None, None, None]  # (S-1, 1, 1, 1)
+        self._fractions = (np.arange(1, self.substeps) / self.substeps)[:, None, None]  # (S-1, 1, 1)
 
     def reset(self, envs, scenarios, start_rows) -> None:
         off = self.table.offsets[scenarios]
@@ -254,12 +258,13 @@ class ReplayCrowd(CrowdModel):
     def advance(self, ego: EgoTrack) -> CrowdStep:
         t = self.table
         g = self._row
-        pos = t.positions[g]  # (N, K, 2)
-        ticks = pos[None] + self._fractions * t.step_delta[g][None]  # (S-1, N, K, 2)
-        present = np.broadcast_to(t.present_both[g], ticks.shape[:-1])
+        e, k = np.nonzero(t.present_both[g])  # present at both frames: present at the ticks between
+        rows = g[e]
+        ticks = t.positions[rows, k][None] + self._fractions * t.step_delta[rows, k][None]  # (S-1, P, 2)
+        present = np.ones(ticks.shape[:2], bool)
         # a finished episode may be stepped once more before its reset: stay inside its window
         self._row = np.minimum(g + 1, self._last)
-        return CrowdStep(ticks, present, t.agent_class[g], t.state(self._row))
+        return CrowdStep(e, k, t.agent_class[rows, k], ticks, present, t.state(self._row))
 
     def history(self, state, obs_len):
         rows = state.row[:, None] - np.arange(obs_len - 1, -1, -1)[None, :]  # (n, O)

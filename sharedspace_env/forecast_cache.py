@@ -545,8 +545,9 @@ class BatchForecaster:
 
     The core calls :meth:`request` while a decision state is current (it gathers every input then)
     and :meth:`compute` once per step on the requests of all envs joined (:meth:`join`), so the
-    online model runs once per step. Forecasts are in world coordinates, on the scene's selected
-    rows ``J``: ``mean (n, J, H, 2)`` m and ``cov (n, J, H, 2, 2)`` m^2 or None (point forecasts).
+    online model runs once per step. Forecasts are in world coordinates, one per observed row of the
+    :class:`~sharedspace_env.core.Scene`: ``mean (R, H, 2)`` m and ``cov (R, H, 2, 2)`` m^2, or None
+    (no forecasts; point forecasts or covariances not observed).
     """
 
     name = "base"
@@ -557,6 +558,7 @@ class BatchForecaster:
     def __init__(self, core: "SharedSpaceCore") -> None:
         self.core = core
         self.dt = core.spec.data_dt
+        self.want_covariance = bool(core.spec.forecast_covariance)
 
     def request(self, scene: "Scene") -> dict:
         raise NotImplementedError
@@ -566,13 +568,15 @@ class BatchForecaster:
 
     @staticmethod
     def join(requests: list[dict]) -> dict:
-        keys = requests[0].keys()
-        return {k: None if requests[0][k] is None else np.concatenate([r[k] for r in requests]) for k in keys}
+        """The requests of several scenes as one (their rows and envs concatenated)."""
+        out = {}
+        for k, v in requests[0].items():
+            out[k] = None if v is None else np.concatenate([r[k] for r in requests])
+        return out
 
-    # shared parts
-    def _constant_velocity(self, scene: "Scene") -> np.ndarray:
+    def _constant_velocity(self, scene: "Scene", rows=slice(None)) -> np.ndarray:
         steps = self.dt * np.arange(1, self.horizon + 1)
-        return scene.sel_positions[:, :, None, :] + scene.sel_velocities[:, :, None, :] * steps[None, None, :, None]
+        return scene.row_positions[rows][:, None, :] + scene.row_velocities[rows][:, None, :] * steps[None, :, None]
 
 
 class NoBatchForecaster(BatchForecaster):
@@ -596,25 +600,25 @@ class GroundTruthBatchForecaster(BatchForecaster):
     name = "ground_truth"
 
     def request(self, scene):
-        truth, there = self.core.crowd.recorded_future(scene.crowd, self.horizon, scene.sel)  # (n, J, H, 2), (n, J, H)
-        vel, prev = scene.sel_velocities, scene.sel_positions
-        still = np.ones(prev.shape[:2], dtype=bool)
-        out = np.empty(prev.shape[:2] + (self.horizon, 2))
+        truth, there = self.core.crowd.recorded_future(scene.crowd, self.horizon, scene.row_env, scene.row_slot)  # (R, H, 2), (R, H)
+        vel, prev = scene.row_velocities, scene.row_positions
+        still = np.ones(len(prev), dtype=bool)
+        out = np.empty((len(prev), self.horizon, 2))
         for k in range(self.horizon):  # the 6 horizon steps; vectorised over envs and agents
-            still &= there[:, :, k]
-            prev = np.where(still[..., None], truth[:, :, k], prev + vel * self.dt)
-            out[:, :, k] = prev
+            still &= there[:, k]
+            prev = np.where(still[:, None], truth[:, k], prev + vel * self.dt)
+            out[:, k] = prev
         return {"mean": out, "cov": None}
 
 
 class _PCGBase(BatchForecaster):
     provides_covariance = True
 
-    def _vehicle_rows(self, scene, mean: np.ndarray) -> np.ndarray:
+    def _with_vehicles(self, scene, mean: np.ndarray) -> np.ndarray:
         """Vehicles (the model forecasts pedestrians only): constant-velocity means, zero covariance."""
-        veh = scene.sel_valid & ~scene.sel_is_pedestrian
+        veh = ~scene.row_is_pedestrian
         if veh.any():
-            mean = np.where(veh[:, :, None, None], self._constant_velocity(scene), mean)
+            mean[veh] = self._constant_velocity(scene, veh)
         return mean
 
 
@@ -637,22 +641,23 @@ class CachedPCGBatchForecaster(_PCGBase):
         cols = np.where(crowd.agent >= 0, np.searchsorted(spec.recording.agent_ids, ids), -1)
         peds = crowd.present & crowd.is_pedestrian
         self.row_index = np.where(peds, self.table.rows_for(frames, cars, np.where(peds, cols, -1)), -1)
-        self._missing_checked = np.zeros(crowd.num_rows, bool)
 
     def request(self, scene):
-        n, J = scene.sel.shape
-        H = self.horizon
-        idx = np.take_along_axis(self.row_index[scene.crowd.row], scene.sel, 1)  # (n, J)
-        ped = scene.sel_valid & scene.sel_is_pedestrian
-        missing = ped & (idx < 0)
-        if missing.any():
-            e, j = np.argwhere(missing)[0]
+        R, H = len(scene.row_env), self.horizon
+        ped = scene.row_is_pedestrian
+        idx = self.row_index[scene.crowd.row[scene.row_env[ped]], scene.row_slot[ped]]
+        if (idx < 0).any():
+            r = int(np.nonzero(idx < 0)[0][0])
+            e = scene.row_env[ped][r]
             raise RuntimeError(f"env {int(scene.envs[e])}: no precomputed forecast for agent "
-                               f"{int(scene.crowd.agent[e, scene.sel[e, j]])} at crowd row {int(scene.crowd.row[e])}")
-        take = np.where(ped, idx, 0)
-        mean = np.where(ped[:, :, None, None], self.table.mean[take], 0.0).astype(np.float64)
-        cov = np.where(ped[:, :, None, None, None], self.table.cov[take], 0.0).astype(np.float64)
-        return {"mean": self._vehicle_rows(scene, mean), "cov": cov}
+                               f"{int(scene.crowd.agent[e, scene.row_slot[ped][r]])} at crowd row {int(scene.crowd.row[e])}")
+        mean = np.empty((R, H, 2))
+        mean[ped] = self.table.mean[idx]
+        cov = None
+        if self.want_covariance:
+            cov = np.zeros((R, H, 2, 2))
+            cov[ped] = self.table.cov[idx]
+        return {"mean": self._with_vehicles(scene, mean), "cov": cov}
 
 
 class OnlinePCGBatchForecaster(_PCGBase):
@@ -672,45 +677,54 @@ class OnlinePCGBatchForecaster(_PCGBase):
     def request(self, scene):
         st = scene.crowd
         n, K = st.present.shape
-        ped_sel = scene.sel_valid & scene.sel_is_pedestrian  # (n, J)
+        ped = scene.row_is_pedestrian
         targets = np.zeros((n, K), bool)
-        rows, cols = np.nonzero(ped_sel)
-        targets[rows, scene.sel[rows, cols]] = True
-        rel = st.positions - scene.ego_position[:, None, :]
-        near = st.present & ((rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1]) < self.context_range**2)
-        ctx = near | targets
-        active = targets.any(1)
-        a = np.nonzero(active)[0]
-        hist, hpres = self.core.crowd.history(_subset(st, a), OBS_LEN)  # (b, O, K, 2)
-        b = len(a)
-        pos = np.zeros((b, OBS_LEN, K + 1, 2))
-        pres = np.zeros((b, OBS_LEN, K + 1), bool)
+        targets[scene.row_env[ped], scene.row_slot[ped]] = True  # the observed pedestrians
+        active = np.nonzero(targets.any(1))[0]  # envs with a pedestrian to forecast
+        where = np.full(n, -1)
+        where[active] = np.arange(len(active))
+        st_a = _subset(st, active)
+        rel = st_a.positions - scene.ego_position[active][:, None, :]
+        near = st_a.present & ((rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1]) < self.context_range**2)
+        ctx = near | targets[active]  # the agents the model sees: all within the context range
+        hist, hpres = self.core.crowd.history(st_a, OBS_LEN)  # (b, O, K, 2)
+        b = len(active)
+        pos = np.empty((b, OBS_LEN, K + 1, 2))
+        pres = np.empty((b, OBS_LEN, K + 1), bool)
         pos[:, :, :K] = hist
-        pres[:, :, :K] = hpres & ctx[a][:, None, :]
-        pos[:, :, K] = scene.ego_history[a]  # the ego, as a vehicle the model sees
+        pres[:, :, :K] = hpres & ctx[:, None, :]
+        pos[:, :, K] = scene.ego_history[active]  # the ego, as a vehicle the model sees
         pres[:, :, K] = True
         classes = np.full((b, K + 1), -1, np.int64)
-        classes[:, :K] = np.where(ctx[a], st.agent_class[a], -1)
+        classes[:, :K] = np.where(ctx, st_a.agent_class, -1)
         classes[:, K] = int(AgentClass.VEHICLE)
         tg = np.zeros((b, K + 1), bool)
-        tg[:, :K] = targets[a]
-        return {"positions": pos, "present": pres, "classes": classes, "targets": tg,
-                "active": active, "sel": scene.sel, "ped_sel": ped_sel, "cv": self._vehicle_rows(scene, np.zeros((n, scene.sel.shape[1], self.horizon, 2)))}
+        tg[:, :K] = targets[active]
+        R = len(scene.row_env)
+        mean = self._with_vehicles(scene, np.zeros((R, self.horizon, 2)))
+        return {"positions": pos, "present": pres, "classes": classes, "targets": tg, "mean": mean,
+                "row_scene": np.where(ped, where[scene.row_env], -1), "row_slot": scene.row_slot}
+
+    @staticmethod
+    def join(requests: list[dict]) -> dict:
+        """Requests joined into one predictor batch (each request's scenes numbered after the previous)."""
+        shifted, base = [], 0
+        for r in requests:
+            shifted.append({**r, "row_scene": np.where(r["row_scene"] >= 0, r["row_scene"] + base, -1)})
+            base += len(r["positions"])
+        return BatchForecaster.join(shifted)
 
     def compute(self, request):
-        n, J = request["sel"].shape
-        H = self.horizon
-        mean = request["cv"].copy()
-        cov = np.zeros((n, J, H, 2, 2))
+        mean = request["mean"].copy()
+        R, H = mean.shape[:2]
+        cov = np.zeros((R, H, 2, 2)) if self.want_covariance else None
         if len(request["positions"]):
             m, c = self.batch.predict(request["positions"], request["present"], request["classes"], request["targets"])
-            a = np.nonzero(request["active"])[0]
-            sel = request["sel"][a]  # (b, J)
-            ped = request["ped_sel"][a]
-            mm = np.take_along_axis(m, sel[:, :, None, None], 1)  # (b, J, H, 2)
-            cc = np.take_along_axis(c, sel[:, :, None, None, None], 1)
-            mean[a] = np.where(ped[:, :, None, None], mm, mean[a])
-            cov[a] = np.where(ped[:, :, None, None, None], cc, 0.0)
+            ped = request["row_scene"] >= 0
+            scene, slot = request["row_scene"][ped], request["row_slot"][ped]
+            mean[ped] = m[scene, slot]
+            if cov is not None:
+                cov[ped] = c[scene, slot]
         return mean, cov
 
 
