@@ -56,6 +56,14 @@ _FLAT_FORECASTER_KEYS = {"predictor": "pcg_predictor", "context_range": "pcg_con
 AUTORESET_MODES = ("next_step", "same_step", "disabled")
 
 
+def _pair(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``np.stack([x, y], -1)`` for two arrays of one shape (less overhead on the step path)."""
+    out = np.empty(x.shape + (2,))
+    out[..., 0] = x
+    out[..., 1] = y
+    return out
+
+
 def _did_you_mean(name: str, valid) -> str:
     close = difflib.get_close_matches(str(name), [str(v) for v in valid], n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
@@ -378,7 +386,7 @@ class BicycleKinematics(_Kinematics):
         core.acceleration = acc
         beta = np.arctan(0.5 * np.tan(core.steering))
         h = core.heading + beta
-        core.position = core.position + np.stack([v * np.cos(h) * dt, v * np.sin(h) * dt], axis=1)
+        core.position = core.position + _pair(v * np.cos(h) * dt, v * np.sin(h) * dt)
         core.heading = core.heading + v * np.sin(beta) / self.half_length * dt
         core.speed = np.minimum(np.maximum(v + acc * dt, self.v_min), self.v_max)
 
@@ -399,11 +407,12 @@ class UnicycleKinematics(_Kinematics):
         core.pending_turn = actions[:, 1] * self.max_turn
 
     def tick(self, core, k):
-        turn = core.pending_turn
-        core.heading = np.where(turn != 0, core.heading + turn, core.heading)
-        core.pending_turn = np.zeros_like(turn)
+        if k == 0:  # the decision's turn, at its first tick
+            turn = core.pending_turn
+            core.heading = np.where(turn != 0, core.heading + turn, core.heading)
+            core.pending_turn = np.zeros_like(turn)
         step = core.speed * self.spec.sim_dt
-        core.position = core.position + np.stack([step * np.cos(core.heading), step * np.sin(core.heading)], axis=1)
+        core.position = core.position + _pair(step * np.cos(core.heading), step * np.sin(core.heading))
 
 
 class ReplayKinematics(_Kinematics):
@@ -948,13 +957,13 @@ class SharedSpaceCore:
         cr, sr = c[e], s[e]  # (R,)
 
         def rotate(v, cb, sb):  # world -> ego frame, (v @ rot.T)
-            return np.stack([v[..., 0] * cb + v[..., 1] * sb, v[..., 0] * -sb + v[..., 1] * cb], axis=-1)
+            return _pair(v[..., 0] * cb + v[..., 1] * sb, v[..., 0] * -sb + v[..., 1] * cb)
 
         W = self.row_width
         rows = np.empty((R, W))
         rel_pos = rotate(scene.row_positions - pos[e], cr, sr)
         rows[:, 0:2] = rel_pos
-        ego_vel = np.stack([speed * c, speed * s], axis=1)
+        ego_vel = _pair(speed * c, speed * s)
         rows[:, 2:4] = rotate(scene.row_velocities - ego_vel[e], cr, sr)
         fc_rel = None
         if mean is not None:
@@ -1051,7 +1060,7 @@ class SharedSpaceCore:
         total = np.zeros(n)
         for name in REWARD_TERMS:  # the single env's order of summation
             total = total + terms[name]
-        return total, {k: np.asarray(v, dtype=np.float64) * np.ones(n) for k, v in terms.items()}
+        return total, {k: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)).copy() for k, v in terms.items()}
 
     def _info_state(self, ix) -> dict:
         """The per-env values the step's info and reward report (copied before any reset)."""
