@@ -1,13 +1,27 @@
-"""Throughput of SharedSpace-v0 on one CPU core (HBS train scenarios, random actions, resets included).
+"""Throughput of SharedSpace-v0 on one CPU core: the single env and the batched core, in one run.
 
-The headline is steps per CPU-second of this process (``time.process_time``; torch uses one
-thread), which other jobs on a shared machine disturb far less than wall time; both are printed.
+The headline is env steps per CPU-second of this process (``time.process_time``; torch uses one
+thread), which other jobs on a shared machine disturb far less than wall time; both are recorded.
+HBS train scenarios, random mostly-forward actions, resets included (the batched core resets ended
+episodes in the same step, as SB3 does).
 
-    SHAREDSPACE_DATA=/dir/with/hbs.csv python benchmarks/bench_env.py [--steps 3000] [--json results/env/bench_env.json]
+    SHAREDSPACE_DATA=/dir/with/hbs.csv python benchmarks/bench_env.py [--sizes 1,16,64,256] [--json results/env/bench_env.json]
 
-Reference figures beside ours: the published HBS crowd-navigation env runs about 315 steps per
+Sections:
+
+1. the single env (``gymnasium.make("SharedSpace-v0")``), as before: every forecaster, default and
+   paper rules;
+2. the batched core (:class:`sharedspace_env.core.SharedSpaceCore`), paper rules, for N envs stepped
+   together: no forecasts, precomputed PCG forecasts (``pcg_cached``: the table of the whole
+   recording is loaded from its disk cache, or built first, outside the timing) and online PCG
+   (one batched predictor call per step), each with its ratio to the single env with the same
+   forecaster and rules measured in this run; the Gymnasium vector env and the SB3 adapter around the
+   core at the largest N (their per-step overhead on top of the core).
+
+Targets (batched core, paper rules): >= 50,000 env steps per CPU-s with precomputed PCG forecasts,
+>= 5,000 with online PCG. Reference: the published HBS crowd-navigation env runs about 315 steps per
 CPU-second without forecasts and 27-29 with its learned predictor (measured on this machine by the
-project). Targets: >= 2,000 steps/s without forecasts, >= 500 with online PCG forecasts.
+project).
 """
 
 from __future__ import annotations
@@ -24,11 +38,20 @@ from agents.machine import cpu_model, package_versions
 
 REFERENCE = {"none": "315", "pcg": "27-29", "pcg_cached": "27-29", "constant_velocity": "-", "ground_truth": "-"}
 TARGET = {"none": ">= 2000", "pcg": ">= 500"}
+CORE_TARGET = {"pcg_cached": 50_000, "pcg": 5_000}
+
+
+def _actions(rng, shape):
+    import numpy as np
+
+    a = rng.uniform(-1, 1, shape).astype(np.float32)
+    a[..., 0] = np.abs(a[..., 0])  # mostly forward, so episodes are not all stand-stills
+    return a
 
 
 def measure(config: dict, steps: int, seed: int = 0, passes: int = 1, safety_filter: dict | None = None) -> tuple[float, float]:
-    """(steps per CPU-second, steps per wall-second) of the last of ``passes`` identical runs
-    (same seed and actions: later passes see warm caches); ``safety_filter``: options of a
+    """Single env: (steps per CPU-second, steps per wall-second) of the last of ``passes`` identical
+    runs (same seed and actions: later passes see warm caches); ``safety_filter``: options of a
     ``ForecastSafetyFilter`` around the env."""
     import gymnasium as gym
     import numpy as np
@@ -38,9 +61,7 @@ def measure(config: dict, steps: int, seed: int = 0, passes: int = 1, safety_fil
         from sharedspace_env.safety import ForecastSafetyFilter
 
         env = ForecastSafetyFilter(env, **safety_filter)
-    rng = np.random.default_rng(seed)
-    actions = rng.uniform(-1, 1, (steps, 2)).astype(np.float32)
-    actions[:, 0] = np.abs(actions[:, 0])  # mostly forward, so episodes are not all stand-stills
+    actions = _actions(np.random.default_rng(seed), (steps, 2))
     env.reset(seed=seed)
     for a in actions[: min(200, steps)]:  # warm-up: caches, first windows, lazy imports
         _, _, term, trunc, _ = env.step(a)
@@ -56,6 +77,49 @@ def measure(config: dict, steps: int, seed: int = 0, passes: int = 1, safety_fil
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     env.close()
     return steps / cpu, steps / wall
+
+
+def measure_batched(config: dict, n: int, steps: int, kind: str = "core", seed: int = 0) -> dict:
+    """Batched: env steps per CPU-second and per wall-second of ``n`` envs stepped together for about
+    ``steps`` env steps (at least 10 batched steps), after 10 warm-up steps. ``kind``: ``"core"``,
+    ``"gymnasium"`` (:class:`SharedSpaceVectorEnv`, next-step autoreset) or ``"sb3"``
+    (:class:`SharedSpaceVecEnv`)."""
+    import numpy as np
+
+    from sharedspace_env.core import CoreSpec, SharedSpaceCore
+
+    c0 = time.process_time()
+    if kind == "core":
+        core = SharedSpaceCore(CoreSpec.from_env_config(config), n, progress=True)
+        core.reset(seeds=[seed + i for i in range(n)])
+        step = lambda a: core.step(a, autoreset="same_step")  # noqa: E731
+        table = getattr(core.forecaster, "table", None)
+    elif kind == "gymnasium":
+        from sharedspace_env.vector import SharedSpaceVectorEnv
+
+        env = SharedSpaceVectorEnv(n, config, progress=True)
+        env.reset(seed=seed)
+        step, table = env.step, getattr(env.core.forecaster, "table", None)
+    else:
+        from sharedspace_env.vector import SharedSpaceVecEnv
+
+        env = SharedSpaceVecEnv(config, n, seed=seed, progress=True)
+        env.reset()
+        step, table = env.step, getattr(env.core.forecaster, "table", None)
+    setup = time.process_time() - c0
+    rounds = max(steps // n, 10)
+    actions = _actions(np.random.default_rng(seed), (rounds + 10, n, 2))
+    for a in actions[:10]:
+        step(a)
+    t0, c0 = time.perf_counter(), time.process_time()
+    for a in actions[10:]:
+        step(a)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    out = {"steps_per_cpu_s": round(rounds * n / cpu, 1), "steps_per_wall_s": round(rounds * n / wall, 1),
+           "batched_steps": rounds, "setup_cpu_s": round(setup, 2)}
+    if table is not None:
+        out["forecast_table"] = table.source
+    return out
 
 
 def time_predict(predictor, agents=(5, 20, 60), repeats: int = 20) -> dict:
@@ -79,7 +143,140 @@ def time_predict(predictor, agents=(5, 20, 60), repeats: int = 20) -> dict:
     return out
 
 
-def measure_vec(config: dict, steps: int, n_envs: int, kind: str) -> float:
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=3000, help="timed single-env steps per configuration (default 3000)")
+    parser.add_argument("--pcg-steps", type=int, default=600, help="timed single-env steps with the PCG forecasters (default 600)")
+    parser.add_argument("--sizes", default="1,16,64,256", help="numbers of batched envs (default 1,16,64,256)")
+    parser.add_argument("--core-steps", type=int, default=40_000, help="timed env steps per batched configuration (default 40000)")
+    parser.add_argument("--core-pcg-steps", type=int, default=4_000, help="the same with online PCG (default 4000)")
+    parser.add_argument("--single-only", action="store_true", help="only the single env")
+    parser.add_argument("--batched-only", action="store_true", help="only the batched core (and the single-env rows it is compared to)")
+    parser.add_argument("--json", default=None, help="write the results as JSON here (atomic)")
+    parser.add_argument("--no-vec", action="store_true", help="skip the SB3 DummyVecEnv/SubprocVecEnv rows of the single env")
+    args = parser.parse_args(argv)
+    sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
+
+    import torch
+
+    torch.set_num_threads(1)
+    from sharedspace_env.env import PAPER_CONFIG
+
+    load_start = [round(x, 2) for x in os.getloadavg()]
+    print(f"SharedSpace-v0 throughput, one core ({cpu_model()}, torch threads 1, load average {load_start[0]:.1f})")
+    rows, single_rate = [], {}
+    predictor, pcg_note = _predictor()
+
+    def row(name, config, steps, note="", passes=1, safety_filter=None):
+        per_cpu, per_wall = measure(config, steps, passes=passes, safety_filter=safety_filter)
+        fc = config.get("forecaster", "constant_velocity")
+        rows.append({"setting": name, "env": "single", "forecaster": fc, "steps_per_cpu_s": round(per_cpu, 1),
+                     "steps_per_wall_s": round(per_wall, 1), "reference_steps_per_cpu_s": REFERENCE.get(fc, "-"),
+                     "target": TARGET.get(fc, "-"), "note": note})
+        print(f"{name:<50}{per_cpu:>9.0f} /CPU-s {per_wall:>8.0f} /wall-s   reference {REFERENCE.get(fc, '-'):>6}   "
+              f"target {TARGET.get(fc, '-'):>8}  {note}", flush=True)
+        return per_cpu
+
+    paper = dict(PAPER_CONFIG)
+    print("\n1. single env")
+    if not args.batched_only:
+        row("no forecasts (default env)", {"forecaster": "none"}, args.steps)
+    single_rate["none"] = row("no forecasts (paper rules: unicycle, circle)", {**paper, "forecaster": "none"}, args.steps)
+    if not args.batched_only:
+        row("constant-velocity forecasts", {"forecaster": "constant_velocity"}, args.steps)
+        paper_cv = {**paper, "forecaster": "constant_velocity"}
+        row("paper rules, constant-velocity forecasts", paper_cv, args.steps)
+        row("  the same behind the safety filter", paper_cv, args.steps, "sharedspace_env.safety defaults", safety_filter={})
+        row("ground-truth forecasts", {"forecaster": "ground_truth"}, args.steps)
+    if predictor is not None:
+        pcg = {"pcg_predictor": predictor}
+        single_rate["pcg"] = row("paper rules, online PCG forecasts", {**paper, "forecaster": "pcg", **pcg}, args.pcg_steps, pcg_note)
+        if not args.batched_only:
+            row("paper rules, cached PCG (ego-independent), cold memo", {**paper, "forecaster": "pcg_cached", **pcg}, args.pcg_steps, pcg_note)
+        single_rate["pcg_cached"] = row("paper rules, cached PCG (ego-independent), warm memo", {**paper, "forecaster": "pcg_cached", **pcg},
+                                        args.pcg_steps, pcg_note + "; 2nd pass over the same episodes", passes=2)
+        if not args.batched_only:
+            per_call = time_predict(predictor)
+            print("  Predictor.predict per call (B=1), CPU: " + ", ".join(f"M={m}: {ms:.1f} ms" for m, ms in per_call.items()))
+            rows.append({"setting": "Predictor.predict per call, B=1", "env": "single", "cpu_ms_by_agents": per_call, "note": pcg_note})
+    if not args.no_vec and not args.batched_only:
+        for kind, n in (("dummy", 4), ("subproc", 2)):
+            rate = _measure_sb3_vec({"forecaster": "none"}, args.steps, n, kind)
+            rows.append({"setting": f"{kind} vec env x{n}, no forecasts", "env": "single", "forecaster": "none", "steps_per_s": round(rate, 1),
+                         "note": "total over envs, wall clock"})
+            print(f"{kind + ' vec env x' + str(n) + ', no forecasts':<50}{rate:>9.0f} steps/s (wall; total over envs; 2 cores shared)", flush=True)
+
+    if not args.single_only:
+        print("\n2. batched core, paper rules (ratio = to the single env with the same forecaster and rules above)")
+        settings = [("none", "no forecasts", args.core_steps)]
+        if predictor is not None:
+            settings += [("pcg_cached", "precomputed PCG forecasts", args.core_steps), ("pcg", "online PCG, one batched call per step", args.core_pcg_steps)]
+        for fc, label, steps in settings:
+            config = {**paper, "forecaster": fc, **({"pcg_predictor": predictor} if fc != "none" else {})}
+            for n in sizes:
+                res = measure_batched(config, n, steps)
+                ratio = res["steps_per_cpu_s"] / single_rate[fc] if fc in single_rate else None
+                target = CORE_TARGET.get(fc)
+                rows.append({"setting": f"batched core N={n}, {label}", "env": "core", "num_envs": n, "forecaster": fc, **res,
+                             "ratio_to_single_env": None if ratio is None else round(ratio, 2),
+                             "target_steps_per_cpu_s": target, "note": pcg_note if fc != "none" else ""})
+                extra = f"   table from {res['forecast_table']}" if "forecast_table" in res else ""
+                print(f"{'N=' + str(n) + ', ' + label:<50}{res['steps_per_cpu_s']:>9.0f} /CPU-s {res['steps_per_wall_s']:>8.0f} /wall-s   "
+                      f"x{ratio:.1f} single env   target {('>= ' + format(target, ',')) if target else '-':>9}{extra}", flush=True)
+        if predictor is not None and sizes:
+            n = max(sizes)
+            config = {**paper, "forecaster": "pcg_cached", "pcg_predictor": predictor}
+            for kind, label in (("gymnasium", "Gymnasium vector env"), ("sb3", "SB3 VecEnv adapter")):
+                res = measure_batched(config, n, args.core_steps, kind=kind)
+                ratio = res["steps_per_cpu_s"] / single_rate["pcg_cached"]
+                rows.append({"setting": f"{label} N={n}, precomputed PCG forecasts", "env": kind, "num_envs": n, "forecaster": "pcg_cached",
+                             **res, "ratio_to_single_env": round(ratio, 2)})
+                print(f"{label + ' N=' + str(n) + ', precomputed PCG':<50}{res['steps_per_cpu_s']:>9.0f} /CPU-s {res['steps_per_wall_s']:>8.0f} /wall-s   "
+                      f"x{ratio:.1f} single env", flush=True)
+
+    load_end = [round(x, 2) for x in os.getloadavg()]
+    print(f"\nload average at start {load_start}, at end {load_end} (2 cores shared with other jobs)")
+    if args.json:
+        path = Path(args.json)
+        payload = {
+            "command": "python benchmarks/bench_env.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "python": sys.version.split()[0],
+            "machine": platform.machine(),
+            "cpu_model": cpu_model(),
+            "cpu_count": os.cpu_count(),
+            "packages": package_versions(),
+            "load_average_at_start": load_start,
+            "load_average_at_end": load_end,  # shared machine: other jobs slow these numbers
+            "results": rows,
+        }
+        from predictor.data.atomic import atomic_write_text
+
+        atomic_write_text(path, json.dumps(payload, indent=2) + "\n")
+        print(f"wrote {path}")
+    return 0
+
+
+def _predictor():
+    import torch
+
+    try:
+        from predictor.inference import Predictor
+
+        return Predictor.load(name="pv-cg-env-holdout"), "bundled pv-cg-env-holdout checkpoint"  # the env's default
+    except Exception as exc:  # noqa: BLE001 - report any reason the checkpoint is unavailable
+        print(f"(the trained checkpoint is not available: {exc})")
+        try:  # same architecture with untrained weights: the compute cost is the same, the forecasts are not
+            from predictor.inference import Predictor
+            from predictor.models import ModelConfig, TrajectoryLSTM
+
+            torch.manual_seed(0)
+            return Predictor(TrajectoryLSTM(ModelConfig()), name="untrained"), "UNTRAINED weights: timing only"
+        except Exception as exc2:  # noqa: BLE001
+            print(f"online PCG: skipped ({exc2})")
+            return None, ""
+
+
+def _measure_sb3_vec(config: dict, steps: int, n_envs: int, kind: str) -> float:
     import gymnasium as gym
     import numpy as np
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -101,99 +298,6 @@ def measure_vec(config: dict, steps: int, n_envs: int, kind: str) -> float:
     rate = rounds * n_envs / (time.perf_counter() - t0)
     venv.close()
     return rate
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=3000, help="timed steps per configuration (default 3000)")
-    parser.add_argument("--pcg-steps", type=int, default=300, help="timed steps for the PCG forecasters")
-    parser.add_argument("--json", default=None, help="write the results as JSON here (atomic)")
-    parser.add_argument("--no-vec", action="store_true", help="skip the vector-env measurements")
-    args = parser.parse_args(argv)
-
-    import torch
-
-    torch.set_num_threads(1)
-    from sharedspace_env.env import PAPER_CONFIG
-
-    rows = []
-
-    def row(name, config, steps, note="", passes=1, safety_filter=None):
-        per_cpu, per_wall = measure(config, steps, passes=passes, safety_filter=safety_filter)
-        fc = config.get("forecaster", "constant_velocity")
-        rows.append(
-            {
-                "setting": name,
-                "forecaster": fc,
-                "steps_per_cpu_s": round(per_cpu, 1),
-                "steps_per_wall_s": round(per_wall, 1),
-                "reference_steps_per_cpu_s": REFERENCE.get(fc, "-"),
-                "target": TARGET.get(fc, "-"),
-                "note": note,
-            }
-        )
-        print(
-            f"{name:<42}{per_cpu:>8.0f} /CPU-s {per_wall:>8.0f} /wall-s   reference {REFERENCE.get(fc, '-'):>6}   "
-            f"target {TARGET.get(fc, '-'):>8}  {note}",
-            flush=True,
-        )
-
-    print(f"SharedSpace-v0 throughput, one core ({cpu_model()}, torch threads 1, load average {os.getloadavg()[0]:.1f})")
-    row("no forecasts (default env)", {"forecaster": "none"}, args.steps)
-    row("no forecasts (paper rules: unicycle, circle)", {**PAPER_CONFIG, "forecaster": "none"}, args.steps)
-    row("constant-velocity forecasts", {"forecaster": "constant_velocity"}, args.steps)
-    paper_cv = {**PAPER_CONFIG, "forecaster": "constant_velocity"}
-    row("paper rules, constant-velocity forecasts", paper_cv, args.steps)
-    row("  the same behind the safety filter", paper_cv, args.steps, "sharedspace_env.safety defaults", safety_filter={})
-    row("ground-truth forecasts", {"forecaster": "ground_truth"}, args.steps)
-    pcg_note = ""
-    try:
-        from predictor.inference import Predictor
-
-        predictor = Predictor.load(name="pv-cg-env-holdout")  # the env's default checkpoint
-        pcg_note = "bundled pv-cg-env-holdout checkpoint"
-    except Exception as exc:  # noqa: BLE001 - report any reason the checkpoint is unavailable
-        predictor = None
-        print(f"(the trained checkpoint is not available: {exc})")
-        try:  # same architecture with untrained weights: the compute cost is the same, the forecasts are not
-            from predictor.inference import Predictor
-            from predictor.models import ModelConfig, TrajectoryLSTM
-
-            torch.manual_seed(0)
-            predictor = Predictor(TrajectoryLSTM(ModelConfig()), name="untrained")
-            pcg_note = "UNTRAINED weights: timing only"
-        except Exception as exc2:  # noqa: BLE001
-            print(f"online PCG: skipped ({exc2})")
-    if predictor is not None:
-        row("online PCG forecasts", {"forecaster": "pcg", "pcg_predictor": predictor}, args.pcg_steps, pcg_note)
-        row("cached PCG (ego-independent), cold memo", {"forecaster": "pcg_cached", "pcg_predictor": predictor}, args.pcg_steps, pcg_note)
-        row("cached PCG (ego-independent), warm memo", {"forecaster": "pcg_cached", "pcg_predictor": predictor}, args.pcg_steps, pcg_note + "; 2nd pass over the same episodes", passes=2)
-        per_call = time_predict(predictor)
-        print("  Predictor.predict per call (B=1), CPU: " + ", ".join(f"M={m}: {ms:.1f} ms" for m, ms in per_call.items()))
-        rows.append({"setting": "Predictor.predict per call, B=1", "cpu_ms_by_agents": per_call, "note": pcg_note})
-    if not args.no_vec:
-        for kind, n in (("dummy", 4), ("subproc", 2)):
-            rate = measure_vec({"forecaster": "none"}, args.steps, n, kind)
-            rows.append({"setting": f"{kind} vec env x{n}, no forecasts", "forecaster": "none", "steps_per_s": round(rate, 1), "reference": "-", "target": "-", "note": "total over envs"})
-            print(f"{kind + ' vec env x' + str(n) + ', no forecasts':<42}{rate:>10.0f} steps/s   (total over envs; 2 cores shared)", flush=True)
-
-    if args.json:
-        path = Path(args.json)
-        payload = {
-            "command": "python benchmarks/bench_env.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-            "python": sys.version.split()[0],
-            "machine": platform.machine(),
-            "cpu_model": cpu_model(),
-            "cpu_count": os.cpu_count(),
-            "packages": package_versions(),
-            "load_average_at_end": [round(x, 2) for x in os.getloadavg()],  # shared machine: other jobs slow these numbers
-            "results": rows,
-        }
-        from predictor.data.atomic import atomic_write_text
-
-        atomic_write_text(path, json.dumps(payload, indent=2) + "\n")
-        print(f"wrote {path}")
-    return 0
 
 
 if __name__ == "__main__":
