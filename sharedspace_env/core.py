@@ -198,7 +198,7 @@ class CoreSpec:
     predictor: Any
     context_range: float
     reward: dict
-    pedestrians: str = "replay"
+    pedestrians: dict | None = None  # {"type": crowd model name, **options}
 
     @classmethod
     def from_env_config(cls, config: dict | None = None) -> "CoreSpec":
@@ -216,8 +216,10 @@ class CoreSpec:
             pedestrians = user.get("pedestrians", defaults["pedestrians"])
         else:  # the env has no crowd-model option yet: the core's own
             pedestrians = user.pop("pedestrians", "replay")
-        if pedestrians not in CROWD_MODELS:
-            raise ValueError(f"unknown pedestrians model {pedestrians!r}{_did_you_mean(pedestrians, CROWD_MODELS)}; "
+        pedestrians = dict(pedestrians) if isinstance(pedestrians, dict) else {"type": pedestrians}
+        kind = pedestrians.get("type")
+        if kind not in CROWD_MODELS:
+            raise ValueError(f"unknown pedestrians model {kind!r}{_did_you_mean(kind, CROWD_MODELS)}; "
                              f"expected one of {sorted(CROWD_MODELS)}")
         template = SharedSpaceEnv(config=to_env_schema(user, defaults))
         try:
@@ -226,7 +228,7 @@ class CoreSpec:
             template.close()
 
     @classmethod
-    def _from_env(cls, env, pedestrians: str) -> "CoreSpec":
+    def _from_env(cls, env, pedestrians: dict) -> "CoreSpec":
         cfg = env.config
         action = dict(cfg["action"])
         kind = action["type"]
@@ -549,7 +551,8 @@ class SharedSpaceCore:
         self.progress = progress
         self.scenario_table = ScenarioTable(spec.scenarios)
         windows = [ReplayWindow.build(spec.recording, sc, FORECAST_HORIZON) for sc in self.scenario_table.scenarios]
-        self.crowd: CrowdModel = CROWD_MODELS[spec.pedestrians](CrowdTable(windows), N, spec.substeps)
+        crowd = dict(spec.pedestrians or {"type": "replay"})
+        self.crowd: CrowdModel = CROWD_MODELS[crowd.pop("type")](CrowdTable(windows), N, spec.substeps, spec, **crowd)
         self.kinematics = KINEMATICS[spec.action_type](spec)
         # radius by agent class + 1 (padding slots -1 get 0)
         radius = np.zeros(max(int(c) for c in AgentClass) + 2)
@@ -604,10 +607,12 @@ class SharedSpaceCore:
                 bounds[key] = (lo[at : at + sizes[key]], hi[at : at + sizes[key]])
                 at += sizes[key]
             ego_lo, ego_hi = bounds["ego"]
-            row_lo, row_hi = bounds["pedestrians"][0][:W], bounds["pedestrians"][1][:W]
+            rows = bounds["pedestrians" if P else "vehicles"]
+            row_lo, row_hi = rows[0][:W], rows[1][:W]
         else:
             ego_lo, ego_hi = space["ego"].low, space["ego"].high
-            row_lo, row_hi = space["pedestrians"].low[0], space["pedestrians"].high[0]
+            rows = space["pedestrians" if P else "vehicles"]
+            row_lo, row_hi = (rows.low[0], rows.high[0]) if rows.shape[0] else (np.zeros(W), np.zeros(W))
         self._ego_lo, self._ego_hi = np.asarray(ego_lo, np.float32), np.asarray(ego_hi, np.float32)
         self._row_lo, self._row_hi = np.asarray(row_lo, np.float32), np.asarray(row_hi, np.float32)
         self._plaza_centre = spec.plaza_bounds.mean(axis=0)
@@ -1119,15 +1124,16 @@ def _subset(state: CrowdState, idx) -> CrowdState:
 
 
 def info_dicts(info: dict, n: int) -> list[dict]:
-    """The info arrays of a batch as ``n`` single-env info dicts (Python scalars, as the env gives)."""
+    """The info arrays of a batch (leading axis ``n``) as ``n`` single-env info dicts, with the
+    single env's Python types (int, float, bool, str)."""
     keys = [k for k in INFO_KEYS if k != "rewards" and k in info]
     columns = [info[k].tolist() for k in keys]
     rewards = info.get("rewards") or {}
     r_keys = [k for k in REWARD_TERMS if k in rewards]
-    r_cols = [rewards[k].tolist() for k in r_keys]
+    r_rows = list(zip(*[rewards[k].tolist() for k in r_keys])) if r_keys else [()] * n
     out = []
-    for i, values in enumerate(zip(*columns)):
-        d = dict(zip(keys, values))
-        d["rewards"] = {k: col[i] for k, col in zip(r_keys, r_cols)}
+    for i in range(n):
+        d = {k: col[i] for k, col in zip(keys, columns)}
+        d["rewards"] = dict(zip(r_keys, r_rows[i]))
         out.append(d)
-    return out if keys else [{"rewards": {}} for _ in range(n)]
+    return out

@@ -202,13 +202,28 @@ class CrowdModel(ABC):
 
     ``table`` is the recorded crowd (:class:`CrowdTable`); a model may deviate from it, but its slot
     layout (row = data frame of the episode's scenario, slot = a recorded agent) is the one the core
-    and the forecasters use.
+    and the forecasters use. ``spec`` is the core's :class:`~sharedspace_env.core.CoreSpec` (the ego's
+    footprint ``ego_shape``/``ego_length``/``ego_width``/``ego_radius``, ``sim_dt``, ``data_dt``);
+    ``options`` are the model's own parameters, checked against ``OPTIONS``.
+
+    A reactive model keeps its agents' actual positions (e.g. an offset from the recording per
+    window column), returns them from :meth:`decision_state` and :meth:`advance`, and its own record
+    of them from :meth:`history`; the ``pcg_cached`` forecasts are those of the recording by design
+    (ego-independent), every other forecaster reads the model's states.
     """
 
-    def __init__(self, table: CrowdTable, num_envs: int, substeps: int) -> None:
+    #: the model's options (``config["pedestrians"] = {"type": name, **options}``), for validation
+    OPTIONS: frozenset = frozenset()
+
+    def __init__(self, table: CrowdTable, num_envs: int, substeps: int, spec=None, **options) -> None:
+        unknown = sorted(set(options) - set(self.OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown options {unknown} for pedestrians model {type(self).__name__}; "
+                             f"valid: {sorted(self.OPTIONS)}")
         self.table = table
         self.num_envs = int(num_envs)
         self.substeps = int(substeps)
+        self.spec = spec  # the core's CoreSpec (ego footprint, clocks, config), None in stand-alone use
 
     @abstractmethod
     def reset(self, envs: np.ndarray, scenarios: np.ndarray, start_rows: np.ndarray) -> None:
@@ -240,8 +255,8 @@ class ReplayCrowd(CrowdModel):
     """The recorded crowd, as the single env replays it: linear interpolation between data frames;
     present at a tick only if present at both frames around it. Ignores the ego."""
 
-    def __init__(self, table: CrowdTable, num_envs: int, substeps: int) -> None:
-        super().__init__(table, num_envs, substeps)
+    def __init__(self, table: CrowdTable, num_envs: int, substeps: int, spec=None, **options) -> None:
+        super().__init__(table, num_envs, substeps, spec, **options)
         self._row = np.zeros(self.num_envs, dtype=np.int64)  # table row of each env's decision frame
         self._last = np.zeros(self.num_envs, dtype=np.int64)  # last row a step may reach (stays in the window)
         self._fractions = (np.arange(1, self.substeps) / self.substeps)[:, None, None]  # (S-1, 1, 1)
@@ -271,5 +286,6 @@ class ReplayCrowd(CrowdModel):
         return self.table.gather(rows[:, :, None], state.agent[:, None, :])
 
 
-#: registry of crowd models: config["pedestrians"] -> class(table, num_envs, substeps)
+#: registry of crowd models: config["pedestrians"] (a name, or {"type": name, **options}) ->
+#: class(table, num_envs, substeps, spec, **options)
 CROWD_MODELS: dict[str, type[CrowdModel]] = {"replay": ReplayCrowd}

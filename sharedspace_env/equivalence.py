@@ -172,6 +172,7 @@ class Comparison:
     max_diff: dict = field(default_factory=dict)  # quantity -> largest |single - core|
     mismatches: list = field(default_factory=list)  # (episode, step, quantity, single, core)
     tolerance: float = 1e-6
+    outcomes: dict = field(default_factory=dict)  # how the single env's episodes ended
 
     @property
     def ok(self) -> bool:
@@ -200,6 +201,9 @@ class Comparison:
     def add(self, single: Episode, core: Episode, episode: int) -> None:
         self.episodes += 1
         self.steps += len(single.rewards)
+        last = single.infos[-1]
+        outcome = next((k for k in ("collision", "vehicle_collision", "is_success", "out_of_bounds", "timeout") if last.get(k)), "other")
+        self.outcomes[outcome] = self.outcomes.get(outcome, 0) + 1
         if len(single.obs) != len(core.obs):
             self.mismatches.append((episode, None, "episode length", len(single.obs) - 1, len(core.obs) - 1))
         for t, (oa, ob) in enumerate(zip(single.obs, core.obs)):
@@ -240,7 +244,7 @@ class Comparison:
                     self._exact(f"info.{key}", a, b, where)
 
     def summary(self) -> dict:
-        return {"episodes": self.episodes, "steps": self.steps, "ok": self.ok, "tolerance": self.tolerance,
+        return {"episodes": self.episodes, "steps": self.steps, "ok": self.ok, "tolerance": self.tolerance, "outcomes": self.outcomes,
                 "max_diff": {k: self.max_diff[k] for k in sorted(self.max_diff)},
                 "mismatches": [[str(x) for x in m] for m in self.mismatches[:20]]}
 
@@ -363,7 +367,8 @@ def _run(args) -> int:
                     "start_frames": starts, "tolerance": args.tolerance, "groups": []}
     ok = True
     t0 = time.process_time()
-    print(f"{'rules':<8} {'forecaster':<18} {'actions':<9} {'episodes':>8} {'steps':>7}  {'largest difference':<22} result")
+    print(f"{'rules':<8} {'forecaster':<18} {'actions':<9} {'episodes':>8} {'steps':>7}  {'largest difference':<22} {'result':<9} "
+          "single env outcomes")
     for rule in rules:
         for fc in forecasters:
             config = {**rules_config(rule), "forecaster": fc, "split": args.split}
@@ -374,8 +379,9 @@ def _run(args) -> int:
                                    progress=progress, desc=f"{rule}/{fc}/{act}")
                 worst = max(comp.max_diff.items(), key=lambda kv: kv[1]) if comp.max_diff else ("-", 0.0)
                 ok &= comp.ok
+                outcomes = ", ".join(f"{k} {v}" for k, v in sorted(comp.outcomes.items()))
                 print(f"{rule:<8} {fc:<18} {act:<9} {comp.episodes:>8} {comp.steps:>7}  {worst[1]:<8.2g} {worst[0]:<13} "
-                      f"{'OK' if comp.ok else 'DIFFERENT'}", flush=True)
+                      f"{'OK' if comp.ok else 'DIFFERENT':<9} {outcomes}", flush=True)
                 for m in comp.mismatches[:5]:
                     print(f"    episode {m[0]} step {m[1]}: {m[2]}: single {m[3]} core {m[4]}")
                 report["groups"].append({"rules": rule, "forecaster": fc, "actions": act, "jobs_left_out": skipped, **comp.summary()})

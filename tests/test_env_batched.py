@@ -119,6 +119,25 @@ def test_pcg_cached_table_equals_the_single_env_and_is_cached_on_disk(tmp_path, 
     assert PCGForecastTable(PLAZA, predictor, cache_dir=tmp_path).source == "disk"
 
 
+def test_pcg_table_rows_are_the_single_envs_memo_rows(tmp_path, predictor):
+    config = {**SYNTH, **PAPER_CONFIG, "forecaster": "pcg_cached", "pcg_predictor": predictor}
+    env = SharedSpaceEnv(config=config)
+    core = SharedSpaceCore(CoreSpec.from_env_config(config), 1, forecast_cache_dir=tmp_path)
+    crowd, fc = core.crowd.table, core.forecaster
+    compared = 0
+    for i, sid in enumerate(core.scenario_table.ids[:2]):
+        env.reset(options={"scenario_id": int(sid)})
+        for r in range(env.start_frame, env.start_frame + env.max_steps + 1):
+            peds, mean, cov = env.forecaster._row(env, r)  # the single env's memoised row (float32)
+            g = crowd.offsets[i] + r
+            idx = fc.row_index[g, crowd.slot_of[g, peds]]
+            assert (idx >= 0).all()
+            np.testing.assert_array_equal(fc.table.mean[idx], mean)
+            np.testing.assert_array_equal(fc.table.cov[idx], cov)
+            compared += len(peds)
+    assert compared > 200
+
+
 def test_batch_predictor_equals_one_call_per_scene(predictor):
     from sharedspace_env.forecast_cache import BatchPredictor
 
@@ -381,6 +400,51 @@ def test_ppo_trains_saves_reloads_and_evaluates_on_the_sb3_adapter(tmp_path):
         obs = eval_env.reset()
     a2, _ = loaded.predict(obs, deterministic=True)
     assert a2.shape == (2, 2) and np.isfinite(a2).all() and a1.shape == a2.shape
+
+
+def test_a_crowd_model_plugs_in_and_every_consumer_reads_it():
+    """The core sees the crowd only through its CrowdModel: a model that keeps every agent 1 km away
+    leaves no one to observe, forecast or collide with."""
+    from sharedspace_env.crowd import CROWD_MODELS, ReplayCrowd
+
+    class FarAway(ReplayCrowd):
+        OPTIONS = frozenset({"offset"})
+
+        def __init__(self, table, num_envs, substeps, spec=None, **options):
+            super().__init__(table, num_envs, substeps, spec, **options)  # checks the options
+            self.offset = float(options.get("offset", 1000.0))
+
+        def _moved(self, state):
+            state.positions = state.positions + self.offset
+            return state
+
+        def decision_state(self, envs=None):
+            return self._moved(super().decision_state(envs))
+
+        def advance(self, ego):
+            step = super().advance(ego)
+            step.tick_positions = step.tick_positions + self.offset
+            step.decision = self._moved(step.decision)
+            return step
+
+        def history(self, state, obs_len):
+            pos, present = super().history(state, obs_len)
+            return pos + self.offset, present
+
+    CROWD_MODELS["far_away"] = FarAway
+    try:
+        config = {**SYNTH, "forecaster": "ground_truth", "ego_shape": "circle", "ego_radius": 40.0}  # a huge ego: contacts everywhere
+        near = SharedSpaceCore(CoreSpec.from_env_config(config), 4)
+        far = SharedSpaceCore(CoreSpec.from_env_config({**config, "pedestrians": {"type": "far_away", "offset": 1000.0}}), 4)
+        a, b = near.reset(seeds=[0, 1, 2, 3]), far.reset(seeds=[0, 1, 2, 3])
+        assert a.obs["pedestrians_mask"].any() and a.info["collision"].any()
+        assert not b.obs["pedestrians_mask"].any() and not b.info["collision"].any() and (b.info["min_distance"] > 900).all()
+        out = far.step(np.zeros((4, 2)), autoreset="disabled")
+        assert not out.obs["pedestrians_mask"].any() and not out.info["collision"].any()
+        with pytest.raises(ValueError, match="unknown options"):
+            SharedSpaceCore(CoreSpec.from_env_config({**config, "pedestrians": {"type": "far_away", "ofset": 1.0}}), 1)
+    finally:
+        del CROWD_MODELS["far_away"]
 
 
 def test_core_state_is_independent_per_env_and_memory_flat():
