@@ -11,7 +11,7 @@ actions replayed), and every value is compared: the observation arrays, the rewa
 and ``truncated``, and every info entry (numbers within ``--tolerance``, everything else exactly).
 Start frames 5 is the published protocol, 5, 10, 15 the larger one. Action sequences: ``random``
 (uniform in [-1, 1]^2, a generator per episode) and ``scripted`` (a goal-seeking controller reading
-the single env's observation: the episodes that reach the goal). The human-driver table (the
+the single env's observation, so that episodes reach the goal too). The human-driver table (the
 recorded cars, ``Replay`` action, :data:`~sharedspace_env.env.HUMAN_REPLAY_CONFIG`) must be equal
 entry for entry to ``python -m sharedspace_env human``'s, and the scenario draws of seeded resets
 (``split`` and ``random_start_frames``) must be the single env's.
@@ -52,23 +52,27 @@ def _ego(obs) -> np.ndarray:
     return obs["ego"] if isinstance(obs, dict) else obs[:7]
 
 
-def random_policy(rng: np.random.Generator) -> Callable:
+def random_policy(rng: np.random.Generator, env=None) -> Callable:
     return lambda obs: rng.uniform(-1.0, 1.0, 2)
 
 
-def scripted_policy(rng: np.random.Generator) -> Callable:
-    """Head for the goal (steer by its bearing), at a speed that drops near it."""
+def scripted_policy(rng: np.random.Generator, env=None) -> Callable:
+    """Head for the goal (turn towards its bearing) at 2.5 m/s, 1 m/s within 6 m of it."""
+    action_type = getattr(getattr(env, "unwrapped", env), "action_type", None)
+    unicycle = hasattr(action_type, "speed_action")
 
     def act(obs):
         ego = _ego(obs)
-        bearing = math.atan2(float(ego[4]), float(ego[3]))
-        speed_cmd = 0.5 if float(ego[5]) > 6.0 else 0.0
-        return np.array([speed_cmd, np.clip(2.0 * bearing, -1.0, 1.0)])
+        speed, bearing = float(ego[0]), math.atan2(float(ego[4]), float(ego[3]))
+        target = 2.5 if float(ego[5]) > 6.0 else 1.0
+        if unicycle:  # [speed, heading change]
+            return np.clip([float(action_type.speed_action(target)), bearing / action_type.max_heading_change], -1.0, 1.0)
+        return np.clip([(target - speed) / 3.0, 1.5 * bearing], -1.0, 1.0)  # [acceleration, steering]
 
     return act
 
 
-def zero_policy(rng) -> Callable:
+def zero_policy(rng, env=None) -> Callable:
     return lambda obs: np.zeros(2)
 
 
@@ -102,7 +106,7 @@ def run_single(config: dict, jobs: Sequence[tuple[int, int]], policy: str, progr
 
         it = tqdm(jobs, desc=desc, unit="episode", leave=False)
     for k, (sid, start) in enumerate(it):
-        act = POLICIES[policy](np.random.default_rng([k, 7]))
+        act = POLICIES[policy](np.random.default_rng([k, 7]), env)
         obs, info = env.reset(seed=0, options={"scenario_id": int(sid), "start_frame": int(start)})
         ep = Episode([obs], [], [], [], [info])
         while True:
