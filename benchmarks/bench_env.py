@@ -5,7 +5,7 @@ thread), which other jobs on a shared machine disturb far less than wall time; b
 HBS train scenarios, random mostly-forward actions, resets included (the batched core resets ended
 episodes in the same step, as SB3 does).
 
-    SHAREDSPACE_DATA=/dir/with/hbs.csv python benchmarks/bench_env.py [--sizes 1,16,64,256] [--json results/env/bench_env.json]
+    SHAREDSPACE_DATA=/dir/with/hbs.csv python benchmarks/bench_env.py [--sizes 1,16,64,256] [--json PATH]
 
 Sections:
 
@@ -49,7 +49,8 @@ def _actions(rng, shape):
     return a
 
 
-def measure(config: dict, steps: int, seed: int = 0, passes: int = 1, safety_filter: dict | None = None) -> tuple[float, float]:
+def measure(config: dict, steps: int, seed: int = 0, passes: int = 1,
+            safety_filter: dict | None = None) -> tuple[float, float]:
     """Single env: (steps per CPU-second, steps per wall-second) of the last of ``passes`` identical
     runs (same seed and actions: later passes see warm caches); ``safety_filter``: options of a
     ``ForecastSafetyFilter`` around the env."""
@@ -143,17 +144,23 @@ def time_predict(predictor, agents=(5, 20, 60), repeats: int = 20) -> dict:
     return out
 
 
+def _print_rate(name: str, res: dict, tail: str = "") -> None:
+    cpu, wall = res["steps_per_cpu_s"], res["steps_per_wall_s"]
+    print(f"{name:<52}{cpu:>9.0f} /CPU-s {wall:>8.0f} /wall-s   {tail}", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=3000, help="timed single-env steps per configuration (default 3000)")
-    parser.add_argument("--pcg-steps", type=int, default=600, help="timed single-env steps with the PCG forecasters (default 600)")
-    parser.add_argument("--sizes", default="1,16,64,256", help="numbers of batched envs (default 1,16,64,256)")
-    parser.add_argument("--core-steps", type=int, default=40_000, help="timed env steps per batched configuration (default 40000)")
-    parser.add_argument("--core-pcg-steps", type=int, default=4_000, help="the same with online PCG (default 4000)")
-    parser.add_argument("--single-only", action="store_true", help="only the single env")
-    parser.add_argument("--batched-only", action="store_true", help="only the batched core (and the single-env rows it is compared to)")
-    parser.add_argument("--json", default=None, help="write the results as JSON here (atomic)")
-    parser.add_argument("--no-vec", action="store_true", help="skip the SB3 DummyVecEnv/SubprocVecEnv rows of the single env")
+    add = parser.add_argument
+    add("--steps", type=int, default=3000, help="timed single-env steps per configuration (default 3000)")
+    add("--pcg-steps", type=int, default=600, help="timed single-env steps with the PCG forecasters (default 600)")
+    add("--sizes", default="1,16,64,256", help="numbers of batched envs (default 1,16,64,256)")
+    add("--core-steps", type=int, default=40_000, help="timed env steps per batched configuration (default 40000)")
+    add("--core-pcg-steps", type=int, default=4_000, help="the same with online PCG (default 4000)")
+    add("--single-only", action="store_true", help="only the single env")
+    add("--batched-only", action="store_true", help="only the batched core and the single-env rows it is compared to")
+    add("--json", default=None, help="write the results as JSON here (atomic)")
+    add("--no-vec", action="store_true", help="skip the SB3 DummyVecEnv/SubprocVecEnv rows of the single env")
     args = parser.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
 
@@ -166,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"SharedSpace-v0 throughput, one core ({cpu_model()}, torch threads 1, load average {load_start[0]:.1f})")
     rows, single_rate = [], {}
     predictor, pcg_note = _predictor()
+    everything = not args.batched_only
 
     def row(name, config, steps, note="", passes=1, safety_filter=None):
         per_cpu, per_wall = measure(config, steps, passes=passes, safety_filter=safety_filter)
@@ -173,66 +181,72 @@ def main(argv: list[str] | None = None) -> int:
         rows.append({"setting": name, "env": "single", "forecaster": fc, "steps_per_cpu_s": round(per_cpu, 1),
                      "steps_per_wall_s": round(per_wall, 1), "reference_steps_per_cpu_s": REFERENCE.get(fc, "-"),
                      "target": TARGET.get(fc, "-"), "note": note})
-        print(f"{name:<50}{per_cpu:>9.0f} /CPU-s {per_wall:>8.0f} /wall-s   reference {REFERENCE.get(fc, '-'):>6}   "
-              f"target {TARGET.get(fc, '-'):>8}  {note}", flush=True)
+        res = {"steps_per_cpu_s": per_cpu, "steps_per_wall_s": per_wall}
+        _print_rate(name, res, f"reference {REFERENCE.get(fc, '-'):>6}   target {TARGET.get(fc, '-'):>8}  {note}")
         return per_cpu
 
     paper = dict(PAPER_CONFIG)
     print("\n1. single env")
-    if not args.batched_only:
+    if everything:
         row("no forecasts (default env)", {"forecaster": "none"}, args.steps)
-    single_rate["none"] = row("no forecasts (paper rules: unicycle, circle)", {**paper, "forecaster": "none"}, args.steps)
-    if not args.batched_only:
+    single_rate["none"] = row("no forecasts (paper rules: unicycle, circle)", {**paper, "forecaster": "none"},
+                              args.steps)
+    if everything:
         row("constant-velocity forecasts", {"forecaster": "constant_velocity"}, args.steps)
         paper_cv = {**paper, "forecaster": "constant_velocity"}
         row("paper rules, constant-velocity forecasts", paper_cv, args.steps)
-        row("  the same behind the safety filter", paper_cv, args.steps, "sharedspace_env.safety defaults", safety_filter={})
+        row("  the same behind the safety filter", paper_cv, args.steps, "sharedspace_env.safety defaults",
+            safety_filter={})
         row("ground-truth forecasts", {"forecaster": "ground_truth"}, args.steps)
     if predictor is not None:
-        pcg = {"pcg_predictor": predictor}
-        single_rate["pcg"] = row("paper rules, online PCG forecasts", {**paper, "forecaster": "pcg", **pcg}, args.pcg_steps, pcg_note)
-        if not args.batched_only:
-            row("paper rules, cached PCG (ego-independent), cold memo", {**paper, "forecaster": "pcg_cached", **pcg}, args.pcg_steps, pcg_note)
-        single_rate["pcg_cached"] = row("paper rules, cached PCG (ego-independent), warm memo", {**paper, "forecaster": "pcg_cached", **pcg},
-                                        args.pcg_steps, pcg_note + "; 2nd pass over the same episodes", passes=2)
-        if not args.batched_only:
+        online = {**paper, "forecaster": "pcg", "pcg_predictor": predictor}
+        cached = {**paper, "forecaster": "pcg_cached", "pcg_predictor": predictor}
+        single_rate["pcg"] = row("paper rules, online PCG forecasts", online, args.pcg_steps, pcg_note)
+        if everything:
+            row("paper rules, cached PCG (ego-independent), cold memo", cached, args.pcg_steps, pcg_note)
+        single_rate["pcg_cached"] = row("paper rules, cached PCG (ego-independent), warm memo", cached, args.pcg_steps,
+                                        pcg_note + "; 2nd pass over the same episodes", passes=2)
+        if everything:
             per_call = time_predict(predictor)
-            print("  Predictor.predict per call (B=1), CPU: " + ", ".join(f"M={m}: {ms:.1f} ms" for m, ms in per_call.items()))
-            rows.append({"setting": "Predictor.predict per call, B=1", "env": "single", "cpu_ms_by_agents": per_call, "note": pcg_note})
-    if not args.no_vec and not args.batched_only:
+            calls = ", ".join(f"M={m}: {ms:.1f} ms" for m, ms in per_call.items())
+            print(f"  Predictor.predict per call (B=1), CPU: {calls}")
+            rows.append({"setting": "Predictor.predict per call, B=1", "env": "single", "cpu_ms_by_agents": per_call,
+                         "note": pcg_note})
+    if not args.no_vec and everything:
         for kind, n in (("dummy", 4), ("subproc", 2)):
             rate = _measure_sb3_vec({"forecaster": "none"}, args.steps, n, kind)
-            rows.append({"setting": f"{kind} vec env x{n}, no forecasts", "env": "single", "forecaster": "none", "steps_per_s": round(rate, 1),
+            name = f"{kind} vec env x{n}, no forecasts"
+            rows.append({"setting": name, "env": "single", "forecaster": "none", "steps_per_s": round(rate, 1),
                          "note": "total over envs, wall clock"})
-            print(f"{kind + ' vec env x' + str(n) + ', no forecasts':<50}{rate:>9.0f} steps/s (wall; total over envs; 2 cores shared)", flush=True)
+            print(f"{name:<52}{rate:>9.0f} steps/s (wall; total over envs; 2 cores shared)", flush=True)
 
     if not args.single_only:
         print("\n2. batched core, paper rules (ratio = to the single env with the same forecaster and rules above)")
         settings = [("none", "no forecasts", args.core_steps)]
         if predictor is not None:
-            settings += [("pcg_cached", "precomputed PCG forecasts", args.core_steps), ("pcg", "online PCG, one batched call per step", args.core_pcg_steps)]
+            settings += [("pcg_cached", "precomputed PCG forecasts", args.core_steps),
+                         ("pcg", "online PCG, one batched call per step", args.core_pcg_steps)]
         for fc, label, steps in settings:
             config = {**paper, "forecaster": fc, **({"pcg_predictor": predictor} if fc != "none" else {})}
             for n in sizes:
                 res = measure_batched(config, n, steps)
-                ratio = res["steps_per_cpu_s"] / single_rate[fc] if fc in single_rate else None
+                ratio = res["steps_per_cpu_s"] / single_rate[fc] if fc in single_rate else float("nan")
                 target = CORE_TARGET.get(fc)
-                rows.append({"setting": f"batched core N={n}, {label}", "env": "core", "num_envs": n, "forecaster": fc, **res,
-                             "ratio_to_single_env": None if ratio is None else round(ratio, 2),
-                             "target_steps_per_cpu_s": target, "note": pcg_note if fc != "none" else ""})
-                extra = f"   table from {res['forecast_table']}" if "forecast_table" in res else ""
-                print(f"{'N=' + str(n) + ', ' + label:<50}{res['steps_per_cpu_s']:>9.0f} /CPU-s {res['steps_per_wall_s']:>8.0f} /wall-s   "
-                      f"x{ratio:.1f} single env   target {('>= ' + format(target, ',')) if target else '-':>9}{extra}", flush=True)
+                rows.append({"setting": f"batched core N={n}, {label}", "env": "core", "num_envs": n, "forecaster": fc,
+                             **res, "ratio_to_single_env": round(ratio, 2), "target_steps_per_cpu_s": target,
+                             "note": pcg_note if fc != "none" else ""})
+                goal = f">= {target:,}" if target else "-"
+                table = f"   table from {res['forecast_table']}" if "forecast_table" in res else ""
+                _print_rate(f"N={n}, {label}", res, f"x{ratio:.1f} single env   target {goal:>9}{table}")
         if predictor is not None and sizes:
             n = max(sizes)
             config = {**paper, "forecaster": "pcg_cached", "pcg_predictor": predictor}
             for kind, label in (("gymnasium", "Gymnasium vector env"), ("sb3", "SB3 VecEnv adapter")):
                 res = measure_batched(config, n, args.core_steps, kind=kind)
                 ratio = res["steps_per_cpu_s"] / single_rate["pcg_cached"]
-                rows.append({"setting": f"{label} N={n}, precomputed PCG forecasts", "env": kind, "num_envs": n, "forecaster": "pcg_cached",
-                             **res, "ratio_to_single_env": round(ratio, 2)})
-                print(f"{label + ' N=' + str(n) + ', precomputed PCG':<50}{res['steps_per_cpu_s']:>9.0f} /CPU-s {res['steps_per_wall_s']:>8.0f} /wall-s   "
-                      f"x{ratio:.1f} single env", flush=True)
+                rows.append({"setting": f"{label} N={n}, precomputed PCG forecasts", "env": kind, "num_envs": n,
+                             "forecaster": "pcg_cached", **res, "ratio_to_single_env": round(ratio, 2)})
+                _print_rate(f"{label} N={n}, precomputed PCG", res, f"x{ratio:.1f} single env")
 
     load_end = [round(x, 2) for x in os.getloadavg()]
     print(f"\nload average at start {load_start}, at end {load_end} (2 cores shared with other jobs)")

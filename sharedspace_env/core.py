@@ -39,7 +39,7 @@ from predictor.data import AgentClass
 
 from .crowd import CROWD_MODELS, CrowdModel, CrowdState, CrowdTable, EgoTrack
 from .forecast_cache import BATCH_FORECASTERS
-from .forecasters import FORECAST_HORIZON, OBS_LEN
+from .forecasters import FORECAST_HORIZON
 from .observation import CURVATURE_BOUND, OBSERVATION_KEYS
 from .replay import ReplayWindow
 from .scenarios import HISTORY_FRAMES
@@ -51,7 +51,8 @@ OBSERVATION_OPTIONS = ("type", "max_pedestrians", "max_vehicles", "sensor_range"
 FLAT_OBSERVATION_KEYS = ("max_pedestrians", "max_vehicles", "sensor_range", "forecast_covariance", "flatten")
 #: options of the forecaster (nested schema: ``config["forecaster"] = {"type": name, ...}``)
 FORECASTER_OPTIONS = ("type", "checkpoint", "predictor", "context_range", "precompute")
-_FLAT_FORECASTER_KEYS = {"predictor": "pcg_predictor", "context_range": "pcg_context_range", "precompute": "pcg_precompute"}
+_FLAT_FORECASTER_KEYS = {"predictor": "pcg_predictor", "context_range": "pcg_context_range",
+                         "precompute": "pcg_precompute"}
 #: the autoreset modes of :meth:`SharedSpaceCore.step`
 AUTORESET_MODES = ("next_step", "same_step", "disabled")
 
@@ -147,7 +148,8 @@ class LaneGeometry:
         delta = positions - self.start
         lon = delta[:, 0] * self.direction[0] + delta[:, 1] * self.direction[1]
         lat = delta[:, 0] * self.direction_lateral[0] + delta[:, 1] * self.direction_lateral[1]
-        return (np.abs(lat) <= self.width / 2 + 0) & (-self.vehicle_length <= lon) & (lon < self.length + self.vehicle_length)
+        on_width = np.abs(lat) <= self.width / 2 + 0
+        return on_width & (-self.vehicle_length <= lon) & (lon < self.length + self.vehicle_length)
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,7 +240,8 @@ class CoreSpec:
                       "steering_range": tuple(float(v) for v in at.steering_range),
                       "speed_range": tuple(float(v) for v in at.speed_range)}
         elif kind == "Unicycle":
-            params = {"speed_range": tuple(float(v) for v in at.speed_range), "max_heading_change": float(at.max_heading_change)}
+            params = {"speed_range": tuple(float(v) for v in at.speed_range),
+                      "max_heading_change": float(at.max_heading_change)}
         elif kind == "Replay":
             params = {}
         else:
@@ -246,7 +249,8 @@ class CoreSpec:
         lane = env.vehicle.lane
         forecaster = cfg["forecaster"]["type"] if isinstance(cfg["forecaster"], dict) else cfg["forecaster"]
         if forecaster not in BATCH_FORECASTERS:
-            raise ValueError(f"the batched core does not implement forecaster {forecaster!r}; it has {sorted(BATCH_FORECASTERS)}")
+            raise ValueError(f"the batched core does not implement forecaster {forecaster!r}; "
+                             f"it has {sorted(BATCH_FORECASTERS)}")
         protocol_splits = env.scenarios.protocol.splits
         circle = cfg["ego_shape"] == "circle"
         return cls(
@@ -257,8 +261,9 @@ class CoreSpec:
             substeps=int(cfg["simulation_frequency"] // cfg["policy_frequency"]),
             sim_dt=1.0 / cfg["simulation_frequency"],
             plaza_bounds=np.array(env.plaza_bounds, dtype=np.float64),
-            lane=LaneGeometry(np.array(lane.start, float), np.array(lane.direction, float), np.array(lane.direction_lateral, float),
-                              float(lane.length), float(lane.width), float(lane.VEHICLE_LENGTH)),
+            lane=LaneGeometry(np.array(lane.start, float), np.array(lane.direction, float),
+                              np.array(lane.direction_lateral, float), float(lane.length), float(lane.width),
+                              float(lane.VEHICLE_LENGTH)),
             action_type=kind,
             action_params=params,
             ego_shape=cfg["ego_shape"],
@@ -384,7 +389,8 @@ class BicycleKinematics(_Kinematics):
         v = core.speed
         # highway-env's clip_actions (it rewrites the stored action)
         acc = core.acceleration
-        acc = np.where(v > self.v_max, np.minimum(acc, 1.0 * (self.v_max - v)), np.where(v < self.v_min, np.maximum(acc, 1.0 * (self.v_min - v)), acc))
+        acc = np.where(v > self.v_max, np.minimum(acc, 1.0 * (self.v_max - v)),
+                       np.where(v < self.v_min, np.maximum(acc, 1.0 * (self.v_min - v)), acc))
         core.acceleration = acc
         beta = np.arctan(0.5 * np.tan(core.steering))
         h = core.heading + beta
@@ -597,7 +603,8 @@ class SharedSpaceCore:
         space = spec.observation_space
         P, V = spec.max_pedestrians, spec.max_vehicles
         ego_len = 7 + 2 * spec.goal_arc + 2 * spec.plaza_position
-        self.row_width = 4 + 2 * FORECAST_HORIZON + 3 * FORECAST_HORIZON * spec.forecast_covariance + 2 * spec.closest_approach
+        H = FORECAST_HORIZON
+        self.row_width = 4 + 2 * H + 3 * H * spec.forecast_covariance + 2 * spec.closest_approach
         W = self.row_width
         if spec.flatten:
             lo, hi = space.low, space.high
@@ -630,7 +637,8 @@ class SharedSpaceCore:
         outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
         return outside + np.minimum(np.maximum(qx, qy), 0.0)
 
-    def _contacts(self, d: np.ndarray, env: np.ndarray, agent_class: np.ndarray, appeared: np.ndarray | None, envs=None) -> None:
+    def _contacts(self, d: np.ndarray, env: np.ndarray, agent_class: np.ndarray, appeared: np.ndarray | None,
+                  envs=None) -> None:
         """Collision flags from surface distances ``d (..., P)`` m (ticks first) to ``P`` agents of
         envs ``env (P,)`` (indices into ``envs``, default all).
 
@@ -667,7 +675,8 @@ class SharedSpaceCore:
         ix = slice(None) if envs is None else envs
         e, k = np.nonzero(state.present)
         cls = state.agent_class[e, k]
-        d = self.surface_distance(state.positions[e, k] - self.position[ix][e], self.heading[ix][e]) - self._radius[cls + 1]
+        rel = state.positions[e, k] - self.position[ix][e]
+        d = self.surface_distance(rel, self.heading[ix][e]) - self._radius[cls + 1]
         n = len(state.present)
         ped = cls == int(AgentClass.PEDESTRIAN)
         nearest = np.full(n, np.inf)
@@ -750,7 +759,8 @@ class SharedSpaceCore:
         self.goal_distance[envs] = np.hypot(g[:, 0], g[:, 1])
 
     def reset(self, envs: Sequence[int] | np.ndarray | None = None, *, seeds: Sequence[int | None] | int | None = None,
-              scenario_ids: Sequence[int | None] | None = None, start_frames: Sequence[int | None] | None = None) -> ResetBatch:
+              scenario_ids: Sequence[int | None] | None = None,
+              start_frames: Sequence[int | None] | None = None) -> ResetBatch:
         """Start new episodes in ``envs`` (default all).
 
         :param seeds: one per env (None: keep the env's generator, or make a random one); an int
@@ -792,7 +802,8 @@ class SharedSpaceCore:
         bad = np.nonzero(~finite & check)[0]
         if len(bad):
             e = int(bad[0])
-            raise ValueError(f"the action of env {e} must be finite, got {a[e].tolist()} (NaN/inf would corrupt the ego state)")
+            raise ValueError(f"the action of env {e} must be finite, got {a[e].tolist()} "
+                             "(NaN/inf would corrupt the ego state)")
         return np.clip(np.where(finite[:, None], a, 0.0), -1.0, 1.0)
 
     def _advance(self, actions: np.ndarray) -> None:
@@ -825,7 +836,8 @@ class SharedSpaceCore:
         prev = self.goal_distance
         self.goal_distance = np.hypot(g[:, 0], g[:, 1])
         self.progress_made = prev - self.goal_distance
-        self.success = (self.goal_distance <= spec.goal_radius - spec.goal_margin) & ~(self.collision | self.vehicle_collision)
+        reached = self.goal_distance <= spec.goal_radius - spec.goal_margin
+        self.success = reached & ~(self.collision | self.vehicle_collision)
         self.out_of_bounds = ~spec.lane.on_lane(self.position)
         self.step_count += 1
 
@@ -848,7 +860,8 @@ class SharedSpaceCore:
         else:
             if self.over.any():
                 e = int(np.nonzero(self.over)[0][0])
-                raise RuntimeError(f"the episode of env {e} is over (terminated or truncated); reset it before stepping")
+                raise RuntimeError(f"the episode of env {e} is over (terminated or truncated); "
+                                   "reset it before stepping")
             reset_envs = np.zeros(0, np.int64)
             stepped = np.arange(self.num_envs)
         actions = self.check_actions(actions, stepped)
@@ -867,7 +880,8 @@ class SharedSpaceCore:
             reset_envs = np.nonzero(self.over)[0]
         reset_scene = None
         if len(reset_envs):
-            scn, start = self._resolve(reset_envs, [None] * len(reset_envs), [None] * len(reset_envs), [None] * len(reset_envs))
+            none = [None] * len(reset_envs)
+            scn, start = self._resolve(reset_envs, none, none, none)
             self._reset_state(reset_envs, scn, start)
             reset_scene = self._scene(reset_envs)
             joined = self.forecaster.join([request, self.forecaster.request(reset_scene)])
@@ -950,7 +964,8 @@ class SharedSpaceCore:
         if spec.goal_arc:  # observation.goal_arc, vectorised
             d2 = goal_x * goal_x + goal_y * goal_y
             at_goal = d2 < 1e-12
-            curv = np.where(at_goal, 0.0, np.clip(2.0 * goal_y / np.where(at_goal, 1.0, d2), -CURVATURE_BOUND, CURVATURE_BOUND))
+            curv = np.clip(2.0 * goal_y / np.where(at_goal, 1.0, d2), -CURVATURE_BOUND, CURVATURE_BOUND)
+            curv = np.where(at_goal, 0.0, curv)
             ego += [curv, curv * speed]
         ego = np.stack(ego, axis=1).astype(np.float32)
         if spec.plaza_position:
@@ -982,11 +997,15 @@ class SharedSpaceCore:
                 a00, a01, a10, a11 = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 0], cov[..., 1, 1]
                 t00, t01 = c4 * a00 + s4 * a10, c4 * a01 + s4 * a11
                 t10, t11 = -s4 * a00 + c4 * a10, -s4 * a01 + c4 * a11
-                rows[:, 4 + 2 * H : 4 + 5 * H] = np.stack([t00 * c4 + t01 * s4, t10 * -s4 + t11 * c4, t00 * -s4 + t01 * c4], axis=-1).reshape(R, 3 * H)
+                var_x, var_y, cov_xy = t00 * c4 + t01 * s4, t10 * -s4 + t11 * c4, t00 * -s4 + t01 * c4
+                rows[:, 4 + 2 * H : 4 + 5 * H] = np.stack([var_x, var_y, cov_xy], axis=-1).reshape(R, 3 * H)
             else:
                 rows[:, 4 + 2 * H : 4 + 5 * H] = 0.0
         if spec.closest_approach:
-            future = fc_rel if (self.forecaster.provides_forecasts and fc_rel is not None) else np.repeat(rel_pos[:, None, :], H, axis=1)
+            if self.forecaster.provides_forecasts and fc_rel is not None:
+                future = fc_rel
+            else:  # without forecasts the agent is taken to stay where it is
+                future = np.repeat(rel_pos[:, None, :], H, axis=1)
             ego_x = speed[e][:, None] * spec.data_dt * np.arange(1, H + 1)[None, :]  # (R, H)
             dist = np.hypot(future[..., 0] - ego_x, future[..., 1])
             rows[:, -2] = dist.min(axis=1)
@@ -1052,10 +1071,12 @@ class SharedSpaceCore:
         with np.errstate(invalid="ignore"):
             intrusion = np.where(intruding & ~collision, cfg["intrusion_weight"] * (min_d - disc), 0.0)
         if cfg["speed_dependent_intrusion"]:
-            intrusion = np.where(intruding & ~collision, intrusion * (1.0 + np.abs(st["speed"]) / cfg["intrusion_max_speed"]), 0.0)
+            factor = 1.0 + np.abs(st["speed"]) / cfg["intrusion_max_speed"]
+            intrusion = np.where(intruding & ~collision, intrusion * factor, 0.0)
         progress = np.where(intruding, 0.0, cfg["progress_weight"] * st["progress"])
         with np.errstate(over="ignore"):
-            forecast = np.where(hit_step > 0, cfg["forecast_collision"] * np.power(float(cfg["forecast_collision_decay"]), -(hit_step - 1.0)), 0.0)
+            decay = np.power(float(cfg["forecast_collision_decay"]), -(hit_step - 1.0))
+            forecast = np.where(hit_step > 0, cfg["forecast_collision"] * decay, 0.0)
         steering = -cfg["steering_weight"] * self.kinematics.steering_effort(terms_in["actions"])
         reversing = np.where(terms_in["reversing"], -cfg["reverse_penalty"], 0.0)
         off_path = st["off_path"]
@@ -1090,7 +1111,8 @@ class SharedSpaceCore:
             out["off_path"] = np.zeros(len(out["speed"]))
         return out
 
-    def _info(self, scene: Scene, terms: dict | None, st: dict | None = None, truncated: np.ndarray | None = None) -> dict:
+    def _info(self, scene: Scene, terms: dict | None, st: dict | None = None,
+              truncated: np.ndarray | None = None) -> dict:
         """The single env's info dict as arrays (leading axis n)."""
         if st is None:
             st = self._info_state(scene.envs)

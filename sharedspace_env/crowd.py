@@ -243,7 +243,8 @@ class CrowdModel(ABC):
         """Positions ``(n, O, K, 2)`` m and presence ``(n, O, K)`` of ``state``'s slots over the last
         ``obs_len`` decision frames (oldest first, the state's own frame last), as the crowd was."""
 
-    def recorded_future(self, state: CrowdState, horizon: int, envs: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def recorded_future(self, state: CrowdState, horizon: int, envs: np.ndarray,
+                        slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The recording's positions ``(R, H, 2)`` and presence ``(R, H)`` over the next ``horizon``
         data frames of the agents in slots ``slots (R,)`` of ``state``'s envs ``envs (R,)``."""
         agents = state.agent[envs, slots]  # (R,)

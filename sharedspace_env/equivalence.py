@@ -66,7 +66,8 @@ def scripted_policy(rng: np.random.Generator, env=None) -> Callable:
         speed, bearing = float(ego[0]), math.atan2(float(ego[4]), float(ego[3]))
         target = 2.5 if float(ego[5]) > 6.0 else 1.0
         if unicycle:  # [speed, heading change]
-            return np.clip([float(action_type.speed_action(target)), bearing / action_type.max_heading_change], -1.0, 1.0)
+            turn = bearing / action_type.max_heading_change
+            return np.clip([float(action_type.speed_action(target)), turn], -1.0, 1.0)
         return np.clip([(target - speed) / 3.0, 1.5 * bearing], -1.0, 1.0)  # [acceleration, steering]
 
     return act
@@ -94,7 +95,8 @@ class Episode:
     actions: list = field(default_factory=list)
 
 
-def run_single(config: dict, jobs: Sequence[tuple[int, int]], policy: str, progress: bool = False, desc: str = "single env") -> list[Episode]:
+def run_single(config: dict, jobs: Sequence[tuple[int, int]], policy: str, progress: bool = False,
+               desc: str = "single env") -> list[Episode]:
     """Every job ``(scenario_id, start_frame)`` in the single env, one after the other."""
     from .env import SharedSpaceEnv
 
@@ -125,13 +127,14 @@ def run_single(config: dict, jobs: Sequence[tuple[int, int]], policy: str, progr
     return episodes
 
 
-def run_core(config: dict, jobs: Sequence[tuple[int, int]], actions: Sequence[Sequence[np.ndarray]], *, forecast_cache_dir=None,
-             progress: bool = False) -> list[Episode]:
+def run_core(config: dict, jobs: Sequence[tuple[int, int]], actions: Sequence[Sequence[np.ndarray]], *,
+             forecast_cache_dir=None, progress: bool = False) -> list[Episode]:
     """The same jobs in the batched core, all at once; ``actions[k]`` is replayed in job ``k``."""
     from .core import CoreSpec, SharedSpaceCore, info_dicts
 
     n = len(jobs)
-    core = SharedSpaceCore(CoreSpec.from_env_config(config), n, forecast_cache_dir=forecast_cache_dir, progress=progress)
+    spec = CoreSpec.from_env_config(config)
+    core = SharedSpaceCore(spec, n, forecast_cache_dir=forecast_cache_dir, progress=progress)
     flat = core.spec.flatten
 
     def take(obs, j):
@@ -206,7 +209,8 @@ class Comparison:
         self.episodes += 1
         self.steps += len(single.rewards)
         last = single.infos[-1]
-        outcome = next((k for k in ("collision", "vehicle_collision", "is_success", "out_of_bounds", "timeout") if last.get(k)), "other")
+        ends = ("collision", "vehicle_collision", "is_success", "out_of_bounds", "timeout")
+        outcome = next((k for k in ends if last.get(k)), "other")
         self.outcomes[outcome] = self.outcomes.get(outcome, 0) + 1
         if len(single.obs) != len(core.obs):
             self.mismatches.append((episode, None, "episode length", len(single.obs) - 1, len(core.obs) - 1))
@@ -224,7 +228,8 @@ class Comparison:
                 self._num("obs", oa, ob, where)
         for t, (ra, rb) in enumerate(zip(single.rewards, core.rewards)):
             self._num("reward", ra, rb, (episode, t + 1))
-        for name, xa, xb in (("terminated", single.terminated, core.terminated), ("truncated", single.truncated, core.truncated)):
+        flags = (("terminated", single.terminated, core.terminated), ("truncated", single.truncated, core.truncated))
+        for name, xa, xb in flags:
             for t, (a, b) in enumerate(zip(xa, xb)):
                 self._exact(name, a, b, (episode, t + 1))
         for t, (ia, ib) in enumerate(zip(single.infos, core.infos)):
@@ -248,7 +253,8 @@ class Comparison:
                     self._exact(f"info.{key}", a, b, where)
 
     def summary(self) -> dict:
-        return {"episodes": self.episodes, "steps": self.steps, "ok": self.ok, "tolerance": self.tolerance, "outcomes": self.outcomes,
+        return {"episodes": self.episodes, "steps": self.steps, "ok": self.ok, "tolerance": self.tolerance,
+                "outcomes": self.outcomes,
                 "max_diff": {k: self.max_diff[k] for k in sorted(self.max_diff)},
                 "mismatches": [[str(x) for x in m] for m in self.mismatches[:20]]}
 
@@ -272,8 +278,8 @@ def protocol_jobs(scenarios, split: str, start_frames: Sequence[int], limit: int
     return jobs, skipped
 
 
-def check_group(config: dict, jobs, policy: str, *, tolerance: float = 1e-6, forecast_cache_dir=None, progress: bool = False,
-                desc: str = "") -> Comparison:
+def check_group(config: dict, jobs, policy: str, *, tolerance: float = 1e-6, forecast_cache_dir=None,
+                progress: bool = False, desc: str = "") -> Comparison:
     """Run ``jobs`` with ``policy`` in the single env, replay its actions in the core, compare."""
     single = run_single(config, jobs, policy, progress=progress, desc=desc or "single env")
     core = run_core(config, jobs, [e.actions for e in single], forecast_cache_dir=forecast_cache_dir, progress=progress)
@@ -337,14 +343,18 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m sharedspace_env.equivalence", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--split", default="test", help="scenario split (default test: the 58 HBS test scenarios)")
-    p.add_argument("--forecasters", default=",".join(FORECASTERS), help=f"comma-separated (default {','.join(FORECASTERS)})")
+    p.add_argument("--forecasters", default=",".join(FORECASTERS),
+                   help=f"comma-separated (default {','.join(FORECASTERS)})")
     p.add_argument("--rules", default=",".join(RULES), help="comma-separated: paper, bicycle (default both)")
     p.add_argument("--actions", default=",".join(ACTIONS), help="comma-separated: scripted, random (default both)")
-    p.add_argument("--start-frames", default="5,10,15", help="take-over frames; 5 = the published protocol (default 5,10,15)")
+    p.add_argument("--start-frames", default="5,10,15",
+                   help="take-over frames; 5 = the published protocol (default 5,10,15)")
     p.add_argument("--scenarios", type=int, default=None, help="only the first N scenarios of the split")
-    p.add_argument("--tolerance", type=float, default=1e-6, help="largest allowed difference of a number (default 1e-6)")
+    p.add_argument("--tolerance", type=float, default=1e-6,
+                   help="largest allowed difference of a number (default 1e-6)")
     p.add_argument("--no-human", action="store_true", help="skip the human-driver table")
-    p.add_argument("--forecast-cache-dir", default=None, help="directory of the pcg_cached table (default: the user cache)")
+    p.add_argument("--forecast-cache-dir", default=None,
+                   help="directory of the pcg_cached table (default: the user cache)")
     p.add_argument("--json", default=None, help="also write the report as JSON here (atomic)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
@@ -359,7 +369,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     forecasters, rules, actions = _csv(args.forecasters), _csv(args.rules), _csv(args.actions)
-    for name, values, valid in (("forecaster", forecasters, FORECASTERS), ("rules", rules, RULES), ("actions", actions, ACTIONS)):
+    choices = (("forecaster", forecasters, FORECASTERS), ("rules", rules, RULES), ("actions", actions, ACTIONS))
+    for name, values, valid in choices:
         bad = [v for v in values if v not in valid]
         if bad:
             raise SystemExit(f"unknown {name} {bad[0]!r}; expected some of {', '.join(valid)}")
@@ -371,24 +382,26 @@ def _run(args) -> int:
                     "start_frames": starts, "tolerance": args.tolerance, "groups": []}
     ok = True
     t0 = time.process_time()
-    print(f"{'rules':<8} {'forecaster':<18} {'actions':<9} {'episodes':>8} {'steps':>7}  {'largest difference':<22} {'result':<9} "
-          "single env outcomes")
+    print(f"{'rules':<8} {'forecaster':<18} {'actions':<9} {'episodes':>8} {'steps':>7}  {'largest difference':<22} "
+          f"{'result':<9} single env outcomes")
     for rule in rules:
         for fc in forecasters:
             config = {**rules_config(rule), "forecaster": fc, "split": args.split}
             scenarios = CoreSpec.from_env_config(config).scenarios
             jobs, skipped = protocol_jobs(scenarios, args.split, starts, args.scenarios)
             for act in actions:
-                comp = check_group(config, jobs, act, tolerance=args.tolerance, forecast_cache_dir=args.forecast_cache_dir,
-                                   progress=progress, desc=f"{rule}/{fc}/{act}")
+                comp = check_group(config, jobs, act, tolerance=args.tolerance,
+                                   forecast_cache_dir=args.forecast_cache_dir, progress=progress,
+                                   desc=f"{rule}/{fc}/{act}")
                 worst = max(comp.max_diff.items(), key=lambda kv: kv[1]) if comp.max_diff else ("-", 0.0)
                 ok &= comp.ok
                 outcomes = ", ".join(f"{k} {v}" for k, v in sorted(comp.outcomes.items()))
-                print(f"{rule:<8} {fc:<18} {act:<9} {comp.episodes:>8} {comp.steps:>7}  {worst[1]:<8.2g} {worst[0]:<13} "
-                      f"{'OK' if comp.ok else 'DIFFERENT':<9} {outcomes}", flush=True)
+                print(f"{rule:<8} {fc:<18} {act:<9} {comp.episodes:>8} {comp.steps:>7}  {worst[1]:<8.2g} "
+                      f"{worst[0]:<13} {'OK' if comp.ok else 'DIFFERENT':<9} {outcomes}", flush=True)
                 for m in comp.mismatches[:5]:
                     print(f"    episode {m[0]} step {m[1]}: {m[2]}: single {m[3]} core {m[4]}")
-                report["groups"].append({"rules": rule, "forecaster": fc, "actions": act, "jobs_left_out": skipped, **comp.summary()})
+                report["groups"].append({"rules": rule, "forecaster": fc, "actions": act, "jobs_left_out": skipped,
+                                         **comp.summary()})
     draw_cfg = {**rules_config("paper"), "forecaster": "none", "split": "train", "random_start_frames": 10}
     bad_draws = check_draws(draw_cfg, list(range(8)))
     ok &= not bad_draws
@@ -424,11 +437,15 @@ def _same_summary(a: dict, b: dict) -> bool:
             if not _same_summary(x, y):
                 return False
         elif isinstance(x, tuple) or isinstance(x, list):
-            if len(x) != len(y) or any(not (u == v or (isinstance(u, float) and math.isnan(u) and math.isnan(v))) for u, v in zip(x, y)):
+            if len(x) != len(y) or not all(_same_value(u, v) for u, v in zip(x, y)):
                 return False
-        elif not (x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y))):
+        elif not _same_value(x, y):
             return False
     return True
+
+
+def _same_value(x, y) -> bool:
+    return x == y or (isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y))
 
 
 def _jsonable(x):

@@ -123,7 +123,8 @@ class ExactMatmul:
             xs = np.ascontiguousarray(x[small])
             if self.small == "bmm":
                 n = xs.shape[0]
-                out[small] = torch.bmm(torch.from_numpy(xs[:, None, :]), self.weight.expand(n, *self.weight.shape)).numpy()[:, 0]
+                weights = self.weight.expand(n, *self.weight.shape)
+                out[small] = torch.bmm(torch.from_numpy(xs[:, None, :]), weights).numpy()[:, 0]
             else:  # one call per scene
                 starts = np.nonzero(call_place[small] == 0)[0]
                 ends = np.append(starts[1:], xs.shape[0])
@@ -237,7 +238,8 @@ class ExactBatchRollout:
         if need:
             pair = present[bi] & present[bi, :, mi][..., None] & not_self[:, None, :]
             gp_r, gv_r = f.grids(
-                positions[bi, :, mi], velocities[bi, :, mi], positions[bi], velocities[bi], pair, is_ped[bi][:, None], is_veh[bi][:, None]
+                positions[bi, :, mi], velocities[bi, :, mi], positions[bi], velocities[bi], pair, is_ped[bi][:, None],
+                is_veh[bi][:, None]
             )
         else:
             gp_r = gv_r = None
@@ -309,7 +311,8 @@ class BatchPredictor:
             means, covs = [], []
             for b in range(len(positions)):
                 with torch.inference_mode():
-                    m, c = self.predictor.predict(positions[b : b + 1], present[b : b + 1], agent_class[b : b + 1], targets[b : b + 1])
+                    one = slice(b, b + 1)
+                    m, c = self.predictor.predict(positions[one], present[one], agent_class[one], targets[one])
                 means.append(np.asarray(m, np.float64))
                 covs.append(np.asarray(c, np.float64))
             return np.concatenate(means), np.concatenate(covs)
@@ -350,7 +353,8 @@ def model_fingerprint(predictor) -> str | None:
         return None
     h = hashlib.sha256()
     h.update(repr(getattr(model, "config", None)).encode())
-    h.update(repr((getattr(predictor, "obs_len", None), getattr(predictor, "pred_len", None), getattr(predictor, "dt", None))).encode())
+    clock = tuple(getattr(predictor, name, None) for name in ("obs_len", "pred_len", "dt"))
+    h.update(repr(clock).encode())
     for name, tensor in sorted(model.state_dict().items()):
         h.update(name.encode())
         h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
@@ -487,11 +491,13 @@ class PCGForecastTable:
             R, H = len(arrays["row_scene"]), FORECAST_HORIZON
             shapes = {"row_col": (R,), "mean": (R, H, 2), "cov": (R, H, 2, 2), "scene_car": arrays["scene_frame"].shape}
             bad = [n for n, s in shapes.items() if arrays[n].shape != s]
-            if bad or (R and (arrays["row_scene"].max() >= len(arrays["scene_frame"]) or arrays["row_scene"].min() < 0)):
+            scenes = arrays["row_scene"]
+            if bad or (R and (scenes.max() >= len(arrays["scene_frame"]) or scenes.min() < 0)):
                 raise ValueError(f"inconsistent arrays {bad or ['row_scene']}")
             return arrays
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-            warnings.warn(f"forecast cache {self.path} is damaged or stale ({exc}); rebuilding it", RuntimeWarning, stacklevel=3)
+            warnings.warn(f"forecast cache {self.path} is damaged or stale ({exc}); rebuilding it", RuntimeWarning,
+                          stacklevel=3)
             return None
 
     def _save(self, arrays: dict) -> None:
@@ -600,7 +606,8 @@ class GroundTruthBatchForecaster(BatchForecaster):
     name = "ground_truth"
 
     def request(self, scene):
-        truth, there = self.core.crowd.recorded_future(scene.crowd, self.horizon, scene.row_env, scene.row_slot)  # (R, H, 2), (R, H)
+        # (R, H, 2) m and (R, H)
+        truth, there = self.core.crowd.recorded_future(scene.crowd, self.horizon, scene.row_env, scene.row_slot)
         vel, prev = scene.row_velocities, scene.row_positions
         still = np.ones(len(prev), dtype=bool)
         out = np.empty((len(prev), self.horizon, 2))
@@ -630,7 +637,8 @@ class CachedPCGBatchForecaster(_PCGBase):
     def __init__(self, core) -> None:
         super().__init__(core)
         spec = core.spec
-        self.table = PCGForecastTable(spec.recording, spec.predictor, cache_dir=core.forecast_cache_dir, progress=core.progress)
+        self.table = PCGForecastTable(spec.recording, spec.predictor, cache_dir=core.forecast_cache_dir,
+                                      progress=core.progress)
         # the table row of every (crowd row, slot) pedestrian of every scenario window
         crowd = core.crowd.table
         scn = np.repeat(np.arange(len(crowd.rows)), crowd.rows)  # scenario of each crowd row
@@ -649,8 +657,9 @@ class CachedPCGBatchForecaster(_PCGBase):
         if (idx < 0).any():
             r = int(np.nonzero(idx < 0)[0][0])
             e = scene.row_env[ped][r]
-            raise RuntimeError(f"env {int(scene.envs[e])}: no precomputed forecast for agent "
-                               f"{int(scene.crowd.agent[e, scene.row_slot[ped][r]])} at crowd row {int(scene.crowd.row[e])}")
+            agent = int(scene.crowd.agent[e, scene.row_slot[ped][r]])
+            raise RuntimeError(f"env {int(scene.envs[e])}: no precomputed forecast for agent {agent} "
+                               f"at crowd row {int(scene.crowd.row[e])}")
         mean = np.empty((R, H, 2))
         mean[ped] = self.table.mean[idx]
         cov = None

@@ -36,7 +36,8 @@ from gymnasium.vector.utils import batch_space
 from .core import CoreSpec, SharedSpaceCore, StepBatch, info_dicts
 
 RESET_OPTIONS = ("scenario_id", "start_frame", "reset_mask")
-_CORE_MODE = {AutoresetMode.NEXT_STEP: "next_step", AutoresetMode.SAME_STEP: "same_step", AutoresetMode.DISABLED: "disabled"}
+_CORE_MODE = {AutoresetMode.NEXT_STEP: "next_step", AutoresetMode.SAME_STEP: "same_step",
+              AutoresetMode.DISABLED: "disabled"}
 
 
 def _per_env(name: str, value, n: int) -> list:
@@ -46,7 +47,8 @@ def _per_env(name: str, value, n: int) -> list:
     try:
         values = list(value)
     except TypeError:
-        raise ValueError(f"reset option {name!r} must be an int, None or a sequence of {n} of them, got {value!r}") from None
+        raise ValueError(f"reset option {name!r} must be an int, None or a sequence of {n} of them, "
+                         f"got {value!r}") from None
     if len(values) != n:
         raise ValueError(f"reset option {name!r} has {len(values)} entries for {n} envs")
     return [None if v is None else v for v in values]
@@ -88,7 +90,10 @@ def _add_vector_info(out: dict, n: int, envs: np.ndarray, info: dict) -> dict:
             value = np.asarray(value)
             array = out.get(key)
             if array is None:
-                array = np.full(n, None, object) if value.dtype == object else np.zeros((n,) + value.shape[1:], value.dtype)
+                if value.dtype == object:
+                    array = np.full(n, None, object)
+                else:
+                    array = np.zeros((n,) + value.shape[1:], value.dtype)
             array[envs] = value
         mask = out.get(f"_{key}")
         if mask is None:
@@ -108,8 +113,9 @@ class SharedSpaceVectorEnv(VectorEnv):
         cache directory; False: memory only).
     """
 
-    def __init__(self, num_envs: int = 1, config: dict | None = None, *, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 render_mode: str | None = None, forecast_cache_dir=None, progress: bool = False, **kwargs) -> None:
+    def __init__(self, num_envs: int = 1, config: dict | None = None, *,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, render_mode: str | None = None,
+                 forecast_cache_dir=None, progress: bool = False, **kwargs) -> None:
         if kwargs:
             valid = ["num_envs", "config", "autoreset_mode", "forecast_cache_dir", "progress"]
             name = sorted(kwargs)[0]
@@ -120,7 +126,8 @@ class SharedSpaceVectorEnv(VectorEnv):
             raise ValueError(f"render_mode {render_mode!r}: the batched vector env does not render; use the single env "
                              "(gymnasium.make('SharedSpace-v0', render_mode=...)) for frames and videos")
         mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else AutoresetMode(autoreset_mode)
-        self.core = SharedSpaceCore(CoreSpec.from_env_config(config), num_envs, forecast_cache_dir=forecast_cache_dir, progress=progress)
+        self.core = SharedSpaceCore(CoreSpec.from_env_config(config), num_envs, forecast_cache_dir=forecast_cache_dir,
+                                    progress=progress)
         spec = self.core.spec
         self.num_envs = self.core.num_envs
         self.autoreset_mode = mode
@@ -156,7 +163,8 @@ class SharedSpaceVectorEnv(VectorEnv):
         else:
             mask = np.asarray(mask)
             if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
-                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) with at least one True value")
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) with at least one "
+                                 "True value")
             envs = np.nonzero(mask)[0]
         pick = lambda values: [values[int(e)] for e in envs]  # noqa: E731
         out = self.core.reset(envs, seeds=pick(seeds), scenario_ids=pick(ids), start_frames=pick(starts))
@@ -256,7 +264,8 @@ class SharedSpaceVecEnv(_VecEnv):
                  progress: bool = False) -> None:
         if _VecEnv is object:  # pragma: no cover
             raise ImportError("SharedSpaceVecEnv needs stable-baselines3 (pip install stable-baselines3)")
-        self.core = SharedSpaceCore(CoreSpec.from_env_config(config), n_envs, forecast_cache_dir=forecast_cache_dir, progress=progress)
+        self.core = SharedSpaceCore(CoreSpec.from_env_config(config), n_envs, forecast_cache_dir=forecast_cache_dir,
+                                    progress=progress)
         spec = self.core.spec
         self.render_mode = None
         super().__init__(self.core.num_envs, spec.observation_space, spec.action_space)
@@ -300,7 +309,10 @@ class SharedSpaceVecEnv(_VecEnv):
             done = res.reset.envs
             reset_infos = info_dicts(res.reset.info, len(done))
             for j, e in enumerate(done):  # the envs whose episode ended
-                infos[e]["terminal_observation"] = obs[e].copy() if self._keys is None else {k: obs[k][e].copy() for k in self._keys}
+                if self._keys is None:
+                    infos[e]["terminal_observation"] = obs[e].copy()
+                else:
+                    infos[e]["terminal_observation"] = {k: obs[k][e].copy() for k in self._keys}
                 self.reset_infos[e] = reset_infos[j]
             if self._keys is None:
                 obs[done] = res.reset.obs
@@ -335,10 +347,12 @@ class SharedSpaceVecEnv(_VecEnv):
         return [value for _ in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        raise AttributeError(f"SharedSpaceVecEnv: attribute {attr_name!r} cannot be set; make a new env with another config")
+        raise AttributeError(f"SharedSpaceVecEnv: attribute {attr_name!r} cannot be set; "
+                             "make a new env with another config")
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
-        raise AttributeError(f"SharedSpaceVecEnv envs have no method {method_name!r} (the envs are rows of one batched core)")
+        raise AttributeError(f"SharedSpaceVecEnv envs have no method {method_name!r} "
+                             "(the envs are rows of one batched core)")
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
         return [False for _ in self._indices(indices)]

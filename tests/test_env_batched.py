@@ -67,7 +67,8 @@ def test_core_equals_single_env_with_every_observation_option(hbs):
               "other_vehicles": "observe", "reward": {"speed_dependent_intrusion": True, "off_path_weight": 0.5}}
     jobs, _ = protocol_jobs(SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios, "test", (5, 10), limit=2)
     _assert_equal(check_group(config, jobs, "random"))
-    flat = {**config, "flatten": True, "forecaster": "ground_truth", "action": {"type": "Unicycle", "allow_reverse": False}}
+    flat = {**config, "flatten": True, "forecaster": "ground_truth",
+            "action": {"type": "Unicycle", "allow_reverse": False}}
     _assert_equal(check_group(flat, jobs, "random"))
 
 
@@ -83,9 +84,10 @@ def test_human_driver_table_through_the_core_is_exact(hbs):
 
 
 def test_core_equals_single_env_on_a_synthetic_plaza_every_action_type():
+    reversing_bicycle = {"action": {"type": "ContinuousAction", "speed_range": (-2.0, 5.0)}}
+    intrusion_rules = {"pedestrian_overlap": "intrusion", "other_vehicles": "collide", "goal_margin": 0.5}
     for extra, policy in (({}, "random"), ({"ego_shape": "circle"}, "scripted"), (PAPER_CONFIG, "random"),
-                          (HUMAN_REPLAY_CONFIG, "zero"), ({"action": {"type": "ContinuousAction", "speed_range": (-2.0, 5.0)}}, "random"),
-                          ({"pedestrian_overlap": "intrusion", "other_vehicles": "collide", "goal_margin": 0.5}, "scripted")):
+                          (HUMAN_REPLAY_CONFIG, "zero"), (reversing_bicycle, "random"), (intrusion_rules, "scripted")):
         config = {**SYNTH, "forecaster": "ground_truth", "forecast_covariance": True, **extra}
         jobs = [(sid, 5) for sid in SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios.ids]
         _assert_equal(check_group(config, jobs, policy))
@@ -95,7 +97,8 @@ def test_pcg_cached_table_equals_the_single_env_and_is_cached_on_disk(tmp_path, 
     from sharedspace_env.forecast_cache import PCGForecastTable
 
     PCGForecastTable._MEMORY.clear()
-    config = {**SYNTH, **PAPER_CONFIG, "forecaster": "pcg_cached", "pcg_predictor": predictor, "forecast_covariance": True}
+    config = {**SYNTH, **PAPER_CONFIG, "forecaster": "pcg_cached", "pcg_predictor": predictor,
+              "forecast_covariance": True}
     jobs = [(sid, 5) for sid in SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios.ids]
     single = run_single(config, jobs, "random")
     core = run_core(config, jobs, [e.actions for e in single], forecast_cache_dir=tmp_path)
@@ -177,7 +180,8 @@ def test_nested_config_schema_is_read_like_the_flat_one():
     assert flat["observation"] == {"goal_arc": True}
     assert flat["forecaster"] == "constant_velocity" and flat["pcg_context_range"] == 20.0
     spec = CoreSpec.from_env_config({**SYNTH, **nested})
-    assert (spec.max_pedestrians, spec.sensor_range, spec.flatten, spec.goal_arc, spec.context_range) == (7, 9.0, True, True, 20.0)
+    got = (spec.max_pedestrians, spec.sensor_range, spec.flatten, spec.goal_arc, spec.context_range)
+    assert got == (7, 9.0, True, True, 20.0)
     assert spec.observation_space.shape == SharedSpaceEnv(config={**SYNTH, **flat}).observation_space.shape
     with pytest.raises(KeyError, match="did you mean 'context_range'"):
         CoreSpec.from_env_config({**SYNTH, "forecaster": {"type": "pcg", "contxt_range": 3}})
@@ -209,7 +213,8 @@ def _same(a, b, path="") -> None:
         for i, (x, y) in enumerate(zip(a, b)):
             _same(x, y, f"{path}[{i}]")
     elif isinstance(a, np.ndarray):
-        assert isinstance(b, np.ndarray) and a.shape == b.shape and a.dtype == b.dtype, f"{path}: {a.dtype}{a.shape} vs {b.dtype}{b.shape}"
+        assert isinstance(b, np.ndarray), path
+        assert a.shape == b.shape and a.dtype == b.dtype, f"{path}: {a.dtype}{a.shape} vs {b.dtype}{b.shape}"
         if a.dtype.kind in "fc":
             np.testing.assert_allclose(b, a, rtol=0, atol=1e-9, err_msg=path)
         else:
@@ -224,7 +229,8 @@ def test_vector_env_matches_gymnasium_sync_vector_env(mode):
 
     config = {**SYNTH, "forecaster": "constant_velocity", "random_start_frames": 6}
     n = 4
-    ours = gym.make_vec("SharedSpace-v0", num_envs=n, vectorization_mode="vector_entry_point", config=config, autoreset_mode=mode)
+    ours = gym.make_vec("SharedSpace-v0", num_envs=n, vectorization_mode="vector_entry_point", config=config,
+                        autoreset_mode=mode)
     theirs = _sync(config, n, AutoresetMode(mode))
     assert ours.metadata["autoreset_mode"] == AutoresetMode(mode)
     assert ours.observation_space == theirs.observation_space and ours.action_space == theirs.action_space
@@ -248,10 +254,12 @@ def test_vector_env_matches_gymnasium_sync_vector_env(mode):
 
 def test_vector_env_ids_options_masks_and_seeding():
     config = {**SYNTH, "forecaster": "none"}
-    envs = gym.make_vec("sharedspace_env:SharedSpace-v0", num_envs=3, vectorization_mode="vector_entry_point", config=config)
+    envs = gym.make_vec("sharedspace_env:SharedSpace-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                        config=config)
     assert isinstance(envs.unwrapped, SharedSpaceVectorEnv) and envs.num_envs == 3
     obs, info = envs.reset(seed=5, options={"scenario_id": [0, 1, None], "start_frame": 6})
-    assert info["scenario_id"][:2].tolist() == [0, 1] and (info["start_frame"] == 6).all() and info["_scenario_id"].all()
+    assert info["scenario_id"][:2].tolist() == [0, 1] and (info["start_frame"] == 6).all()
+    assert info["_scenario_id"].all()
     single = SharedSpaceEnv(config=config)
     o2, i2 = single.reset(seed=7, options={"start_frame": 6})  # env 2 was seeded with 5 + 2 and drew its scenario
     assert i2["scenario_id"] == info["scenario_id"][2]
@@ -389,7 +397,8 @@ def test_ppo_trains_saves_reloads_and_evaluates_on_the_sb3_adapter(tmp_path):
     path = tmp_path / "ppo.zip"
     model.save(path)
     stats = venv.stats_dict()
-    eval_env = MaskedVecNormalize(VecMonitor(SharedSpaceVecEnv(config, n_envs=2, seed=1)), training=False, norm_reward=False)
+    eval_env = MaskedVecNormalize(VecMonitor(SharedSpaceVecEnv(config, n_envs=2, seed=1)), training=False,
+                                  norm_reward=False)
     eval_env.load_stats_dict(stats)
     loaded = PPO.load(path, env=eval_env, device="cpu")
     a1, _ = model.predict(eval_env.reset(), deterministic=True)
@@ -433,12 +442,15 @@ def test_a_crowd_model_plugs_in_and_every_consumer_reads_it():
 
     CROWD_MODELS["far_away"] = FarAway
     try:
-        config = {**SYNTH, "forecaster": "ground_truth", "ego_shape": "circle", "ego_radius": 40.0}  # a huge ego: contacts everywhere
+        # a huge ego: contacts everywhere
+        config = {**SYNTH, "forecaster": "ground_truth", "ego_shape": "circle", "ego_radius": 40.0}
         near = SharedSpaceCore(CoreSpec.from_env_config(config), 4)
-        far = SharedSpaceCore(CoreSpec.from_env_config({**config, "pedestrians": {"type": "far_away", "offset": 1000.0}}), 4)
+        far_config = {**config, "pedestrians": {"type": "far_away", "offset": 1000.0}}
+        far = SharedSpaceCore(CoreSpec.from_env_config(far_config), 4)
         a, b = near.reset(seeds=[0, 1, 2, 3]), far.reset(seeds=[0, 1, 2, 3])
         assert a.obs["pedestrians_mask"].any() and a.info["collision"].any()
-        assert not b.obs["pedestrians_mask"].any() and not b.info["collision"].any() and (b.info["min_distance"] > 900).all()
+        assert not b.obs["pedestrians_mask"].any() and not b.info["collision"].any()
+        assert (b.info["min_distance"] > 900).all()
         out = far.step(np.zeros((4, 2)), autoreset="disabled")
         assert not out.obs["pedestrians_mask"].any() and not out.info["collision"].any()
         with pytest.raises(ValueError, match="unknown options"):
