@@ -3,16 +3,17 @@
 - :class:`BatchPredictor`: ``Predictor.predict`` over many scenes in ONE call, each scene's forecasts
   bit-identical to a call with that scene alone (what the single env makes). The bundled PCG models
   run on the predictor's numpy fast path, whose matrix products go through torch's BLAS; that BLAS
-  picks a different kernel for products of fewer than a few rows (different rounding), so the rows
-  of each scene are multiplied with the kernel their own call would use. The kernel boundary is
-  measured once per weight matrix on this machine (:func:`kernel_profile`); where it cannot be
-  established, each scene gets its own call (exact, slower).
+  rounds a row differently in calls of fewer than a few rows, and for some weights by the row's
+  place in the call, so each scene's rows are multiplied as its own call would multiply them. The
+  rule is measured once per weight matrix on this machine (:func:`kernel_profile`); where none holds,
+  each scene gets its own call (exact, slower).
 - :class:`PCGForecastTable`: the ego-independent (``pcg_cached``) forecasts precomputed for the whole
   recording: every frame, every present pedestrian, with the model's 6-frame history, in batched
   calls. The scene of a frame is every agent present at it; while a scenario's own car is present
   its scenario sees the scene without it (the env replaces that car by the ego), so those frames are
   also forecast once per car. Cached on disk (``<user cache>/sharedspace/forecasts/*.npz``, atomic)
-  keyed by the model's content hash and the recording's fingerprint; a damaged file is rebuilt.
+  keyed by the model's content hash and the recording's fingerprint; a damaged file is rebuilt; a
+  table is loaded once per process.
 - Batched forecasters over N envs (:data:`BATCH_FORECASTERS`): ``none``, ``constant_velocity``,
   ``ground_truth``, ``pcg_cached`` (table look-ups) and ``pcg`` (one predictor call per step for all
   envs), each reproducing :mod:`sharedspace_env.forecasters` exactly.
@@ -531,16 +532,14 @@ class PCGForecastTable:
 
 def _lookup(keys: np.ndarray, queries: np.ndarray) -> np.ndarray:
     """Index of each of ``queries`` in ``keys`` (unique where >= 0; -1 entries ignored), -1 if absent."""
-    valid = keys >= 0
-    idx = np.nonzero(valid)[0]
-    k = keys[valid]
-    order = np.argsort(k, kind="stable")
-    k, idx = k[order], idx[order]
-    pos = np.searchsorted(k, queries)
-    pos = np.minimum(pos, max(len(k) - 1, 0))
-    found = (len(k) > 0) & (queries >= 0)
-    found = found & (k[pos] == queries) if len(k) else np.zeros(np.shape(queries), bool)
-    return np.where(found, idx[pos] if len(k) else -1, -1)
+    valid = np.nonzero(keys >= 0)[0]
+    order = valid[np.argsort(keys[valid], kind="stable")]
+    sorted_keys = keys[order]
+    if len(sorted_keys) == 0:
+        return np.full(np.shape(queries), -1, np.int64)
+    pos = np.minimum(np.searchsorted(sorted_keys, queries), len(sorted_keys) - 1)
+    found = (np.asarray(queries) >= 0) & (sorted_keys[pos] == queries)
+    return np.where(found, order[pos], -1)
 
 
 # ---------------------------------------------------------------------------------------------
