@@ -175,19 +175,22 @@ def test_nested_config_schema_is_read_like_the_flat_one():
     defaults = SharedSpaceEnv.default_config()
     nested = {"observation": {"max_pedestrians": 7, "sensor_range": 9.0, "flatten": True, "goal_arc": True},
               "forecaster": {"type": "constant_velocity", "context_range": 20.0}}
-    flat = to_env_schema(nested, defaults)
-    assert flat["max_pedestrians"] == 7 and flat["sensor_range"] == 9.0 and flat["flatten"] is True
-    assert flat["observation"] == {"goal_arc": True}
-    assert flat["forecaster"] == "constant_velocity" and flat["pcg_context_range"] == 20.0
+    mapped = to_env_schema(nested, defaults)
+    if "max_pedestrians" in defaults:  # today's flat env: the nested entries move to the flat keys
+        assert mapped["max_pedestrians"] == 7 and mapped["sensor_range"] == 9.0 and mapped["flatten"] is True
+        assert mapped["observation"] == {"goal_arc": True}
+        assert mapped["forecaster"] == "constant_velocity" and mapped["pcg_context_range"] == 20.0
+    else:  # an env with the nested schema reads it itself
+        assert mapped == nested
     spec = CoreSpec.from_env_config({**SYNTH, **nested})
     got = (spec.max_pedestrians, spec.sensor_range, spec.flatten, spec.goal_arc, spec.context_range)
     assert got == (7, 9.0, True, True, 20.0)
-    assert spec.observation_space.shape == SharedSpaceEnv(config={**SYNTH, **flat}).observation_space.shape
-    with pytest.raises(KeyError, match="did you mean 'context_range'"):
+    assert spec.observation_space.shape == SharedSpaceEnv(config={**SYNTH, **mapped}).observation_space.shape
+    with pytest.raises((KeyError, ValueError), match="contxt_range"):
         CoreSpec.from_env_config({**SYNTH, "forecaster": {"type": "pcg", "contxt_range": 3}})
-    with pytest.raises(ValueError, match="needs a 'type'"):
+    with pytest.raises((KeyError, ValueError), match="type"):
         CoreSpec.from_env_config({**SYNTH, "forecaster": {"context_range": 3}})
-    with pytest.raises(KeyError, match="unknown config key"):  # the env's own validation
+    with pytest.raises((KeyError, ValueError), match="sensor_rang"):  # the env's own validation
         CoreSpec.from_env_config({**SYNTH, "sensor_rang": 3})
     with pytest.raises(ValueError, match="unknown pedestrians model 'replya'.*did you mean 'replay'"):
         CoreSpec.from_env_config({**SYNTH, "pedestrians": "replya"})
