@@ -178,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     def row(name, config, steps, note="", passes=1, safety_filter=None):
         per_cpu, per_wall = measure(config, steps, passes=passes, safety_filter=safety_filter)
         fc = config.get("forecaster", "constant_velocity")
+        fc = fc["type"] if isinstance(fc, dict) else fc
         rows.append({"setting": name, "env": "single", "forecaster": fc, "steps_per_cpu_s": round(per_cpu, 1),
                      "steps_per_wall_s": round(per_wall, 1), "reference_steps_per_cpu_s": REFERENCE.get(fc, "-"),
                      "target": TARGET.get(fc, "-"), "note": note})
@@ -199,8 +200,8 @@ def main(argv: list[str] | None = None) -> int:
             safety_filter={})
         row("ground-truth forecasts", {"forecaster": "ground_truth"}, args.steps)
     if predictor is not None:
-        online = {**paper, "forecaster": "pcg", "pcg_predictor": predictor}
-        cached = {**paper, "forecaster": "pcg_cached", "pcg_predictor": predictor}
+        online = {**paper, "forecaster": {"type": "pcg", "predictor": predictor}}
+        cached = {**paper, "forecaster": {"type": "pcg_cached", "predictor": predictor}}
         single_rate["pcg"] = row("paper rules, online PCG forecasts", online, args.pcg_steps, pcg_note)
         if everything:
             row("paper rules, cached PCG (ego-independent), cold memo", cached, args.pcg_steps, pcg_note)
@@ -227,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
             settings += [("pcg_cached", "precomputed PCG forecasts", args.core_steps),
                          ("pcg", "online PCG, one batched call per step", args.core_pcg_steps)]
         for fc, label, steps in settings:
-            config = {**paper, "forecaster": fc, **({"pcg_predictor": predictor} if fc != "none" else {})}
+            config = {**paper, "forecaster": {"type": fc, **({"predictor": predictor} if fc != "none" else {})}}
             for n in sizes:
                 res = measure_batched(config, n, steps)
                 ratio = res["steps_per_cpu_s"] / single_rate[fc] if fc in single_rate else float("nan")
@@ -240,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
                 _print_rate(f"N={n}, {label}", res, f"x{ratio:.1f} single env   target {goal:>9}{table}")
         if predictor is not None and sizes:
             n = max(sizes)
-            config = {**paper, "forecaster": "pcg_cached", "pcg_predictor": predictor}
+            config = {**paper, "forecaster": {"type": "pcg_cached", "predictor": predictor}}
             for kind, label in (("gymnasium", "Gymnasium vector env"), ("sb3", "SB3 VecEnv adapter")):
                 res = measure_batched(config, n, args.core_steps, kind=kind)
                 ratio = res["steps_per_cpu_s"] / single_rate["pcg_cached"]

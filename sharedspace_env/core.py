@@ -44,15 +44,6 @@ from .observation import CURVATURE_BOUND, OBSERVATION_KEYS
 from .replay import ReplayWindow
 from .scenarios import HISTORY_FRAMES
 
-#: options of the observation (nested schema: ``config["observation"][key]``)
-OBSERVATION_OPTIONS = ("type", "max_pedestrians", "max_vehicles", "sensor_range", "forecast_covariance", "flatten",
-                       "closest_approach", "goal_arc", "plaza_position")
-#: observation options that today's flat schema keeps at the top level of the config
-FLAT_OBSERVATION_KEYS = ("max_pedestrians", "max_vehicles", "sensor_range", "forecast_covariance", "flatten")
-#: options of the forecaster (nested schema: ``config["forecaster"] = {"type": name, ...}``)
-FORECASTER_OPTIONS = ("type", "checkpoint", "predictor", "context_range", "precompute")
-_FLAT_FORECASTER_KEYS = {"predictor": "pcg_predictor", "context_range": "pcg_context_range",
-                         "precompute": "pcg_precompute"}
 #: the autoreset modes of :meth:`SharedSpaceCore.step`
 AUTORESET_MODES = ("next_step", "same_step", "disabled")
 
@@ -73,94 +64,54 @@ def _did_you_mean(name: str, valid) -> str:
 # ---------------------------------------------------------------------------------------------
 # configuration
 # ---------------------------------------------------------------------------------------------
-def to_env_schema(config: dict | None, defaults: dict) -> dict:
-    """``config`` in the schema the installed single env accepts.
-
-    Accepts today's flat keys and the nested schema (``"observation": {"max_pedestrians", ...}``,
-    ``"forecaster": {"type", "checkpoint", "predictor", "context_range", "precompute"}``). When the
-    env's own defaults (``defaults``) are flat, nested entries are moved to their flat keys; a nested
-    env gets the config unchanged (it maps the flat keys itself).
-    """
-    cfg = dict(config or {})
-    if "max_pedestrians" not in defaults:  # the env has the nested schema
-        return cfg
-    obs = cfg.get("observation")
-    if isinstance(obs, dict):
-        moved = [k for k in FLAT_OBSERVATION_KEYS if k in obs]
-        for k in moved:
-            if k in cfg:
-                raise ValueError(f"config key {k!r} is given twice: at the top level and in config['observation']")
-        cfg.update({k: obs[k] for k in moved})
-        cfg["observation"] = {k: v for k, v in obs.items() if k not in moved}
-    fc = cfg.get("forecaster")
-    if isinstance(fc, dict):
-        fc = dict(fc)
-        unknown = sorted(set(fc) - set(FORECASTER_OPTIONS))
-        if unknown:
-            raise KeyError(f"unknown forecaster option {unknown[0]!r}{_did_you_mean(unknown[0], FORECASTER_OPTIONS)}; "
-                           f"valid: {list(FORECASTER_OPTIONS)}")
-        if "type" not in fc:
-            raise ValueError("config['forecaster'] as a dict needs a 'type' (e.g. {'type': 'pcg_cached'})")
-        cfg["forecaster"] = fc.pop("type")
-        if fc.get("checkpoint") is not None:
-            from predictor.inference import BUNDLED
-
-            ck = fc.pop("checkpoint")
-            cfg["pcg_name" if isinstance(ck, str) and ck in BUNDLED else "pcg_checkpoint"] = ck
-        for key, flat in _FLAT_FORECASTER_KEYS.items():
-            if key in fc:
-                cfg[flat] = fc[key]
-    return cfg
-
-
-def _observation_option(cfg: dict, key: str):
-    obs = cfg.get("observation")
-    if isinstance(obs, dict) and key in obs:
-        return obs[key]
-    if key in cfg:
-        return cfg[key]
-    if key in ("closest_approach", "goal_arc", "plaza_position"):
-        return False
-    raise KeyError(f"the env's config has no observation option {key!r} (neither config['observation'][{key!r}] "
-                   f"nor config[{key!r}])")
-
-
-def _forecaster_option(cfg: dict, key: str, flat: str, default):
-    fc = cfg.get("forecaster")
-    if isinstance(fc, dict) and key in fc:
-        return fc[key]
-    return cfg.get(flat, default)
-
-
 @dataclass(frozen=True)
 class LaneGeometry:
-    """The plaza lane's on-road test (highway-env ``StraightLane.on_lane``): metres."""
+    """The plaza lane of every scene: highway-env's ``StraightLane.on_lane`` test, metres.
 
-    start: np.ndarray  # (2,)
-    direction: np.ndarray  # (2,)
-    direction_lateral: np.ndarray  # (2,)
-    length: float
-    width: float
+    Attributes (leading axis: the dataset's scenes): ``start``, ``direction``, ``direction_lateral``
+    (S, 2); ``length``, ``width`` (S,); ``vehicle_length`` highway-env's ``VEHICLE_LENGTH``.
+    """
+
+    start: np.ndarray
+    direction: np.ndarray
+    direction_lateral: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
     vehicle_length: float
 
-    def on_lane(self, positions: np.ndarray) -> np.ndarray:
-        """``positions (n, 2)`` -> (n,) bool, as ``lane.on_lane(position)``."""
-        delta = positions - self.start
-        lon = delta[:, 0] * self.direction[0] + delta[:, 1] * self.direction[1]
-        lat = delta[:, 0] * self.direction_lateral[0] + delta[:, 1] * self.direction_lateral[1]
-        on_width = np.abs(lat) <= self.width / 2 + 0
-        return on_width & (-self.vehicle_length <= lon) & (lon < self.length + self.vehicle_length)
+    @classmethod
+    def of_lanes(cls, lanes) -> "LaneGeometry":
+        """From the ``StraightLane`` of each scene."""
+        return cls(np.array([ln.start for ln in lanes], float), np.array([ln.direction for ln in lanes], float),
+                   np.array([ln.direction_lateral for ln in lanes], float),
+                   np.array([ln.length for ln in lanes], float), np.array([ln.width for ln in lanes], float),
+                   float(lanes[0].VEHICLE_LENGTH))
+
+    def on_lane(self, positions: np.ndarray, scenes: np.ndarray) -> np.ndarray:
+        """``positions (n, 2)`` on the lanes of ``scenes (n,)`` -> (n,) bool, as ``lane.on_lane(position)``."""
+        delta = positions - self.start[scenes]
+        d, dl = self.direction[scenes], self.direction_lateral[scenes]
+        lon = delta[:, 0] * d[:, 0] + delta[:, 1] * d[:, 1]
+        lat = delta[:, 0] * dl[:, 0] + delta[:, 1] * dl[:, 1]
+        on_width = np.abs(lat) <= self.width[scenes] / 2 + 0
+        return on_width & (-self.vehicle_length <= lon) & (lon < self.length[scenes] + self.vehicle_length)
+
+
+#: the single envs the core can mirror, by name (``CoreSpec.from_env_config(..., env=name)``)
+ENV_CLASSES = {"SharedSpace-v0": "SharedSpaceEnv", "SharedSpacePaper-v0": "SharedSpacePaperEnv"}
 
 
 @dataclass(frozen=True, eq=False)
 class CoreSpec:
     """Everything the core needs from an env config, resolved by the single env itself.
 
-    Build with :meth:`from_env_config`; ``config`` is the single env's resolved config dict.
+    Build with :meth:`from_env_config`; ``config`` is the single env's resolved config dict,
+    ``dataset`` its :class:`~predictor.data.Dataset` (each scenario runs on the recording of its own
+    scene), ``plaza_bounds (S, 2, 2)`` m and ``lane`` the plaza of each scene.
     """
 
     config: dict
-    recording: Any
+    dataset: Any
     scenarios: Any
     data_dt: float
     substeps: int
@@ -201,39 +152,55 @@ class CoreSpec:
     context_range: float
     reward: dict
     pedestrians: dict | None = None  # {"type": crowd model name, **options}
+    env_id: str = "SharedSpace-v0"
+
+    @property
+    def recordings(self) -> tuple:
+        """The recording of every scene of the dataset."""
+        return tuple(self.dataset.scenes)
+
+    @property
+    def recording(self):
+        """The first scene's recording (the only one of a single-recording dataset)."""
+        return self.dataset.scenes[0]
 
     @classmethod
-    def from_env_config(cls, config: dict | None = None) -> "CoreSpec":
-        """The spec of ``SharedSpace-v0`` made with ``config`` (flat or nested schema).
+    def from_env_config(cls, config: dict | None = None, *, env: str = "SharedSpace-v0") -> "CoreSpec":
+        """The spec of the single env ``env`` (``"SharedSpace-v0"`` or ``"SharedSpacePaper-v0"``) made
+        with ``config``.
 
-        A single :class:`~sharedspace_env.env.SharedSpaceEnv` is made from the same config: its
-        validation, defaults, scenario set, spaces and forecaster model are the core's. Raises the
-        env's own errors for a bad config.
+        A single :class:`~sharedspace_env.env.SharedSpaceEnv` is made from the same config, so the
+        env's schema (nested options, the deprecated flat keys with their warning, the ``dataset`` key
+        and its alias), validation, defaults, scenario set, spaces and forecaster model are the core's.
+        Raises the env's own errors for a bad config.
         """
-        from .env import SharedSpaceEnv
+        from . import env as env_module
 
-        defaults = SharedSpaceEnv.default_config()
+        if env not in ENV_CLASSES:
+            raise ValueError(f"env {env!r}{_did_you_mean(env, ENV_CLASSES)}: the batched core mirrors one of "
+                             f"{', '.join(repr(e) for e in ENV_CLASSES)}")
+        env_class = getattr(env_module, ENV_CLASSES[env])
+        defaults = env_class.default_config()
         user = dict(config or {})
         if "pedestrians" in defaults:
             pedestrians = user.get("pedestrians", defaults["pedestrians"])
-        else:  # the env has no crowd-model option yet: the core's own
+        else:  # the env has no crowd-model option: the core's own
             pedestrians = user.pop("pedestrians", "replay")
         pedestrians = dict(pedestrians) if isinstance(pedestrians, dict) else {"type": pedestrians}
         kind = pedestrians.get("type")
         if kind not in CROWD_MODELS:
             raise ValueError(f"unknown pedestrians model {kind!r}{_did_you_mean(kind, CROWD_MODELS)}; "
                              f"expected one of {sorted(CROWD_MODELS)}")
-        template = SharedSpaceEnv(config=to_env_schema(user, defaults))
+        template = env_class(config=user)
         try:
-            return cls._from_env(template, pedestrians)
+            return cls._from_env(template, pedestrians, env)
         finally:
             template.close()
 
     @classmethod
-    def _from_env(cls, env, pedestrians: dict) -> "CoreSpec":
+    def _from_env(cls, env, pedestrians: dict, env_id: str) -> "CoreSpec":
         cfg = env.config
-        action = dict(cfg["action"])
-        kind = action["type"]
+        kind = env.config["action"]["type"]
         at = env.action_type
         if kind == "ContinuousAction":
             params = {"acceleration_range": tuple(float(v) for v in at.acceleration_range),
@@ -246,24 +213,28 @@ class CoreSpec:
             params = {}
         else:
             raise ValueError(f"the batched core does not implement action type {kind!r}; it has {sorted(KINEMATICS)}")
-        lane = env.vehicle.lane
-        forecaster = cfg["forecaster"]["type"] if isinstance(cfg["forecaster"], dict) else cfg["forecaster"]
+        forecast = env.forecaster_options
+        forecaster = forecast["type"]
         if forecaster not in BATCH_FORECASTERS:
             raise ValueError(f"the batched core does not implement forecaster {forecaster!r}; "
                              f"it has {sorted(BATCH_FORECASTERS)}")
-        protocol_splits = env.scenarios.protocol.splits
+        obs = env.observation_options
+        lanes, bounds = [], []
+        for index in range(len(env.dataset.scenes)):  # the env's own plaza of every scene
+            env._use_scene(index)
+            lanes.append(env._network.get_lane(("plaza_west", "plaza_east", 0)))
+            bounds.append(np.array(env.plaza_bounds, dtype=np.float64))
+        env._use_scene(env.scenario.scene_index)
         circle = cfg["ego_shape"] == "circle"
         return cls(
             config=dict(cfg),
-            recording=env.recording,
+            dataset=env.dataset,
             scenarios=env.scenarios,
             data_dt=float(env.data_dt),
             substeps=int(cfg["simulation_frequency"] // cfg["policy_frequency"]),
             sim_dt=1.0 / cfg["simulation_frequency"],
-            plaza_bounds=np.array(env.plaza_bounds, dtype=np.float64),
-            lane=LaneGeometry(np.array(lane.start, float), np.array(lane.direction, float),
-                              np.array(lane.direction_lateral, float), float(lane.length), float(lane.width),
-                              float(lane.VEHICLE_LENGTH)),
+            plaza_bounds=np.stack(bounds),
+            lane=LaneGeometry.of_lanes(lanes),
             action_type=kind,
             action_params=params,
             ego_shape=cfg["ego_shape"],
@@ -279,25 +250,26 @@ class CoreSpec:
             discomfort_distance=float(cfg["discomfort_distance"]),
             goal_radius=float(cfg["goal_radius"]),
             goal_margin=float(cfg["goal_margin"]),
-            split=cfg["split"] or ("train" if "train" in protocol_splits else "all"),
+            split=cfg["split"] or ("train" if "train" in env.scenarios.split_names else "all"),
             scenario_id=cfg["scenario_id"],
             random_start_frames=int(cfg["random_start_frames"]),
-            max_pedestrians=int(_observation_option(cfg, "max_pedestrians")),
-            max_vehicles=int(_observation_option(cfg, "max_vehicles")),
-            sensor_range=float(_observation_option(cfg, "sensor_range")),
-            forecast_covariance=bool(_observation_option(cfg, "forecast_covariance")),
-            flatten=bool(_observation_option(cfg, "flatten")),
-            closest_approach=bool(_observation_option(cfg, "closest_approach")),
-            goal_arc=bool(_observation_option(cfg, "goal_arc")),
-            plaza_position=bool(_observation_option(cfg, "plaza_position")),
+            max_pedestrians=int(obs["max_pedestrians"]),
+            max_vehicles=int(obs["max_vehicles"]),
+            sensor_range=float(obs["sensor_range"]),
+            forecast_covariance=bool(obs["forecast_covariance"]),
+            flatten=bool(obs["flatten"]),
+            closest_approach=bool(obs["closest_approach"]),
+            goal_arc=bool(obs["goal_arc"]),
+            plaza_position=bool(obs["plaza_position"]),
             observation_space=env.observation_space,
             action_space=env.action_space,
             forecaster=forecaster,
             provides_forecasts=bool(env.forecaster.provides_forecasts),
             predictor=getattr(env.forecaster, "predictor", None),
-            context_range=float(_forecaster_option(cfg, "context_range", "pcg_context_range", 30.0)),
+            context_range=float(forecast.get("context_range", 30.0)),
             reward=dict(cfg["reward"]),
             pedestrians=pedestrians,
+            env_id=env_id,
         )
 
 
@@ -310,7 +282,8 @@ class ScenarioTable:
 
     Attributes:
         ids, agent_id, column, first_frame, max_steps, length: (S,) int.
-        split: (S,) object (str or None).
+        scene: (S,) int, the scene of each scenario (index into the dataset's scenes).
+        split, scene_id: (S,) object (str or None; str).
         track: (S, L_max, 2) metres, each car's track padded with its last position.
         goal: (S, 2) metres.
     """
@@ -326,6 +299,8 @@ class ScenarioTable:
         self.max_steps = np.array([sc.max_steps for sc in self.scenarios], dtype=np.int64)
         self.length = np.array([len(sc.track) for sc in self.scenarios], dtype=np.int64)
         self.split = np.array([sc.split for sc in self.scenarios], dtype=object)
+        self.scene = np.array([sc.scene_index for sc in self.scenarios], dtype=np.int64)
+        self.scene_id = np.array([sc.scene_id for sc in self.scenarios], dtype=object)
         L = int(self.length.max())
         self.track = np.empty((len(self.ids), L, 2))
         for k, sc in enumerate(self.scenarios):
@@ -482,6 +457,7 @@ class Scene:
     speed: np.ndarray  # (n,) m/s
     ego_history: np.ndarray  # (n, O, 2) m
     goal: np.ndarray  # (n, 2) m
+    plaza_centre: np.ndarray  # (n, 2) m, the centre of the scenario's plaza
     goal_distance: np.ndarray  # (n,) m
     time_left: np.ndarray  # (n,) s
     crowd: CrowdState  # (n, K) slots
@@ -524,7 +500,7 @@ class StepBatch:
 
 
 #: info keys of the single env, in its order
-INFO_KEYS = ("scenario_id", "agent_id", "split", "start_frame", "step", "time", "is_success", "collision",
+INFO_KEYS = ("scenario_id", "scene_id", "agent_id", "split", "start_frame", "step", "time", "is_success", "collision",
              "collision_appeared", "vehicle_collision", "out_of_bounds", "timeout", "min_distance", "intrusion",
              "speed", "distance_travelled", "distance_to_goal", "rewards")
 #: reward terms, in the single env's order (the reward is their sum in this order)
@@ -556,7 +532,9 @@ class SharedSpaceCore:
         self.forecast_cache_dir = forecast_cache_dir
         self.progress = progress
         self.scenario_table = ScenarioTable(spec.scenarios)
-        windows = [ReplayWindow.build(spec.recording, sc, FORECAST_HORIZON) for sc in self.scenario_table.scenarios]
+        scenes = spec.recordings  # each scenario replays its own scene's recording
+        windows = [ReplayWindow.build(scenes[sc.scene_index], sc, FORECAST_HORIZON)
+                   for sc in self.scenario_table.scenarios]
         crowd = dict(spec.pedestrians or {"type": "replay"})
         self.crowd: CrowdModel = CROWD_MODELS[crowd.pop("type")](CrowdTable(windows), N, spec.substeps, spec, **crowd)
         self.kinematics = KINEMATICS[spec.action_type](spec)
@@ -622,7 +600,7 @@ class SharedSpaceCore:
             row_lo, row_hi = (rows.low[0], rows.high[0]) if rows.shape[0] else (np.zeros(W), np.zeros(W))
         self._ego_lo, self._ego_hi = np.asarray(ego_lo, np.float32), np.asarray(ego_hi, np.float32)
         self._row_lo, self._row_hi = np.asarray(row_lo, np.float32), np.asarray(row_hi, np.float32)
-        self._plaza_centre = spec.plaza_bounds.mean(axis=0)
+        self._plaza_centre = spec.plaza_bounds.mean(axis=1)  # (S, 2) m, the centre of each scene's plaza
 
     # -------------------------------------------------------------------------- geometry
     def surface_distance(self, rel: np.ndarray, heading: np.ndarray) -> np.ndarray:
@@ -705,7 +683,7 @@ class SharedSpaceCore:
             sid = scenario_ids[j] if scenario_ids[j] is not None else spec.scenario_id
             if sid is None:
                 if len(self._split_ids) == 0:
-                    raise ValueError(f"split {spec.split!r} has no scenarios in {spec.recording.source}")
+                    raise ValueError(f"split {spec.split!r} has no scenarios in {spec.dataset.name}")
                 sid = int(self._split_ids[rng.integers(len(self._split_ids))])
             try:
                 sc = spec.scenarios[sid]
@@ -838,7 +816,7 @@ class SharedSpaceCore:
         self.progress_made = prev - self.goal_distance
         reached = self.goal_distance <= spec.goal_radius - spec.goal_margin
         self.success = reached & ~(self.collision | self.vehicle_collision)
-        self.out_of_bounds = ~spec.lane.on_lane(self.position)
+        self.out_of_bounds = ~spec.lane.on_lane(self.position, self.scenario_table.scene[self.scenario])
         self.step_count += 1
 
     def step(self, actions, *, autoreset: str = "next_step") -> StepBatch:
@@ -938,6 +916,7 @@ class SharedSpaceCore:
             speed=self.speed[ix].copy(),
             ego_history=self.ego_history[ix].copy(),
             goal=self.scenario_table.goal[self.scenario[ix]],
+            plaza_centre=self._plaza_centre[self.scenario_table.scene[self.scenario[ix]]],
             goal_distance=self.goal_distance[ix].copy(),
             time_left=time_left,
             crowd=st,
@@ -969,7 +948,7 @@ class SharedSpaceCore:
             ego += [curv, curv * speed]
         ego = np.stack(ego, axis=1).astype(np.float32)
         if spec.plaza_position:
-            ego = np.concatenate([ego, (pos - self._plaza_centre).astype(np.float32)], axis=1)
+            ego = np.concatenate([ego, (pos - scene.plaza_centre).astype(np.float32)], axis=1)
         ego = np.clip(ego, self._ego_lo, self._ego_hi)
 
         e = scene.row_env
@@ -1121,6 +1100,7 @@ class SharedSpaceCore:
         scn = st["scenario"]
         return {
             "scenario_id": table.ids[scn],
+            "scene_id": table.scene_id[scn],
             "agent_id": table.agent_id[scn],
             "split": table.split[scn],
             "start_frame": st["start"],

@@ -1,6 +1,7 @@
 """The batched core against the single env: every observation, reward and info value, episode by episode.
 
     python -m sharedspace_env.equivalence                      # the full check (HBS test split)
+    python -m sharedspace_env.equivalence --data dut           # the DUT test scenarios (each on its own scene)
     python -m sharedspace_env.equivalence --forecasters none --rules paper --scenarios 5   # a quick one
 
 For each rule set (``paper`` = :data:`~sharedspace_env.env.PAPER_CONFIG`, ``bicycle`` = the default
@@ -312,20 +313,20 @@ def check_draws(config: dict, seeds: Sequence[int], resets: int = 5) -> list:
     return [(s, w, g) for s, w, g in zip(seeds, want, got) if w != g]
 
 
-def human_tables(split: str = "test", progress: bool = False) -> tuple[dict, dict]:
+def human_tables(split: str = "test", progress: bool = False, dataset="hbs") -> tuple[dict, dict]:
     """The human-driver summary of the single env (``evaluate_human_driver``) and of the core."""
     from .human import evaluate_human_driver
     from .metrics import EpisodeRecord, summarize
 
-    single, _ = evaluate_human_driver(split, progress=progress)
-    config = {**rules_config("human"), "split": split}
+    single, _ = evaluate_human_driver(split, progress=progress, dataset=dataset)
+    config = {**rules_config("human"), "split": split, "dataset": dataset}
     from .core import CoreSpec
 
     scenarios = CoreSpec.from_env_config(config).scenarios
     jobs = [(int(s), 5) for s in scenarios.split_ids(split)]
     horizon = max(scenarios[s].max_steps for s, _ in jobs)
     episodes = run_core(config, jobs, [[np.zeros(2, np.float32)] * horizon for _ in jobs])
-    dt = float(scenarios.recording.dt)
+    dt = float(scenarios.dataset.dt)
     core = summarize([EpisodeRecord.from_infos(e.infos, dt) for e in episodes])
     return single, core
 
@@ -342,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m sharedspace_env.equivalence", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", default="hbs", help="the dataset: hbs, dut or a CSV path (default hbs)")
     p.add_argument("--split", default="test", help="scenario split (default test: the 58 HBS test scenarios)")
     p.add_argument("--forecasters", default=",".join(FORECASTERS),
                    help=f"comma-separated (default {','.join(FORECASTERS)})")
@@ -378,7 +380,8 @@ def _run(args) -> int:
     progress = not args.no_progress
     from .core import CoreSpec
 
-    report: dict = {"command": "python -m sharedspace_env.equivalence " + " ".join(sys.argv[1:]), "split": args.split,
+    report: dict = {"command": "python -m sharedspace_env.equivalence " + " ".join(sys.argv[1:]), "data": args.data,
+                    "split": args.split,
                     "start_frames": starts, "tolerance": args.tolerance, "groups": []}
     ok = True
     t0 = time.process_time()
@@ -386,7 +389,7 @@ def _run(args) -> int:
           f"{'result':<9} single env outcomes")
     for rule in rules:
         for fc in forecasters:
-            config = {**rules_config(rule), "forecaster": fc, "split": args.split}
+            config = {**rules_config(rule), "forecaster": fc, "split": args.split, "dataset": args.data}
             scenarios = CoreSpec.from_env_config(config).scenarios
             jobs, skipped = protocol_jobs(scenarios, args.split, starts, args.scenarios)
             for act in actions:
@@ -402,14 +405,15 @@ def _run(args) -> int:
                     print(f"    episode {m[0]} step {m[1]}: {m[2]}: single {m[3]} core {m[4]}")
                 report["groups"].append({"rules": rule, "forecaster": fc, "actions": act, "jobs_left_out": skipped,
                                          **comp.summary()})
-    draw_cfg = {**rules_config("paper"), "forecaster": "none", "split": "train", "random_start_frames": 10}
+    draw_cfg = {**rules_config("paper"), "forecaster": "none", "split": "train", "random_start_frames": 10,
+                "dataset": args.data}
     bad_draws = check_draws(draw_cfg, list(range(8)))
     ok &= not bad_draws
     print(f"seeded scenario draws (train split, random_start_frames 10, 8 seeds x 5 resets): "
           f"{'OK' if not bad_draws else 'DIFFERENT ' + str(bad_draws[:2])}")
     report["draws"] = {"ok": not bad_draws, "mismatches": [str(b) for b in bad_draws]}
     if not args.no_human:
-        single, core = human_tables(args.split, progress=progress)
+        single, core = human_tables(args.split, progress=progress, dataset=args.data)
         same = _same_summary(single, core)
         ok &= same
         from .metrics import format_table

@@ -12,8 +12,9 @@
   calls. The scene of a frame is every agent present at it; while a scenario's own car is present
   its scenario sees the scene without it (the env replaces that car by the ego), so those frames are
   also forecast once per car. Cached on disk (``<user cache>/sharedspace/forecasts/*.npz``, atomic)
-  keyed by the model's content hash and the recording's fingerprint; a damaged file is rebuilt; a
-  table is loaded once per process.
+  keyed by the model's content hash, the recording's fingerprint and the source of the code that
+  makes the forecasts (:data:`FORECAST_CODE`); a damaged or stale file is rebuilt; a table is loaded
+  once per process.
 - Batched forecasters over N envs (:data:`BATCH_FORECASTERS`): ``none``, ``constant_velocity``,
   ``ground_truth``, ``pcg_cached`` (table look-ups) and ``pcg`` (one predictor call per step for all
   envs), each reproducing :mod:`sharedspace_env.forecasters` exactly.
@@ -219,6 +220,7 @@ class ExactBatchRollout:
     def __call__(self, positions, velocities, present, agent_class, pred_len: int, dt: float):
         """Same arguments and returns as ``NumpyRollout.__call__`` (``(B, O, M, ...)`` scenes)."""
         from predictor.data.recording import is_vehicle
+        from predictor.history import velocity_known
 
         f = self.fast
         B, O, M = present.shape
@@ -245,7 +247,7 @@ class ExactBatchRollout:
         else:
             gp_r = gv_r = None
         disp_r = velocities[bi, :, mi] * dt
-        act = present[bi, :, mi]
+        act = velocity_known(present)[bi, :, mi]  # the LSTM advances where the velocity is known
         h = np.zeros((R, f.H), np.float32)
         c = np.zeros((R, f.H), np.float32)
         x_obs = self._embed(disp_r, gp_r, gv_r, call_rows, call_place)
@@ -317,12 +319,12 @@ class BatchPredictor:
                 means.append(np.asarray(m, np.float64))
                 covs.append(np.asarray(c, np.float64))
             return np.concatenate(means), np.concatenate(covs)
-        from predictor.data.recording import backward_velocities
+        from predictor.history import history_velocities
         from predictor.inference import _check_inputs
 
         positions, present, agent_class, targets = _check_inputs(positions, present, agent_class, targets, self.obs_len)
         pos = np.where(present[..., None], positions, 0.0).astype(np.float32)
-        vel = backward_velocities(pos, present, self.dt)
+        vel = history_velocities(pos, present, self.dt)  # the predictor's one history definition
         mean, cov, _ = self.rollout(pos, vel, present, agent_class.astype(np.int64), self.pred_len, self.dt)
         mean[~targets] = 0.0
         cov[~targets] = 0.0
@@ -333,6 +335,23 @@ class BatchPredictor:
 # the precomputed ego-independent forecasts
 # ---------------------------------------------------------------------------------------------
 TABLE_FORMAT = "sharedspace.pcg_forecasts/1"
+#: the modules whose arithmetic makes the forecasts (the history definition, the rollout, the batched
+#: rollout): a table written by other versions of them is stale
+FORECAST_CODE = ("predictor.history", "predictor.fastpath", "predictor.inference", "sharedspace_env.forecast_cache")
+_CODE_HASH: list = []
+
+
+def code_fingerprint() -> str:
+    """sha256 of the source of :data:`FORECAST_CODE` (computed once per process)."""
+    if not _CODE_HASH:
+        import importlib.util
+
+        h = hashlib.sha256()
+        for name in FORECAST_CODE:
+            h.update(name.encode())
+            h.update(Path(importlib.util.find_spec(name).origin).read_bytes())
+        _CODE_HASH.append(h.hexdigest())
+    return _CODE_HASH[0]
 
 
 def recording_fingerprint(recording) -> str:
@@ -390,11 +409,12 @@ class PCGForecastTable:
         self.recording = recording
         self.model_hash = model_fingerprint(predictor)
         self.recording_hash = recording_fingerprint(recording)
-        key = (self.model_hash or f"object:{id(predictor)}", self.recording_hash)
+        self.code_hash = code_fingerprint()
+        key = (self.model_hash or f"object:{id(predictor)}", self.recording_hash, self.code_hash)
         self.path = None
         if cache_dir is not False and self.model_hash is not None:
             base = default_cache_dir() if cache_dir in (None, True) else Path(cache_dir)
-            self.path = base / f"pcg_{self.model_hash[:20]}_{self.recording_hash[:20]}.npz"
+            self.path = base / f"pcg_{self.model_hash[:16]}_{self.recording_hash[:16]}_{self.code_hash[:8]}.npz"
         if key in PCGForecastTable._MEMORY:
             self.__dict__.update(PCGForecastTable._MEMORY[key])
             self.source = "memory"
@@ -485,8 +505,9 @@ class PCGForecastTable:
         names = ("scene_frame", "scene_car", "row_scene", "row_col", "mean", "cov")
         try:
             with np.load(self.path, allow_pickle=False) as data:
-                meta = (str(data["format"]), str(data["model_hash"]), str(data["recording_hash"]))
-                if meta != (TABLE_FORMAT, self.model_hash, self.recording_hash):
+                meta = (str(data["format"]), str(data["model_hash"]), str(data["recording_hash"]),
+                        str(data["code_hash"]))
+                if meta != (TABLE_FORMAT, self.model_hash, self.recording_hash, self.code_hash):
                     raise ValueError(f"written for {meta}")
                 arrays = {n: data[n] for n in names}
             R, H = len(arrays["row_scene"]), FORECAST_HORIZON
@@ -505,7 +526,7 @@ class PCGForecastTable:
         from predictor.data.atomic import atomic_path
 
         meta = {"format": np.array(TABLE_FORMAT), "model_hash": np.array(self.model_hash),
-                "recording_hash": np.array(self.recording_hash)}
+                "recording_hash": np.array(self.recording_hash), "code_hash": np.array(self.code_hash)}
         try:
             with atomic_path(self.path) as tmp, open(tmp, "wb") as fh:
                 np.savez(fh, **meta, **arrays)
@@ -629,25 +650,51 @@ class _PCGBase(BatchForecaster):
 
 
 class CachedPCGBatchForecaster(_PCGBase):
-    """``pcg_cached``: look-ups in the :class:`PCGForecastTable` of the recording."""
+    """``pcg_cached``: look-ups in the :class:`PCGForecastTable` of each scene's recording.
+
+    Attributes:
+        tables: scene index -> its :class:`PCGForecastTable` (the scenes that have scenarios).
+        mean, cov: (R, H, 2) / (R, H, 2, 2) float32, the rows of every scene's table.
+        row_index: (G, K) int, the row of ``mean`` of every pedestrian slot of the crowd table, -1 none.
+    """
 
     name = "pcg_cached"
 
     def __init__(self, core) -> None:
         super().__init__(core)
         spec = core.spec
-        self.table = PCGForecastTable(spec.recording, spec.predictor, cache_dir=core.forecast_cache_dir,
-                                      progress=core.progress)
-        # the table row of every (crowd row, slot) pedestrian of every scenario window
-        crowd = core.crowd.table
+        crowd, scenarios = core.crowd.table, core.scenario_table
         scn = np.repeat(np.arange(len(crowd.rows)), crowd.rows)  # scenario of each crowd row
         window_row = np.arange(crowd.num_rows) - crowd.offsets[scn]
-        frames = core.scenario_table.first_frame[scn] + window_row
-        cars = core.scenario_table.column[scn]
+        frames = scenarios.first_frame[scn] + window_row
+        cars = scenarios.column[scn]
         ids = np.take_along_axis(crowd.agent_ids[scn], np.maximum(crowd.agent, 0).astype(np.int64), 1)
-        cols = np.where(crowd.agent >= 0, np.searchsorted(spec.recording.agent_ids, ids), -1)
         peds = crowd.present & crowd.is_pedestrian
-        self.row_index = np.where(peds, self.table.rows_for(frames, cars, np.where(peds, cols, -1)), -1)
+        scene_of_row = scenarios.scene[scn]
+        self.tables: dict[int, PCGForecastTable] = {}
+        self.row_index = np.full(crowd.present.shape, -1, np.int64)
+        means, covs, base = [], [], 0
+        for scene in np.unique(scenarios.scene).tolist():  # once per scene, at construction
+            rec = spec.recordings[scene]
+            table = PCGForecastTable(rec, spec.predictor, cache_dir=core.forecast_cache_dir, progress=core.progress)
+            self.tables[scene] = table
+            rows = np.nonzero(scene_of_row == scene)[0]
+            order = np.argsort(rec.agent_ids, kind="stable")
+            at = np.minimum(np.searchsorted(rec.agent_ids[order], ids[rows]), len(order) - 1)
+            cols = np.where(peds[rows], order[at], -1)  # recording column of each pedestrian slot
+            idx = table.rows_for(frames[rows], cars[rows], cols)
+            self.row_index[rows] = np.where(idx >= 0, idx + base, -1)
+            means.append(table.mean)
+            covs.append(table.cov)
+            base += len(table.mean)
+        one = len(means) == 1  # a single scene: its table's arrays, no copy
+        self.mean = means[0] if one else np.concatenate(means)
+        self.cov = covs[0] if one else np.concatenate(covs)
+
+    @property
+    def table(self) -> "PCGForecastTable":
+        """The table of the first scene (the only one of a single-recording dataset)."""
+        return self.tables[min(self.tables)]
 
     def request(self, scene):
         R, H = len(scene.row_env), self.horizon
@@ -660,11 +707,11 @@ class CachedPCGBatchForecaster(_PCGBase):
             raise RuntimeError(f"env {int(scene.envs[e])}: no precomputed forecast for agent {agent} "
                                f"at crowd row {int(scene.crowd.row[e])}")
         mean = np.empty((R, H, 2))
-        mean[ped] = self.table.mean[idx]
+        mean[ped] = self.mean[idx]
         cov = None
         if self.want_covariance:
             cov = np.zeros((R, H, 2, 2))
-            cov[ped] = self.table.cov[idx]
+            cov[ped] = self.cov[idx]
         return {"mean": self._with_vehicles(scene, mean), "cov": cov}
 
 

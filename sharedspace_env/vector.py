@@ -113,6 +113,9 @@ class SharedSpaceVectorEnv(VectorEnv):
         cache directory; False: memory only).
     """
 
+    #: the single env whose defaults and rules the episodes follow
+    ENV_ID = "SharedSpace-v0"
+
     def __init__(self, num_envs: int = 1, config: dict | None = None, *,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, render_mode: str | None = None,
                  forecast_cache_dir=None, progress: bool = False, **kwargs) -> None:
@@ -126,9 +129,8 @@ class SharedSpaceVectorEnv(VectorEnv):
             raise ValueError(f"render_mode {render_mode!r}: the batched vector env does not render; use the single env "
                              "(gymnasium.make('SharedSpace-v0', render_mode=...)) for frames and videos")
         mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else AutoresetMode(autoreset_mode)
-        self.core = SharedSpaceCore(CoreSpec.from_env_config(config), num_envs, forecast_cache_dir=forecast_cache_dir,
-                                    progress=progress)
-        spec = self.core.spec
+        spec = CoreSpec.from_env_config(config, env=self.ENV_ID)
+        self.core = SharedSpaceCore(spec, num_envs, forecast_cache_dir=forecast_cache_dir, progress=progress)
         self.num_envs = self.core.num_envs
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
@@ -227,6 +229,12 @@ class SharedSpaceVectorEnv(VectorEnv):
         self._obs = None
 
 
+class SharedSpacePaperVectorEnv(SharedSpaceVectorEnv):
+    """``num_envs`` episodes of ``SharedSpacePaper-v0`` (the published benchmark's rules as defaults)."""
+
+    ENV_ID = "SharedSpacePaper-v0"
+
+
 def _take_info(info: dict, idx) -> dict:
     return {k: (_take_info(v, idx) if isinstance(v, dict) else v[idx]) for k, v in info.items()}
 
@@ -253,6 +261,8 @@ class SharedSpaceVecEnv(_VecEnv):
     :param n_envs: number of envs.
     :param seed: env ``i`` is seeded with ``seed + i`` at the first ``reset()`` (SB3's ``seed()``).
     :param forecast_cache_dir: see :class:`SharedSpaceVectorEnv`.
+    :param env: the single env whose defaults the config updates: ``"SharedSpace-v0"`` (default) or
+        ``"SharedSpacePaper-v0"``.
 
     ``step_wait()`` returns ``(obs dict of (n_envs, ...) float32, rewards (n_envs,) float32, dones
     (n_envs,) bool, infos list of n_envs dicts)``; an env whose episode ends is reset at once, its
@@ -261,11 +271,11 @@ class SharedSpaceVecEnv(_VecEnv):
     """
 
     def __init__(self, config: dict | None = None, n_envs: int = 1, seed: int | None = None, *, forecast_cache_dir=None,
-                 progress: bool = False) -> None:
+                 progress: bool = False, env: str = "SharedSpace-v0") -> None:
         if _VecEnv is object:  # pragma: no cover
             raise ImportError("SharedSpaceVecEnv needs stable-baselines3 (pip install stable-baselines3)")
-        self.core = SharedSpaceCore(CoreSpec.from_env_config(config), n_envs, forecast_cache_dir=forecast_cache_dir,
-                                    progress=progress)
+        self.core = SharedSpaceCore(CoreSpec.from_env_config(config, env=env), n_envs,
+                                    forecast_cache_dir=forecast_cache_dir, progress=progress)
         spec = self.core.spec
         self.render_mode = None
         super().__init__(self.core.num_envs, spec.observation_space, spec.action_space)

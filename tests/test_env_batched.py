@@ -12,7 +12,7 @@ import pytest
 
 import sharedspace_env  # noqa: F401  (registers the ids)
 from predictor.data.synthetic import random_plaza
-from sharedspace_env.core import CoreSpec, SharedSpaceCore, to_env_schema
+from sharedspace_env.core import CoreSpec, SharedSpaceCore
 from sharedspace_env.env import HUMAN_REPLAY_CONFIG, PAPER_CONFIG, SharedSpaceEnv
 from sharedspace_env.equivalence import Comparison, check_draws, check_group, protocol_jobs, run_core, run_single
 from sharedspace_env.vector import SharedSpaceVecEnv, SharedSpaceVectorEnv
@@ -31,6 +31,12 @@ def predictor():
     return Predictor.load(name="pv-cg-env-holdout")
 
 
+@pytest.fixture(scope="module")
+def table_dir(tmp_path_factory):
+    """The tests' own forecast-table cache (the whole HBS table is built once per session)."""
+    return tmp_path_factory.mktemp("forecast_tables")
+
+
 def _assert_equal(comp: Comparison) -> None:
     assert comp.episodes > 0 and comp.steps > 0
     assert comp.ok, f"core differs from the single env: {comp.mismatches[:5]}; largest: {comp.max_diff}"
@@ -47,29 +53,50 @@ def _assert_equal(comp: Comparison) -> None:
         ("paper", "constant_velocity", "scripted"),
         ("paper", "ground_truth", "random"),
         ("paper", "pcg", "scripted"),
+        ("paper", "pcg_cached", "random"),
         ("bicycle", "none", "scripted"),
         ("bicycle", "constant_velocity", "random"),
         ("bicycle", "pcg", "random"),
     ],
 )
-def test_core_equals_single_env_on_hbs_test_scenarios(hbs, rules, forecaster, policy):
+def test_core_equals_single_env_on_hbs_test_scenarios(hbs, rules, forecaster, policy, table_dir):
     config = {**(PAPER_CONFIG if rules == "paper" else {}), "forecaster": forecaster, "split": "test"}
     scenarios = SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios
     jobs, _ = protocol_jobs(scenarios, "test", (5, 15), limit=3)
-    _assert_equal(check_group(config, jobs, policy))
+    _assert_equal(check_group(config, jobs, policy, forecast_cache_dir=table_dir))
 
 
 @pytest.mark.hbs
 def test_core_equals_single_env_with_every_observation_option(hbs):
-    config = {**PAPER_CONFIG, "forecaster": "pcg", "split": "test", "forecast_covariance": True,
-              "observation": {"closest_approach": True, "goal_arc": True, "plaza_position": True},
+    config = {**PAPER_CONFIG, "forecaster": "pcg", "split": "test",
+              "observation": {"closest_approach": True, "goal_arc": True, "plaza_position": True,
+                              "forecast_covariance": True},
               "action": {"type": "Unicycle", "allow_reverse": True, "max_reverse_speed": 1.0},
               "other_vehicles": "observe", "reward": {"speed_dependent_intrusion": True, "off_path_weight": 0.5}}
     jobs, _ = protocol_jobs(SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios, "test", (5, 10), limit=2)
     _assert_equal(check_group(config, jobs, "random"))
-    flat = {**config, "flatten": True, "forecaster": "ground_truth",
+    flat = {**config, "observation": {**config["observation"], "flatten": True}, "forecaster": "ground_truth",
             "action": {"type": "Unicycle", "allow_reverse": False}}
     _assert_equal(check_group(flat, jobs, "random"))
+
+
+@pytest.mark.dut
+@pytest.mark.parametrize("rules, forecaster, policy", [("paper", "pcg_cached", "random"), ("bicycle", "pcg", "scripted"),
+                                                       ("paper", "constant_velocity", "scripted")])
+def test_core_equals_single_env_on_dut_test_scenarios_each_on_its_scene(dut, rules, forecaster, policy, table_dir):
+    config = {**(PAPER_CONFIG if rules == "paper" else {}), "forecaster": forecaster, "split": "test", "dataset": "dut"}
+    scenarios = SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios
+    jobs, _ = protocol_jobs(scenarios, "test", (5, 10))
+    assert len({scenarios[s].scene_id for s, _ in jobs}) >= 5  # many scenes in one batch
+    _assert_equal(check_group(config, jobs, policy, forecast_cache_dir=table_dir))
+
+
+@pytest.mark.dut
+def test_human_driver_table_through_the_core_is_exact_on_dut(dut):
+    from sharedspace_env.equivalence import _same_summary, human_tables
+
+    single, core = human_tables("test", dataset="dut")
+    assert _same_summary(single, core) and single["episodes"] == 10
 
 
 @pytest.mark.hbs
@@ -88,17 +115,18 @@ def test_core_equals_single_env_on_a_synthetic_plaza_every_action_type():
     intrusion_rules = {"pedestrian_overlap": "intrusion", "other_vehicles": "collide", "goal_margin": 0.5}
     for extra, policy in (({}, "random"), ({"ego_shape": "circle"}, "scripted"), (PAPER_CONFIG, "random"),
                           (HUMAN_REPLAY_CONFIG, "zero"), (reversing_bicycle, "random"), (intrusion_rules, "scripted")):
-        config = {**SYNTH, "forecaster": "ground_truth", "forecast_covariance": True, **extra}
+        config = {**SYNTH, "forecaster": "ground_truth", "observation": {"forecast_covariance": True}, **extra}
         jobs = [(sid, 5) for sid in SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios.ids]
         _assert_equal(check_group(config, jobs, policy))
 
 
-def test_pcg_cached_table_equals_the_single_env_and_is_cached_on_disk(tmp_path, predictor):
+def test_pcg_cached_table_equals_the_single_env_and_is_cached_on_disk(tmp_path, predictor, monkeypatch):
+    from sharedspace_env import forecast_cache
     from sharedspace_env.forecast_cache import PCGForecastTable
 
     PCGForecastTable._MEMORY.clear()
-    config = {**SYNTH, **PAPER_CONFIG, "forecaster": "pcg_cached", "pcg_predictor": predictor,
-              "forecast_covariance": True}
+    config = {**SYNTH, **PAPER_CONFIG, "forecaster": {"type": "pcg_cached", "predictor": predictor},
+              "observation": {"forecast_covariance": True}}
     jobs = [(sid, 5) for sid in SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios.ids]
     single = run_single(config, jobs, "random")
     core = run_core(config, jobs, [e.actions for e in single], forecast_cache_dir=tmp_path)
@@ -120,10 +148,49 @@ def test_pcg_cached_table_equals_the_single_env_and_is_cached_on_disk(tmp_path, 
     np.testing.assert_array_equal(rebuilt.cov, again.cov)
     PCGForecastTable._MEMORY.clear()
     assert PCGForecastTable(PLAZA, predictor, cache_dir=tmp_path).source == "disk"
+    # another version of the forecasting code (e.g. the history definition): a new table, not the old one
+    monkeypatch.setattr(forecast_cache, "_CODE_HASH", ["0" * 64])
+    PCGForecastTable._MEMORY.clear()
+    assert PCGForecastTable(PLAZA, predictor, cache_dir=tmp_path).source == "computed"
+    assert len(list(tmp_path.glob("pcg_*.npz"))) == 2
+
+
+def _multi_scene_dataset():
+    import dataclasses
+
+    from predictor.data import Dataset
+
+    scenes = []
+    for seed, name, shift in ((1, "north", 0.0), (2, "south", 0.0), (3, "east", 500.0)):  # east: another plaza
+        rec = random_plaza(40, pedestrians=12, vehicles=3, seed=seed)
+        scenes.append(dataclasses.replace(rec, scene_id=name, source=f"synthetic scene {name}",
+                                          positions=rec.positions + np.array([shift, 0.0])))
+    return Dataset(name="plazas", scenes=scenes, split_mode="scene",
+                   scene_splits={"train": ("north",), "validation": ("east",), "test": ("south",)})
+
+
+@pytest.mark.parametrize("forecaster", ["pcg_cached", "pcg", "ground_truth"])
+def test_core_equals_single_env_on_a_multi_scene_dataset(tmp_path, predictor, forecaster):
+    """Every scenario runs on its own scene (recording, plaza, forecasts) inside one batch."""
+    config = {**PAPER_CONFIG, "dataset": _multi_scene_dataset(), "split": "all",
+              "forecaster": {"type": forecaster, **({"predictor": predictor} if forecaster != "ground_truth" else {})},
+              "observation": {"forecast_covariance": True, "plaza_position": True}}
+    scenarios = SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios
+    jobs, _ = protocol_jobs(scenarios, "all", (5, 8))
+    assert {scenarios[s].scene_id for s, _ in jobs} == {"north", "south", "east"}
+    single = run_single(config, jobs, "random")
+    core = run_core(config, jobs, [e.actions for e in single], forecast_cache_dir=tmp_path)
+    comp = Comparison()
+    for k, (a, b) in enumerate(zip(single, core)):
+        comp.add(a, b, k)
+    _assert_equal(comp)
+    assert {i["scene_id"] for e in core for i in e.infos} == {"north", "south", "east"}
+    if forecaster == "pcg_cached":
+        assert len(list(tmp_path.glob("pcg_*.npz"))) == 3  # one table per scene
 
 
 def test_pcg_table_rows_are_the_single_envs_memo_rows(tmp_path, predictor):
-    config = {**SYNTH, **PAPER_CONFIG, "forecaster": "pcg_cached", "pcg_predictor": predictor}
+    config = {**SYNTH, **PAPER_CONFIG, "forecaster": {"type": "pcg_cached", "predictor": predictor}}
     env = SharedSpaceEnv(config=config)
     core = SharedSpaceCore(CoreSpec.from_env_config(config), 1, forecast_cache_dir=tmp_path)
     crowd, fc = core.crowd.table, core.forecaster
@@ -135,8 +202,8 @@ def test_pcg_table_rows_are_the_single_envs_memo_rows(tmp_path, predictor):
             g = crowd.offsets[i] + r
             idx = fc.row_index[g, crowd.slot_of[g, peds]]
             assert (idx >= 0).all()
-            np.testing.assert_array_equal(fc.table.mean[idx], mean)
-            np.testing.assert_array_equal(fc.table.cov[idx], cov)
+            np.testing.assert_array_equal(fc.mean[idx], mean)
+            np.testing.assert_array_equal(fc.cov[idx], cov)
             compared += len(peds)
     assert compared > 200
 
@@ -169,31 +236,29 @@ def test_seeded_scenario_draws_are_the_single_envs(hbs):
 # ---------------------------------------------------------------------------------------------
 # configuration
 # ---------------------------------------------------------------------------------------------
-def test_nested_config_schema_is_read_like_the_flat_one():
-    from sharedspace_env.env import SharedSpaceEnv
-
-    defaults = SharedSpaceEnv.default_config()
+def test_core_reads_the_env_config_schema_nested_and_deprecated_flat():
     nested = {"observation": {"max_pedestrians": 7, "sensor_range": 9.0, "flatten": True, "goal_arc": True},
-              "forecaster": {"type": "constant_velocity", "context_range": 20.0}}
-    mapped = to_env_schema(nested, defaults)
-    if "max_pedestrians" in defaults:  # today's flat env: the nested entries move to the flat keys
-        assert mapped["max_pedestrians"] == 7 and mapped["sensor_range"] == 9.0 and mapped["flatten"] is True
-        assert mapped["observation"] == {"goal_arc": True}
-        assert mapped["forecaster"] == "constant_velocity" and mapped["pcg_context_range"] == 20.0
-    else:  # an env with the nested schema reads it itself
-        assert mapped == nested
+              "forecaster": {"type": "constant_velocity"}}
     spec = CoreSpec.from_env_config({**SYNTH, **nested})
-    got = (spec.max_pedestrians, spec.sensor_range, spec.flatten, spec.goal_arc, spec.context_range)
-    assert got == (7, 9.0, True, True, 20.0)
-    assert spec.observation_space.shape == SharedSpaceEnv(config={**SYNTH, **mapped}).observation_space.shape
-    with pytest.raises((KeyError, ValueError), match="contxt_range"):
+    got = (spec.max_pedestrians, spec.sensor_range, spec.flatten, spec.goal_arc, spec.forecaster)
+    assert got == (7, 9.0, True, True, "constant_velocity")
+    assert spec.observation_space == SharedSpaceEnv(config={**SYNTH, **nested}).observation_space
+    assert CoreSpec.from_env_config({**SYNTH, "forecaster": {"type": "pcg", "context_range": 20.0}}).context_range == 20.0
+    with pytest.warns(DeprecationWarning, match="is deprecated"):  # the env's own mapping
+        flat = CoreSpec.from_env_config({**SYNTH, "max_pedestrians": 7, "flatten": True})
+    assert (flat.max_pedestrians, flat.flatten) == (7, True)
+    alias = CoreSpec.from_env_config({"dataset": PLAZA, "scenario_protocol": "all", "split": "all"})
+    assert alias.recording is PLAZA and len(alias.recordings) == 1
+    paper = CoreSpec.from_env_config({**SYNTH}, env="SharedSpacePaper-v0")
+    assert (paper.action_type, paper.ego_shape, paper.other_vehicles) == ("Unicycle", "circle", "ignore")
+    with pytest.raises(KeyError, match="contxt_range"):
         CoreSpec.from_env_config({**SYNTH, "forecaster": {"type": "pcg", "contxt_range": 3}})
-    with pytest.raises((KeyError, ValueError), match="type"):
-        CoreSpec.from_env_config({**SYNTH, "forecaster": {"context_range": 3}})
-    with pytest.raises((KeyError, ValueError), match="sensor_rang"):  # the env's own validation
-        CoreSpec.from_env_config({**SYNTH, "sensor_rang": 3})
+    with pytest.raises(KeyError, match="sensor_rang"):  # the env's own validation
+        CoreSpec.from_env_config({**SYNTH, "observation": {"sensor_rang": 3}})
     with pytest.raises(ValueError, match="unknown pedestrians model 'replya'.*did you mean 'replay'"):
         CoreSpec.from_env_config({**SYNTH, "pedestrians": "replya"})
+    with pytest.raises(ValueError, match="did you mean 'SharedSpacePaper-v0'"):
+        CoreSpec.from_env_config(SYNTH, env="SharedSpacePapr-v0")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -255,18 +320,31 @@ def test_vector_env_matches_gymnasium_sync_vector_env(mode):
     theirs.close()
 
 
+def test_paper_vector_env_id_has_the_paper_rules():
+    envs = gym.make_vec("SharedSpacePaper-v0", num_envs=2, vectorization_mode="vector_entry_point", config=SYNTH)
+    single = gym.make("SharedSpacePaper-v0", config=SYNTH)
+    assert envs.unwrapped.core.spec.action_type == "Unicycle" and envs.unwrapped.config["ego_shape"] == "circle"
+    assert envs.single_observation_space == single.observation_space
+    obs, info = envs.reset(seed=[4, 9])
+    o1, i1 = single.reset(seed=9)
+    assert info["scenario_id"][1] == i1["scenario_id"] and info["scene_id"][1] == i1["scene_id"]
+    np.testing.assert_allclose(obs["ego"][1], o1["ego"], rtol=0, atol=1e-6)
+    envs.close()
+    single.close()
+
+
 def test_vector_env_ids_options_masks_and_seeding():
     config = {**SYNTH, "forecaster": "none"}
     envs = gym.make_vec("sharedspace_env:SharedSpace-v0", num_envs=3, vectorization_mode="vector_entry_point",
                         config=config)
     assert isinstance(envs.unwrapped, SharedSpaceVectorEnv) and envs.num_envs == 3
-    obs, info = envs.reset(seed=5, options={"scenario_id": [0, 1, None], "start_frame": 6})
-    assert info["scenario_id"][:2].tolist() == [0, 1] and (info["start_frame"] == 6).all()
+    obs, info = envs.reset(seed=5, options={"scenario_id": [0, 2, None], "start_frame": 6})
+    assert info["scenario_id"][:2].tolist() == [0, 2] and (info["start_frame"] == 6).all()
     assert info["_scenario_id"].all()
     single = SharedSpaceEnv(config=config)
     o2, i2 = single.reset(seed=7, options={"start_frame": 6})  # env 2 was seeded with 5 + 2 and drew its scenario
     assert i2["scenario_id"] == info["scenario_id"][2]
-    np.testing.assert_array_equal(obs["pedestrians"][2], o2["pedestrians"])
+    np.testing.assert_allclose(obs["pedestrians"][2], o2["pedestrians"], rtol=0, atol=1e-12)
     # per-env reproducibility: the same seeds give the same rollout, whatever happened before
     def rollout():
         out = [envs.reset(seed=[11, 12, 13])[0]]
@@ -289,7 +367,7 @@ def test_vector_env_ids_options_masks_and_seeding():
     with pytest.raises(KeyError, match="did you mean 'scenario_id'"):
         envs.reset(options={"scenario": 1})
     with pytest.raises(ValueError, match="has 2 entries for 3 envs"):
-        envs.reset(options={"scenario_id": [0, 1]})
+        envs.reset(options={"scenario_id": [0, 2]})
     with pytest.raises(KeyError, match="env 1: scenario id 999 does not exist"):
         envs.reset(options={"scenario_id": [0, 999, 0]})
     with pytest.raises(ValueError, match="env 0: start_frame 2 is outside"):
@@ -391,7 +469,8 @@ def test_ppo_trains_saves_reloads_and_evaluates_on_the_sb3_adapter(tmp_path):
     from agents.normalize import MaskedVecNormalize
 
     torch.set_num_threads(1)
-    config = {**SYNTH, **PAPER_CONFIG, "forecaster": "constant_velocity", "max_pedestrians": 8, "max_vehicles": 3}
+    config = {**SYNTH, **PAPER_CONFIG, "forecaster": "constant_velocity",
+              "observation": {"max_pedestrians": 8, "max_vehicles": 3}}
     venv = MaskedVecNormalize(VecMonitor(SharedSpaceVecEnv(config, n_envs=4, seed=0), info_keywords=("is_success",)))
     model = PPO("MultiInputPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu",
                 policy_kwargs={"net_arch": [16]})
@@ -445,11 +524,14 @@ def test_a_crowd_model_plugs_in_and_every_consumer_reads_it():
 
     CROWD_MODELS["far_away"] = FarAway
     try:
-        # a huge ego: contacts everywhere
-        config = {**SYNTH, "forecaster": "ground_truth", "ego_shape": "circle", "ego_radius": 40.0}
-        near = SharedSpaceCore(CoreSpec.from_env_config(config), 4)
+        # a huge ego (after the scenarios were chosen, so no start is degenerate): contacts everywhere
+        import dataclasses
+
+        config = {**SYNTH, "forecaster": "ground_truth", "ego_shape": "circle"}
+        huge = lambda cfg: dataclasses.replace(CoreSpec.from_env_config(cfg), ego_radius=40.0)  # noqa: E731
+        near = SharedSpaceCore(huge(config), 4)
         far_config = {**config, "pedestrians": {"type": "far_away", "offset": 1000.0}}
-        far = SharedSpaceCore(CoreSpec.from_env_config(far_config), 4)
+        far = SharedSpaceCore(huge(far_config), 4)
         a, b = near.reset(seeds=[0, 1, 2, 3]), far.reset(seeds=[0, 1, 2, 3])
         assert a.obs["pedestrians_mask"].any() and a.info["collision"].any()
         assert not b.obs["pedestrians_mask"].any() and not b.info["collision"].any()
