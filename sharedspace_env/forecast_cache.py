@@ -223,7 +223,7 @@ class ExactBatchRollout:
         from predictor.history import velocity_known
 
         f = self.fast
-        B, O, M = present.shape
+        B, n_obs, M = present.shape
         is_ped = agent_class == 0
         is_veh = is_vehicle(agent_class)
         rolled = present[:, -1] & is_ped
@@ -251,7 +251,7 @@ class ExactBatchRollout:
         h = np.zeros((R, f.H), np.float32)
         c = np.zeros((R, f.H), np.float32)
         x_obs = self._embed(disp_r, gp_r, gv_r, call_rows, call_place)
-        for t in range(O):
+        for t in range(n_obs):
             hn, cn = self._cell(x_obs[:, t], h, c, call_rows, call_place)
             a = act[:, t : t + 1]
             h, c = np.where(a, hn, h), np.where(a, cn, c)
@@ -421,7 +421,7 @@ class PCGForecastTable:
             return
         arrays = self._load() if self.path is not None else None
         if arrays is None:
-            arrays = self._compute(BatchPredictor(predictor), progress, batch_scenes)
+            arrays = _one_thread(lambda: self._compute(BatchPredictor(predictor), progress, batch_scenes))
             if self.path is not None:
                 self._save(arrays)
             self.source = "computed"
@@ -549,6 +549,20 @@ class PCGForecastTable:
         key = self.row_scene * (A + 1) + self.row_col
         q = np.where((scene[..., None] >= 0) & (cols >= 0), scene[..., None] * (A + 1) + cols, -1)
         return _lookup(key, q)
+
+
+def _one_thread(compute):
+    """``compute()`` with torch on one thread: the table's bits (and the BLAS rule of
+    :func:`kernel_profile`) do not depend on the caller's thread count, and a shared machine is not
+    oversubscribed."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return compute()
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _lookup(keys: np.ndarray, queries: np.ndarray) -> np.ndarray:

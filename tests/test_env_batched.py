@@ -81,8 +81,9 @@ def test_core_equals_single_env_with_every_observation_option(hbs):
 
 
 @pytest.mark.dut
-@pytest.mark.parametrize("rules, forecaster, policy", [("paper", "pcg_cached", "random"), ("bicycle", "pcg", "scripted"),
-                                                       ("paper", "constant_velocity", "scripted")])
+@pytest.mark.parametrize("rules, forecaster, policy",
+                         [("paper", "pcg_cached", "random"), ("bicycle", "pcg", "scripted"),
+                          ("paper", "constant_velocity", "scripted")])
 def test_core_equals_single_env_on_dut_test_scenarios_each_on_its_scene(dut, rules, forecaster, policy, table_dir):
     config = {**(PAPER_CONFIG if rules == "paper" else {}), "forecaster": forecaster, "split": "test", "dataset": "dut"}
     scenarios = SharedSpaceEnv(config={**config, "forecaster": "none"}).scenarios
@@ -243,7 +244,8 @@ def test_core_reads_the_env_config_schema_nested_and_deprecated_flat():
     got = (spec.max_pedestrians, spec.sensor_range, spec.flatten, spec.goal_arc, spec.forecaster)
     assert got == (7, 9.0, True, True, "constant_velocity")
     assert spec.observation_space == SharedSpaceEnv(config={**SYNTH, **nested}).observation_space
-    assert CoreSpec.from_env_config({**SYNTH, "forecaster": {"type": "pcg", "context_range": 20.0}}).context_range == 20.0
+    pcg = CoreSpec.from_env_config({**SYNTH, "forecaster": {"type": "pcg", "context_range": 20.0}})
+    assert pcg.context_range == 20.0
     with pytest.warns(DeprecationWarning, match="is deprecated"):  # the env's own mapping
         flat = CoreSpec.from_env_config({**SYNTH, "max_pedestrians": 7, "flatten": True})
     assert (flat.max_pedestrians, flat.flatten) == (7, True)
