@@ -21,6 +21,8 @@ SPLITS = ("train", "validation", "test", "all")
 #: comparison with Golchoubian et al. (IEEE T-IV 2024); "highway": the env's defaults (highway-env
 #: kinematic bicycle, rectangle ego, other cars and cyclists collide).
 RULES = ("paper", "highway")
+#: how the training envs are run (agents.train.make_vec_env)
+VEC_ENVS = ("batched", "dummy", "subproc")
 
 
 def merge_env_config(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
@@ -104,7 +106,9 @@ class TrainConfig:
     # one process stepping 8 envs with batched policy inference is about 2x the env steps per CPU
     # second of 2 SubprocVecEnv workers here (the policy forward, not the env, dominates a step)
     n_envs: int = 8
-    vec_env: str = "dummy"  # "dummy" (envs in this process) or "subproc" (one worker process per env)
+    # "batched" (the batched core: all envs in this process, stepped together; SharedSpace ids only),
+    # "dummy" (single envs one after the other in this process) or "subproc" (one worker process per env)
+    vec_env: str = "batched"
     # run
     total_timesteps: int = 1_500_000
     seed: int = 0
@@ -113,6 +117,10 @@ class TrainConfig:
     # hardware: "cpu" (one torch thread, what the tests and CI assume), "cuda" / "cuda:N", or "auto"
     # (cuda when torch sees a GPU); not part of a recipe, so a resumed run may change it
     device: str = "cpu"
+    # torch threads of the PPO update (the gradient epochs; the rollout stays on one thread). More than 1
+    # helps only on cores no other job uses: with the other core busy, 2 threads made the update 4x slower
+    # here. Not part of a recipe, so a resumed run may change it
+    update_threads: int = 1
     checkpoint_freq: int = 100_000  # env steps between checkpoints
     eval_freq: int = 100_000  # env steps between validation evaluations (0: never)
     eval_max_scenarios: int = 0  # 0: every scenario of the validation split
@@ -147,10 +155,11 @@ class TrainConfig:
     def __post_init__(self) -> None:
         self._check_types()
         checks = [
-            (self.vec_env in ("subproc", "dummy"), "vec_env must be 'subproc' or 'dummy'", ["vec_env"]),
+            (self.vec_env in VEC_ENVS, f"vec_env must be one of {', '.join(VEC_ENVS)}", ["vec_env"]),
             (self.rules in RULES, f"rules must be one of {RULES}", ["rules"]),
             (self.lr_schedule in ("constant", "linear"), "lr_schedule must be 'constant' or 'linear'", ["lr_schedule"]),
             (self.n_envs >= 1, "n_envs must be >= 1", ["n_envs"]),
+            (self.update_threads >= 1, "update_threads must be >= 1", ["update_threads"]),
             (self.total_timesteps > 0, "total_timesteps must be > 0", ["total_timesteps"]),
             (
                 self.n_steps * self.n_envs >= self.batch_size >= 2,

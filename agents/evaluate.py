@@ -219,6 +219,70 @@ def run_protocol(
     ]
 
 
+class BatchedProtocol:
+    """:func:`run_protocol` on the batched core (:mod:`sharedspace_env.core`): the episodes of up to
+    ``max_envs`` (scenario, start offset) jobs run together, the policy acting on all their
+    observations in one call per step. The core and its tables are built once and reused.
+
+    The core reproduces the single env (``python -m sharedspace_env.equivalence``), so for a policy
+    whose action depends only on the observation (``TrainedPolicy``) the episodes are
+    :func:`run_protocol`'s on ``make_eval_env(env_id, env_config)``, up to the last float bits of the
+    batched policy call. ``env_id``: one the core runs (``SharedSpace-v0``, ``SharedSpacePaper-v0``,
+    with or without the ``sharedspace_env:`` prefix).
+    """
+
+    def __init__(self, env_id: str, env_config: dict[str, Any], max_envs: int = 256) -> None:
+        from sharedspace_env.core import CoreSpec
+
+        name = env_id.split(":", 1)[1] if env_id.startswith("sharedspace_env:") else env_id
+        self.spec = CoreSpec.from_env_config(evaluation_env_config(env_config), env=name)
+        self.max_envs = int(max_envs)
+        self._cores: dict[int, Any] = {}
+
+    def run(self, policy: Policy, scenario_ids: Sequence[int],
+            start_offsets: Sequence[int | None] = (None,)) -> list[Episode]:
+        """One episode per (scenario, start offset), scenario-major, as :func:`run_protocol`."""
+        jobs = [(int(sid), off) for sid in scenario_ids for off in start_offsets]
+        episodes: list[Episode] = []
+        for first in range(0, len(jobs), self.max_envs):
+            episodes += self._run(policy, jobs[first : first + self.max_envs])
+        return episodes
+
+    def _run(self, policy: Policy, batch: list[tuple[int, int | None]]) -> list[Episode]:
+        from sharedspace_env.core import SharedSpaceCore, info_dicts
+        from sharedspace_env.metrics import EpisodeRecord
+
+        n = len(batch)
+        if n not in self._cores:
+            self._cores[n] = SharedSpaceCore(self.spec, n)
+        core = self._cores[n]
+        out = core.reset(seeds=[0] * n, scenario_ids=[sid for sid, _ in batch], start_frames=[off for _, off in batch])
+        obs = out.obs
+        infos = [[info] for info in info_dicts(out.info, n)]
+        returns = np.zeros(n)
+        live = np.ones(n, bool)
+        while live.any():
+            actions = np.asarray(policy.act(obs), dtype=np.float64).reshape(n, -1)
+            actions[~live] = 0.0  # an ended episode's env is reset by the core; its steps are not recorded
+            res = core.step(actions, autoreset="next_step")
+            step_infos = info_dicts(res.info, len(res.stepped))
+            rows = np.nonzero(live[res.stepped])[0]  # the live episodes' rows of this step
+            for j in rows:
+                infos[res.stepped[j]].append(step_infos[j])
+                returns[res.stepped[j]] += float(res.reward[j])
+            live[res.stepped[rows[res.terminated[rows] | res.truncated[rows]]]] = False
+            if isinstance(obs, dict):
+                obs = {k: v.copy() for k, v in obs.items()}
+                for k in obs:
+                    obs[k][res.stepped] = res.obs[k]
+            else:  # a flat observation
+                obs = obs.copy()
+                obs[res.stepped] = res.obs
+        return [Episode(record=EpisodeRecord.from_infos(infos[e], self.spec.data_dt), start_offset=off,
+                        outcome=_outcome(infos[e][-1]), episode_return=float(returns[e]))
+                for e, (_, off) in enumerate(batch)]
+
+
 # ---------------------------------------------------------------------------------------------
 # Metrics
 # ---------------------------------------------------------------------------------------------

@@ -46,13 +46,18 @@ def normalize_observation(obs: dict[str, np.ndarray], obs_rms: dict[str, Any], s
     """Normalise the keys of ``obs`` that have statistics in ``obs_rms`` (objects with ``mean`` and
     ``var``); set rows use per-feature statistics and padded rows (mask 0) stay exactly zero; other
     keys (the masks) are copied unchanged. Works on one observation or a batch."""
-    out = {k: np.array(v, copy=True) for k, v in obs.items()}
+    out = {k: np.array(v, copy=True) for k, v in obs.items() if k not in obs_rms}
     for key, rms in obs_rms.items():
-        z = (np.asarray(obs[key], dtype=np.float64) - rms.mean) / np.sqrt(rms.var + epsilon)
-        z = np.clip(z, -clip_obs, clip_obs)
-        if key in set_keys:
-            z = z * (np.asarray(obs[set_keys[key]]) > 0.5)[..., None]
-        out[key] = z.astype(np.float32)
+        x = np.asarray(obs[key])
+        if key in set_keys:  # the real rows only (most rows are padding): the same values, zeros elsewhere
+            real = np.asarray(obs[set_keys[key]]) > 0.5
+            z = np.zeros(x.shape, np.float32)
+            rows = (x[real].astype(np.float64) - rms.mean) / np.sqrt(rms.var + epsilon)
+            z[real] = np.clip(rows, -clip_obs, clip_obs)
+            out[key] = z
+        else:
+            z = (x.astype(np.float64) - rms.mean) / np.sqrt(rms.var + epsilon)
+            out[key] = np.clip(z, -clip_obs, clip_obs).astype(np.float32)
     return out
 
 
@@ -152,9 +157,12 @@ class MaskedVecNormalize(VecNormalize):
         if self.training:
             self._update_reward(rewards)
         rewards = self.normalize_reward(rewards)
-        for idx in np.flatnonzero(dones):
-            if "terminal_observation" in infos[idx]:
-                infos[idx]["terminal_observation"] = self.normalize_obs(infos[idx]["terminal_observation"])
+        ended = [i for i in np.flatnonzero(dones) if "terminal_observation" in infos[i]]
+        if ended:  # the final observations of the ended episodes, normalised as one batch
+            final = {k: np.stack([infos[i]["terminal_observation"][k] for i in ended]) for k in obs}
+            final = self.normalize_obs(final)
+            for j, i in enumerate(ended):
+                infos[i]["terminal_observation"] = {k: v[j] for k, v in final.items()}
         self.returns[dones] = 0
         return obs, rewards, dones, infos
 

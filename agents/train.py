@@ -10,9 +10,11 @@ Settings, lowest precedence first: the recipe (``--recipe NAME``, default the he
 ``agents/recipes/``), a ``--config`` file of TrainConfig fields, the flags. ``--env-config`` is merged
 onto the recipe's env config (option dicts merged); with another ``--env-id`` it starts from nothing.
 
-Reading order: config -> vectorised envs (SubprocVecEnv workers, MaskedVecNormalize) -> PPO with
-the set extractor -> callbacks (progress bar, atomic checkpoints, validation-based model
-selection) -> learn. Everything the run writes lives in ``--run-dir``:
+Reading order: config -> vectorised envs (by default the batched core, ``--vec-env batched``: all
+envs in this process, stepped together; ``dummy`` / ``subproc`` run single envs; MaskedVecNormalize
+around them) -> PPO with the set extractor (agents.ppo.SharedSpacePPO) -> callbacks (progress bar,
+atomic checkpoints, validation-based model selection; a batched run validates on the batched core, all
+episodes at once) -> learn. Everything the run writes lives in ``--run-dir``:
 
     config.json                      all settings (agents.config.TrainConfig)
     tb/                              TensorBoard logs
@@ -84,16 +86,48 @@ def check_env_config(cfg: TrainConfig) -> None:
         raise UserError(f"--env-id {cfg.env_id}: {exc}") from None
 
 
+#: env ids the batched core runs (``vec_env="batched"``), with or without the module prefix
+BATCHED_ENV_IDS = ("SharedSpace-v0", "SharedSpacePaper-v0")
+
+
+def batched_env_name(env_id: str) -> str | None:
+    """The single env the batched core mirrors for ``env_id`` (``"sharedspace_env:SharedSpace-v0"`` ->
+    ``"SharedSpace-v0"``), or None when the core does not run it."""
+    name = env_id.split(":", 1)[1] if env_id.startswith("sharedspace_env:") else env_id
+    return name if name in BATCHED_ENV_IDS else None
+
+
+def check_vec_env(cfg: TrainConfig) -> str | None:
+    """The single env the batched core runs for the run (``vec_env="batched"``), or None for the other
+    vec envs; a :class:`UserError` when the core does not run ``cfg.env_id``."""
+    if cfg.vec_env != "batched":
+        return None
+    name = batched_env_name(cfg.env_id)
+    if name is None:
+        raise UserError(f"--vec-env batched runs {' and '.join(BATCHED_ENV_IDS)} only, not --env-id "
+                        f"{cfg.env_id}; use --vec-env dummy or subproc for other envs")
+    return name
+
+
 def make_vec_env(cfg: TrainConfig):
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    """The run's training envs behind :class:`agents.normalize.MaskedVecNormalize`: ``"batched"`` (the
+    batched core, :class:`sharedspace_env.vector.SharedSpaceVecEnv`, all envs stepped together in this
+    process, with SB3's ``VecMonitor``), ``"dummy"`` (one single env after the other in this process) or
+    ``"subproc"`` (one worker process per env). All three give the same episodes for the same seed."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     from agents.normalize import MaskedVecNormalize
 
-    thunks = [make_env(cfg.env_id, cfg.env_kwargs_config(cfg.train_split)) for _ in range(cfg.n_envs)]
-    if cfg.vec_env == "subproc":
-        venv = SubprocVecEnv(thunks, start_method="forkserver")
+    config = cfg.env_kwargs_config(cfg.train_split)
+    if cfg.vec_env == "batched":
+        from sharedspace_env.vector import SharedSpaceVecEnv
+
+        venv = VecMonitor(SharedSpaceVecEnv(config, cfg.n_envs, env=check_vec_env(cfg), progress=True),
+                          info_keywords=("is_success",))
+    elif cfg.vec_env == "subproc":
+        venv = SubprocVecEnv([make_env(cfg.env_id, config) for _ in range(cfg.n_envs)], start_method="forkserver")
     else:
-        venv = DummyVecEnv(thunks)
+        venv = DummyVecEnv([make_env(cfg.env_id, config) for _ in range(cfg.n_envs)])
     return MaskedVecNormalize(
         venv,
         norm_obs=cfg.norm_obs,
@@ -108,9 +142,8 @@ def make_vec_env(cfg: TrainConfig):
 # 2. The PPO model
 # ---------------------------------------------------------------------------------------------
 def make_model(cfg: TrainConfig, venv, device: str = "cpu"):
-    from stable_baselines3 import PPO
-
     from agents.extractor import SharedSpaceExtractor
+    from agents.ppo import SharedSpacePPO
 
     lr = cfg.learning_rate
     learning_rate = (lambda progress_remaining: lr * progress_remaining) if cfg.lr_schedule == "linear" else lr
@@ -120,7 +153,7 @@ def make_model(cfg: TrainConfig, venv, device: str = "cpu"):
         net_arch=dict(pi=list(cfg.net_arch), vf=list(cfg.net_arch)),
         log_std_init=cfg.log_std_init,
     )
-    return PPO(
+    model = SharedSpacePPO(
         "MultiInputPolicy",
         venv,
         learning_rate=learning_rate,
@@ -140,6 +173,8 @@ def make_model(cfg: TrainConfig, venv, device: str = "cpu"):
         device=device,
         verbose=0,
     )
+    model.update_threads = cfg.update_threads
+    return model
 
 
 # ---------------------------------------------------------------------------------------------
@@ -211,6 +246,10 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
             self.env = ev.make_eval_env(cfg.env_id, cfg.env_kwargs_config(cfg.val_split))
             ids = ev.split_scenario_ids(self.env, cfg.val_split)
             self.scenario_ids = ids[: cfg.eval_max_scenarios] if cfg.eval_max_scenarios else ids
+            # a run on the batched core validates on it too: every episode of the protocol at once
+            self.batched = None
+            if cfg.vec_env == "batched" and cfg.eval_freq:
+                self.batched = ev.BatchedProtocol(cfg.env_id, cfg.env_kwargs_config(cfg.val_split))
 
         def _on_step(self) -> bool:
             if cfg.eval_freq and self.model.num_timesteps >= state["next_eval"]:
@@ -223,9 +262,12 @@ def make_callbacks(cfg: TrainConfig, state: dict[str, Any], stop_at: int | None 
         def validate(self) -> dict[str, Any]:
             normalizer = ObservationNormalizer(self.training_env.stats_dict(), self.env.observation_space)
             policy = TrainedPolicy.from_model(self.model, normalizer, name="validation")  # frozen statistics snapshot
-            episodes = ev.run_protocol(
-                self.env, policy, self.scenario_ids, start_offsets=cfg.eval_start_offsets, progress=False
-            )
+            if self.batched is not None:
+                episodes = self.batched.run(policy, self.scenario_ids, start_offsets=cfg.eval_start_offsets)
+            else:
+                episodes = ev.run_protocol(
+                    self.env, policy, self.scenario_ids, start_offsets=cfg.eval_start_offsets, progress=False
+                )
             table = ev.benchmark_table(episodes)
             collisions = table["collision"]["count"] + table["vehicle_collision"]["count"]
             entry = {
@@ -385,12 +427,12 @@ def load_checkpoint(run_dir: Path, venv, device: str = "cpu") -> tuple[Any, dict
     the run's latest readable checkpoint. A checkpoint that cannot be read is moved aside to
     ``checkpoints/corrupt_<name>`` and the previous one is used, with a note saying so; none readable is a
     :class:`UserError`."""
-    from stable_baselines3 import PPO
+    from agents.ppo import SharedSpacePPO
 
     failures: list[str] = []
     for step_dir in checkpoint_candidates(run_dir):
         try:
-            model = PPO.load(
+            model = SharedSpacePPO.load(
                 step_dir / "model.zip", env=venv, device=device, custom_objects={"tensorboard_log": str(run_dir / "tb")}
             )
             stats = json.loads((step_dir / "normalization.json").read_text())
@@ -437,11 +479,13 @@ def train(
     torch.set_num_threads(1)
     device = resolve_device(cfg.device)
     run_dir = Path(cfg.run_dir)
+    check_vec_env(cfg)
     check_env_config(cfg)
     venv = make_vec_env(cfg)
     try:
         if resume:
             model, state = load_checkpoint(run_dir, venv, device)
+            model.update_threads = cfg.update_threads
             state.pop("num_timesteps", None)
             # the session that wrote this checkpoint was killed if training_time.json does not reach it:
             # record its work up to the checkpoint (the steps after it are lost and trained again)
@@ -537,7 +581,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume",
         metavar="RUN_DIR",
         help="continue the run in RUN_DIR from its latest checkpoint "
-        "(uses RUN_DIR/config.json; only --total-timesteps and --device may be changed; an unreadable latest "
+        "(uses RUN_DIR/config.json; only --total-timesteps, --device and --update-threads may be changed; an "
+        "unreadable latest "
         "checkpoint is moved aside and the previous one used)",
     )
     p.add_argument(
@@ -584,6 +629,10 @@ def _config_file(path: str) -> dict[str, Any]:
     return {k: data[k] for k in given}
 
 
+#: the settings a resumed run may change (the step budget and the hardware)
+RESUME_CHANGES = ("total_timesteps", "device", "update_threads")
+
+
 def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, bool]:
     """The run's TrainConfig: the recipe, then ``--config``, then the flags; or the run's own for ``--resume``."""
     from agents.config import merge_env_config
@@ -600,10 +649,11 @@ def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, bool]:
             raise UserError(f"--resume {args.resume}: the run's settings are in its config.json; drop --recipe, "
                             "--config and --data")
         cfg = TrainConfig.load(Path(args.resume) / "config.json")
-        changed = {k for k, v in overrides.items() if getattr(cfg, k) != v} - {"total_timesteps", "device"}
+        changed = {k for k, v in overrides.items() if getattr(cfg, k) != v} - set(RESUME_CHANGES)
         if changed:
             raise UserError(
-                f"--resume {args.resume}: cannot change {sorted(changed)} of a run; only --total-timesteps and --device"
+                f"--resume {args.resume}: cannot change {sorted(changed)} of a run; only "
+                + ", ".join("--" + k.replace("_", "-") for k in RESUME_CHANGES)
             )
         return cfg.replace(**overrides, run_dir=str(args.resume)), True
     recipe = load_recipe(args.recipe or HEADLINE)

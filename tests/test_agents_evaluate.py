@@ -202,6 +202,8 @@ def test_seeds_summary_gives_mean_std_min_max_over_seed_files(episodes, tmp_path
 TINY_TRAIN = [
     "--env-id",
     ENV_ID,
+    "--vec-env",
+    "dummy",
     "--rules",
     "highway",
     "--env-config",

@@ -11,7 +11,15 @@ import pytest
 
 from agents.config import TrainConfig
 from agents.errors import UserError
-from agents.recipes import BOOKKEEPING, HEADLINE, differences, load_recipe, recipe_names, recipe_table
+from agents.recipes import (
+    BOOKKEEPING,
+    HEADLINE,
+    STUDY_HEADLINE,
+    differences,
+    load_recipe,
+    recipe_names,
+    recipe_table,
+)
 from agents.train import build_parser, config_from_args
 
 RECIPE_FIELDS = sorted(f.name for f in dataclasses.fields(TrainConfig) if f.name not in BOOKKEEPING)
@@ -83,7 +91,7 @@ def test_an_unknown_recipe_is_one_line_with_a_suggestion():
 
 
 def test_differences_name_every_changed_setting():
-    diff = differences(load_recipe("off-path-reverse-limit-goal-margin"), load_recipe(HEADLINE))
+    diff = differences(load_recipe("off-path-reverse-limit-goal-margin"), load_recipe(STUDY_HEADLINE))
     assert diff == {
         "env_config.action.max_reverse_speed": (None, 1.3889),
         "env_config.goal_margin": (None, 0.25),
@@ -118,7 +126,8 @@ def test_sharedspace_train_recipe_writes_the_recipe_plus_the_overrides(hbs, tmp_
     written = json.loads((run / "config.json").read_text())
     recipe = _recipe_file(HEADLINE)
     recipe.pop("description")
-    assert written == {**recipe, **overrides, "run_dir": str(run), "seed": 0, "device": "cpu", "recipe": HEADLINE}
+    assert written == {**recipe, **overrides, "run_dir": str(run), "seed": 0, "device": "cpu", "update_threads": 1,
+                       "recipe": HEADLINE}
     assert json.loads((run / "final" / "config.json").read_text()) == written
 
 

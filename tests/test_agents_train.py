@@ -18,6 +18,8 @@ from agents.train import main as train_main
 TINY = [
     "--env-id",
     ENV_ID,
+    "--vec-env",
+    "dummy",  # the batched env runs SharedSpace ids only
     "--rules",
     "highway",
     "--env-config",
@@ -129,6 +131,7 @@ def test_a_killed_session_is_recorded_up_to_its_last_checkpoint(tmp_path):
 
     cfg = TrainConfig(
         env_id=ENV_ID,
+        vec_env="dummy",
         rules="highway",
         env_config={"n_pedestrians": 8},
         n_envs=2,
@@ -187,6 +190,7 @@ def test_extra_callbacks_run_after_the_runs_own(tmp_path):
 
     cfg = TrainConfig(
         env_id=ENV_ID,
+        vec_env="dummy",
         rules="highway",
         env_config={"n_pedestrians": 8},
         n_envs=2,

@@ -20,10 +20,12 @@ from dataclasses import dataclass
 from importlib.resources import files
 from typing import Any
 
-#: the recipe the README's headline rows come from, and agents.train's defaults
+#: the headline recipe: agents.train's defaults
 HEADLINE = "headline"
+#: the headline recipe the driving study's tables were trained with (8 single envs, 1.5 M steps)
+STUDY_HEADLINE = "headline-1.5m"
 #: TrainConfig fields that belong to a run, not to its recipe
-BOOKKEEPING = ("run_dir", "seed", "device", "recipe")
+BOOKKEEPING = ("run_dir", "seed", "device", "update_threads", "recipe")
 
 
 @dataclass(frozen=True)
@@ -88,12 +90,18 @@ def _cell(value: Any) -> str:
 
 
 def recipe_table() -> str:
-    """The recipes as a markdown table: name, description, what differs from the headline, and the command."""
-    head = load_recipe(HEADLINE)
-    lines = ["| recipe | what it is | differs from the headline recipe in | train it |", "|---|---|---|---|"]
+    """The recipes as a markdown table: name, description, what differs from the closer of the two
+    headline recipes (:data:`HEADLINE`, :data:`STUDY_HEADLINE`), and the command."""
+    heads = [load_recipe(HEADLINE), load_recipe(STUDY_HEADLINE)]
+    lines = ["| recipe | what it is | differs from | train it |", "|---|---|---|---|"]
     for name in recipe_names():
         recipe = load_recipe(name)
+        if name == HEADLINE:
+            lines.append(f"| `{name}` | {recipe.description} | - | `sharedspace train --recipe {name}` |")
+            continue
+        head = min((h for h in heads if h.name != name), key=lambda h: len(differences(recipe, h)))  # ties: headline
         diff = differences(recipe, head)
-        changes = "; ".join(f"`{k}` {_cell(b)} (headline {_cell(a)})" for k, (a, b) in diff.items()) or "-"
-        lines.append(f"| `{name}` | {recipe.description} | {changes} | `sharedspace train --recipe {name}` |")
+        changes = "; ".join(f"`{k}` {_cell(b)} (there {_cell(a)})" for k, (a, b) in diff.items())
+        base = f"`{head.name}`: {changes or 'nothing'}"
+        lines.append(f"| `{name}` | {recipe.description} | {base} | `sharedspace train --recipe {name}` |")
     return "\n".join(lines) + "\n"

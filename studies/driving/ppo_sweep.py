@@ -6,7 +6,7 @@
     python -m studies.driving.ppo_sweep table --seeds 0 --out results/agents/ppo_sweep_validation.md  # stage 1's rank
 
 The settings and the rule are in ``studies/driving/ppo_sweep.json``, fixed before the runs. ``run`` trains
-``runs/sweep_<setting>_s<seed>`` with the headline recipe (``agents/recipes/headline.json``) plus the
+``runs/sweep_<setting>_s<seed>`` with the headline recipe of the study (``agents/recipes/headline-1.5m.json``) plus the
 setting's change, for the sweep's first ``stop_at`` env steps of a ``total_timesteps`` run (``agents.train
 --stop-at``: the learning-rate schedule is the whole run's, and ``python -m agents.train --resume`` finishes
 it later). It resumes a run that was killed, and refuses a run directory whose config is not the sweep's.
@@ -29,8 +29,8 @@ import numpy as np
 from agents.errors import ArgumentParser, UserError, command
 
 SWEEP = Path(__file__).resolve().parent / "ppo_sweep.json"
-#: the recipe the sweep changes one setting of
-BASE_RECIPE = "headline"
+#: the recipe the sweep changes one setting of (the headline recipe when the sweep was fixed)
+BASE_RECIPE = "headline-1.5m"
 KEYS = ("rule", "env_config", "total_timesteps", "stop_at", "metric_from", "settings", "descriptions")
 
 

@@ -59,10 +59,10 @@ STUDY_RECIPES: tuple[StudyRecipe, ...] = (
     ),
     _entry("ppo2gm_", "goal-margin-0.5", f"{HEADLINE_LABEL}, 0.5 m goal margin"),
     _entry("ppo2gm25_", "goal-margin-0.25", f"{HEADLINE_LABEL}, 0.25 m goal margin"),
-    _entry("ppo2rs_", "headline", HEADLINE_LABEL),
+    _entry("ppo2rs_", "headline-1.5m", HEADLINE_LABEL),
     _entry(
         "ppo2rs_retrained_",
-        "headline",
+        "headline-1.5m",
         f"{HEADLINE_LABEL}, seed 2 retrained on another machine (not one of the 5 seeds)",
     ),
     _entry("ppo2cpa_", "paper-reward", "closest-approach columns"),

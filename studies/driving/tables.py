@@ -41,7 +41,7 @@ SOURCES: dict[str, Source] = {
     "| driver (58 HBS test scenarios) |": "results/agents/readme_tables_test.md",
     "| larger protocol (174 episodes per seed, pooled) |": "results/agents/readme_tables_test.md",
     "| rank | setting | change |": "results/agents/ppo_sweep_validation.md",
-    "| recipe | what it is | differs from the headline recipe in |": recipe_table_lines,
+    "| recipe | what it is | differs from |": recipe_table_lines,
 }
 
 
