@@ -20,14 +20,19 @@ ENTRY_POINT = "sharedspace_env.env:SharedSpaceEnv"
 #: the published benchmark's rules as their own id (highway-env's variant convention)
 PAPER_ENV_ID = "SharedSpacePaper-v0"
 PAPER_ENTRY_POINT = "sharedspace_env.env:SharedSpacePaperEnv"
+#: the batched vector envs (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``)
+VECTOR_ENTRY_POINT = "sharedspace_env.vector:SharedSpaceVectorEnv"
+PAPER_VECTOR_ENTRY_POINT = "sharedspace_env.vector:SharedSpacePaperVectorEnv"
 
 
 def register() -> None:
     """Register ``SharedSpace-v0`` and ``SharedSpacePaper-v0`` with gymnasium (idempotent)."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point=ENTRY_POINT, disable_env_checker=False)
+        gymnasium.register(id=ENV_ID, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
+                           disable_env_checker=False)
     if PAPER_ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=PAPER_ENV_ID, entry_point=PAPER_ENTRY_POINT, disable_env_checker=False)
+        gymnasium.register(id=PAPER_ENV_ID, entry_point=PAPER_ENTRY_POINT, vector_entry_point=PAPER_VECTOR_ENTRY_POINT,
+                           disable_env_checker=False)
 
 
 register()
