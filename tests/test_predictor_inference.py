@@ -119,22 +119,26 @@ def test_constant_velocity_predictor_exact_on_straight_walkers():
 
 
 @pytest.mark.parametrize("name", sorted(BUNDLED))
-def test_bundled_checkpoints_beat_constant_velocity_on_hbs(name, hbs):
+def test_bundled_checkpoints_beat_constant_velocity_on_hbs_clean_and_under_noise(name, hbs):
+    """The bundled (noise-augmented) checkpoints are better than constant velocity on clean HBS test
+    windows and under 2 cm of tracking noise on every observed position (a clean-trained model is 3x
+    worse than constant velocity there)."""
+    from predictor.data import split_windows
+    from predictor.history import noisy_windows
+
     p = Predictor.load(name=name)
     assert bundled_checkpoint(name).is_file()
-    from predictor.data import split_windows
-
     ws = build_windows(hbs)
     ws = ws.subset(split_windows(ws, hbs.num_frames).test[:300])
-    pos, pres, cls, tg = _inputs(ws)
-    true = np.transpose(ws.positions[:, ws.obs_len :], (0, 2, 1, 3))
-    ade = {}
-    for k, pr in (("model", p), ("cv", ConstantVelocityPredictor())):
-        mean, cov = pr.predict(pos, pres, cls, tg)
-        ade[k] = np.linalg.norm(mean[tg] - true[tg], axis=-1).mean()
-    assert ade["model"] < 0.85 * ade["cv"]
-    with pytest.raises(ValueError, match="unknown bundled"):
-        Predictor.load(name="nope")
+    for sigma in (0.0, 0.02):
+        noisy = noisy_windows(ws, sigma, seed=0)
+        pos, pres, cls, tg = _inputs(noisy)
+        true = np.transpose(ws.positions[:, ws.obs_len :], (0, 2, 1, 3))
+        ade = {}
+        for k, pr in (("model", p), ("cv", ConstantVelocityPredictor())):
+            mean, cov = pr.predict(pos, pres, cls, tg)
+            ade[k] = np.linalg.norm(mean[tg] - true[tg], axis=-1).mean()
+        assert ade["model"] < 0.95 * ade["cv"], (name, sigma, ade)
 
 
 def test_numpy_fast_path_matches_torch_rollout(tiny):

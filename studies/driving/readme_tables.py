@@ -144,7 +144,12 @@ HEADLINE = [
     ),
     (
         "ours: `ppo_paper_pcg` (bundled, the demo's: the headline recipe's retrained seed 2, its best-validation "
-        "run), online PCG",
+        "run), online PCG, as recorded with the previous environment and forecaster",
+        "result",
+        "ppo_paper_pcg_previous-env_test.json",
+    ),
+    (
+        "ours: `ppo_paper_pcg`, re-evaluated: causal velocities, the noise-robust PCG forecaster",
         "result",
         "ppo_paper_pcg_test.json",
     ),
@@ -188,7 +193,10 @@ README = [
         "seeds",
         f"{CURRENT}, {PATH}: {PCG} behind the safety filter",
     ),
-    ("ours: `ppo_paper_pcg` (bundled, the demo's), online PCG", "result", "ppo_paper_pcg_test.json"),
+    ("ours: `ppo_paper_pcg` (bundled, the demo's), online PCG, previous env and forecaster", "result",
+     "ppo_paper_pcg_previous-env_test.json"),
+    ("ours: `ppo_paper_pcg`, re-evaluated: causal velocities, noise-robust PCG forecaster", "result",
+     "ppo_paper_pcg_test.json"),
     ("ours: constant speed toward the goal", "result", "constant-speed_test.json"),
     ("ours: `stopped` (stands still from the first decision)", "result", "stopped_test.json"),
     ("ours: human driver (replay)", "result", "human_test.json"),
