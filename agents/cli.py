@@ -6,6 +6,7 @@
     sharedspace env [...]         human-driver table, scenarios (python -m sharedspace_env)
     sharedspace train [...]       train a PPO driver (python -m agents.train)
     sharedspace evaluate [...]    evaluate a driver (python -m agents.evaluate)
+    sharedspace jobs run JOBS     run a list of training jobs on Ray (python -m agents.jobs; the cluster extra)
 
 ``sharedspace COMMAND --help`` gives each command's options.
 """
@@ -24,6 +25,7 @@ COMMANDS = {
     "env": ("sharedspace_env.__main__", "main"),
     "train": ("agents.train", "main"),
     "evaluate": ("agents.evaluate", "main"),
+    "jobs": ("agents.jobs", "main"),
 }
 
 

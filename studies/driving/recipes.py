@@ -115,6 +115,36 @@ def tested_forecaster(run_dir: str | Path) -> str:
     return evaluation_forecaster(name)
 
 
+def job_file(recipe: str, jobs: str, prefix: str | None = None, steps: int | None = None, env_extra: str = "",
+             train_flags: str = "", evaluate: bool = True) -> dict:
+    """The job file (:mod:`agents.jobs`) of a study group: ``jobs`` as ``"forecaster:seed ..."`` pairs, each
+    run ``runs/<prefix><forecaster>_s<seed>`` of ``recipe`` trained with that forecaster (plus the
+    ``env_extra`` entries, a JSON object's inside such as ``'"goal_margin": 0.5'``, and the ``train_flags``),
+    its record in ``results/agents/training`` and, with ``evaluate``, its test results in ``results/agents``
+    (both protocols, tested with the forecaster its training one stands for and with the training one)."""
+    import shlex
+
+    prefix = prefix or by_recipe(recipe).prefix
+    try:
+        extra = json.loads("{" + env_extra + "}")
+    except json.JSONDecodeError as error:
+        raise UserError(f"ENV_EXTRA {env_extra!r}: not the inside of a JSON object ({error})") from None
+    out = []
+    for pair in jobs.split():
+        forecaster, _, seed = pair.partition(":")
+        if not forecaster or not seed.isdigit():
+            raise UserError(f"JOBS entry {pair!r}: expected forecaster:seed, e.g. pcg_cached:0")
+        args = shlex.split(train_flags) + (["--total-timesteps", str(steps)] if steps else [])
+        job = {"name": f"{prefix}{forecaster}_s{seed}", "recipe": recipe, "seed": int(seed),
+               "run_dir": f"runs/{prefix}{forecaster}_s{seed}", "env_config": {"forecaster": forecaster, **extra},
+               "args": args}
+        if evaluate:
+            job["evaluate"] = {"forecasters": "auto", "split": "test", "start_offsets": [5, 10, 15],
+                               "out_dir": "results/agents"}
+        out.append(job)
+    return {"records": "results/agents/training", "jobs": out}
+
+
 @command
 def main(argv=None) -> None:
     parser = ArgumentParser(
@@ -128,7 +158,20 @@ def main(argv=None) -> None:
     sub.add_parser("labels", help="prefix|label lines, in table order")
     sub.add_parser("tested-forecaster", help="the forecaster a run directory is tested with").add_argument("run")
     sub.add_parser("json", help="the whole list as JSON")
+    p_jobs = sub.add_parser("jobs", help="the job file (agents.jobs) of a group of runs, to standard output")
+    p_jobs.add_argument("--recipe", required=True)
+    p_jobs.add_argument("--jobs", required=True, help='forecaster:seed pairs, e.g. "pcg_cached:0 none:1"')
+    p_jobs.add_argument("--prefix", default=None, help="run-name prefix (default: the recipe's in the study list)")
+    p_jobs.add_argument("--steps", type=int, default=None, help="total env steps (default: the recipe's)")
+    p_jobs.add_argument("--env-extra", default="", help='more env-config entries, e.g. \'"goal_margin": 0.5\'')
+    p_jobs.add_argument("--train-flags", default="", help='more agents.train flags, e.g. "--ent-coef 0.01"')
+    p_jobs.add_argument("--no-evaluate", action="store_true", help="train and record only")
     args = parser.parse_args(argv)
+    if args.command == "jobs":
+        spec = job_file(args.recipe, args.jobs, args.prefix, args.steps, args.env_extra, args.train_flags,
+                        evaluate=not args.no_evaluate)
+        print(json.dumps(spec, indent=1))
+        return
     if args.command == "prefix":
         print(by_recipe(args.recipe).prefix)
     elif args.command == "summary":
