@@ -23,8 +23,8 @@ writes what the study's shell runner wrote: the run's training record (``records
 ``agents.evaluate`` (``--start-offsets``, one result file per test forecaster; ``"auto"``: the forecaster
 the training one stands for, e.g. ``pcg`` for ``pcg_cached``, and the training one). Relative paths are
 resolved against the current directory (as ``agents.train --run-dir`` does); on a cluster they must be
-on a file system every node sees, and every node needs the project installed. The command waits for every job, prints one line
-per job and exits non-zero when one failed.
+on a file system every node sees, and every node needs the project installed. The command waits for
+every job, prints one line per job and exits non-zero when one failed.
 """
 
 from __future__ import annotations

@@ -112,7 +112,8 @@ def test_the_driving_study_writes_its_runs_as_a_job_file(tmp_path, monkeypatch):
     assert [j.name for j in jobs] == ["ppo2rs_pcg_cached_s0", "ppo2rs_none_s2"] and jobs[1].seed == 2
     assert jobs[0].env_config == {"forecaster": "pcg_cached", "goal_margin": 0.5}
     assert jobs[0].args == ["--ent-coef", "0.01", "--total-timesteps", "300000"]
-    assert jobs[0].evaluate["start_offsets"] == [5, 10, 15] and jobs[0].records == str(tmp_path / "results/agents/training")
+    assert jobs[0].evaluate["start_offsets"] == [5, 10, 15]
+    assert jobs[0].records == str(tmp_path / "results/agents/training")
     assert jobs[0].train_argv()[:6] == ["--recipe", "headline-1.5m", "--seed", "0", "--run-dir",
                                         str(tmp_path / "runs" / "ppo2rs_pcg_cached_s0")]
     with pytest.raises(UserError, match="JOBS entry 'pcg': expected forecaster:seed"):

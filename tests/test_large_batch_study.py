@@ -16,7 +16,8 @@ def test_every_candidate_is_a_valid_headline_run_on_the_batched_env(tmp_path):
     for name in study["candidates"]:
         cfg = lb.train_config(study, name, tmp_path)
         assert cfg.vec_env == "batched" and cfg.val_split == "validation" and cfg.recipe == "headline"
-        assert cfg.env_config["forecaster"] == "pcg_cached" and cfg.total_timesteps == study["common"]["total_timesteps"]
+        assert cfg.env_config["forecaster"] == "pcg_cached"
+        assert cfg.total_timesteps == study["common"]["total_timesteps"]
         assert cfg.n_steps * cfg.n_envs % cfg.batch_size == 0  # whole minibatches
     with pytest.raises(UserError, match="did you mean 'e2-b4096-lr5e-4'"):
         lb.train_config(study, "e2-b4096-lr5e4", tmp_path)
