@@ -105,12 +105,12 @@ class TrainConfig:
     val_split: str = "validation"
     # one process stepping 8 envs with batched policy inference is about 2x the env steps per CPU
     # second of 2 SubprocVecEnv workers here (the policy forward, not the env, dominates a step)
-    n_envs: int = 8
+    n_envs: int = 128
     # "batched" (the batched core: all envs in this process, stepped together; SharedSpace ids only),
     # "dummy" (single envs one after the other in this process) or "subproc" (one worker process per env)
     vec_env: str = "batched"
     # run
-    total_timesteps: int = 1_500_000
+    total_timesteps: int = 10_000_000
     seed: int = 0
     run_dir: str = "runs/ppo"
     recipe: str | None = None  # the named recipe (agents/recipes/) the settings started from; flags may override
@@ -128,10 +128,12 @@ class TrainConfig:
     # the selection less noisy than one episode per scenario (48 validation scenarios saturate early)
     eval_start_offsets: list = field(default_factory=lambda: [5, 10, 15])
     # PPO
-    n_steps: int = 256  # per env (8 x 256 = 2,048 steps per update)
-    batch_size: int = 256
-    n_epochs: int = 5
-    learning_rate: float = 2e-4
+    # per env (128 x 64 = 8,192 steps per update); the PPO settings were chosen on validation
+    # (studies/driving/large_batch.json, results/agents/large_batch_validation.md)
+    n_steps: int = 64
+    batch_size: int = 2048
+    n_epochs: int = 3
+    learning_rate: float = 3e-4
     lr_schedule: str = "linear"  # "constant" or "linear" (to 0 at total_timesteps)
     ent_coef: float = 0.001
     gamma: float = 0.99

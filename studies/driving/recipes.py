@@ -76,6 +76,8 @@ STUDY_RECIPES: tuple[StudyRecipe, ...] = (
         "highway-env bicycle ego (highway rules), no closest-approach columns",
         summary="driving_study_highway",
     ),
+    _entry("ppo10m_", "headline", f"{HEADLINE_LABEL}, 10 M steps on the batched env"),
+    _entry("ppo40m_", "headline-40m", f"{HEADLINE_LABEL}, 40 M steps on the batched env"),
 )
 
 
