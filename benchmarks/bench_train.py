@@ -20,8 +20,9 @@ the resident memory at every rollout end:
 Ratios are to row 1's second-half wall rate, measured in the same run. The machine's load average
 is recorded: other jobs on the 2 cores slow wall rates (CPU rates much less). Target: >= 6,000 env
 steps per wall-second, so that 40 M steps fit in 2 hours. ``--validation`` also times one
-validation evaluation of the headline recipe (48 scenarios x start frames 5, 10, 15 in the single
-env), the cost a run pays every ``eval_freq`` steps.
+validation evaluation of the headline recipe (48 scenarios x start frames 5, 10, 15) in the single
+env and on the batched core, the cost a run pays every ``eval_freq`` steps; ``--breakdown`` the CPU
+time per env step of each part of PPO with the headline recipe's settings.
 """
 
 from __future__ import annotations
@@ -81,6 +82,60 @@ def measure(cfg, label: str) -> dict:
             "rss_trace_mb": memory}
 
 
+def breakdown(cfg, updates: int = 3) -> dict:
+    """CPU microseconds per env step of each part of PPO on ``cfg``'s envs, over ``updates`` updates after
+    a first one: the envs' step (core, SB3 adapter, monitor, normalisation), the policy's forward pass in
+    the rollout, the rest of the rollout (buffers, tensors, bootstrap), and the update (all its epochs)."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.train import make_model, make_vec_env
+
+    venv = make_vec_env(cfg)
+    model = make_model(cfg, venv)
+    model._setup_learn(10**12, None)
+
+    class Nothing(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+    callback = Nothing()
+    callback.init_callback(model)
+    spent = {"env": 0.0, "forward": 0.0}
+
+    def timed(name, fn):
+        def wrapper(*args, **kwargs):
+            c = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[name] += time.process_time() - c
+        return wrapper
+
+    model.env.step = timed("env", model.env.step)
+    model.policy.forward = timed("forward", model.policy.forward)
+    totals = {"env": 0.0, "forward": 0.0, "rollout": 0.0, "update": 0.0}
+    for k in range(updates + 1):
+        spent.update(env=0.0, forward=0.0)
+        c0 = time.process_time()
+        model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
+        c1 = time.process_time()
+        model.train()
+        c2 = time.process_time()
+        if k:  # the first update warms caches up
+            totals["env"] += spent["env"]
+            totals["forward"] += spent["forward"]
+            totals["rollout"] += c1 - c0
+            totals["update"] += c2 - c1
+    venv.close()
+    samples = updates * cfg.n_steps * cfg.n_envs
+    us = {k: round(1e6 * v / samples, 1) for k, v in totals.items()}
+    return {"envs": us["env"], "policy_forward": us["forward"],
+            "rest_of_rollout": round(us["rollout"] - us["env"] - us["forward"], 1), "update": us["update"],
+            "total": round(us["rollout"] + us["update"], 1), "n_epochs": cfg.n_epochs,
+            "update_per_epoch": round(us["update"] / cfg.n_epochs, 1), "torch_threads": torch.get_num_threads()}
+
+
 def time_validation(cfg) -> dict:
     """CPU and wall seconds of one validation evaluation (an untrained policy, the run's protocol) in
     the single env (``dummy`` / ``subproc`` runs) and on the batched core (``batched`` runs)."""
@@ -121,6 +176,8 @@ def main(argv=None) -> dict:
                     help="JSON list of TrainConfig overrides on the headline recipe, one row each")
     ap.add_argument("--no-baseline", action="store_true", help=f"skip the {BASELINE} row")
     ap.add_argument("--validation", action="store_true", help="also time one validation evaluation")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="also time each part of PPO (envs, policy forward, rest of the rollout, update) per env step")
     ap.add_argument("--json", help="also write the numbers here (atomically)")
     args = ap.parse_args(argv)
     try:
@@ -167,6 +224,12 @@ def main(argv=None) -> dict:
     out["hours_for_40m_steps"] = round(40e6 / rate / 3600, 2)
     print(f"headline recipe: {rate:.0f} env steps per wall-s (target >= {TARGET_STEPS_PER_S:,}); 40 M steps in "
           f"{out['hours_for_40m_steps']:.1f} h without validation")
+    if args.breakdown:
+        parts = breakdown(load_recipe(HEADLINE).train_config(run_dir=str(Path(tempfile.gettempdir()) / "b")))
+        out["breakdown_cpu_us_per_env_step"] = parts
+        print(f"headline recipe, CPU microseconds per env step: envs {parts['envs']}, policy forward "
+              f"{parts['policy_forward']}, rest of the rollout {parts['rest_of_rollout']}, update {parts['update']} "
+              f"({parts['n_epochs']} epochs, {parts['update_per_epoch']} each); total {parts['total']}")
     if args.validation:
         val = time_validation(load_recipe(HEADLINE).train_config(run_dir=str(Path(tempfile.gettempdir()) / "v")))
         out["validation"] = val
