@@ -5,6 +5,7 @@
     python -m agents.evaluate --policy ppo_sharedspace.zip           # an SB3 save (+ _vecnormalize.pkl, _env.json)
     python -m agents.evaluate --policy human --split test
     python -m agents.evaluate --policy constant-speed --start-offsets 5,10,15
+    python -m agents.evaluate --policy stopped --pedestrians yield          # pedestrians that react to the car
 
 A trained policy runs on the env it was trained on (env id, rules, env config: its ``config.json`` or
 ``<stem>_env.json``) with its observation normalisation; a policy trained with ``pcg_cached`` (the
@@ -17,7 +18,15 @@ Protocol: one deterministic episode per scenario of the split (the paper's proto
 scenarios), in scenario-id order; with ``--start-offsets`` also the larger protocol, one episode per
 scenario and start offset. Trained policies act deterministically (the mean action).
 Results go to ``<out-dir>/<name>_<split>[_offsets].{json,csv,md}`` (default ``outputs/agents/``, outside
-the committed ``results/``; ``<name>``: the policy's); a result file of another policy is never overwritten.
+the committed ``results/``; ``<name>``: the policy's, ``_peds-<model>`` appended under a reactive
+pedestrian model); a result file of another policy is never overwritten.
+
+Beside the benchmark table, every evaluation prints (and writes into its ``.md``) the diagnostics of
+:data:`DIAGNOSTIC_COLUMNS`: the collisions split into unavoidable ones (the pedestrian appeared in the
+recording already overlapping the car; it walked into a standing car) and avoidable ones beside the
+published total, the collisions that followed a forecast that missed the colliding pedestrian, how far
+the pedestrians were off their recording, and the in-loop scores of the forecasts the policy saw
+(definitions: :mod:`sharedspace_env.metrics`, :mod:`sharedspace_env.scoring`).
 """
 
 from __future__ import annotations
@@ -102,6 +111,13 @@ class Episode:
             "intrusion_speeds_mps": np.asarray(r.intrusion_speeds).tolist(),
             "final_speed_mps": r.final_speed,
             "collision_appeared": bool(r.collision and r.collision_appeared),
+            "collision_standing": bool(r.collision and r.collision_standing),
+            "collision_unavoidable": bool(r.collision and r.collision_unavoidable),
+            "collision_forecast_missed": bool(r.collision and r.collision_forecast_missed),
+            "pedestrian_mean_deviation_m": r.mean_deviation,
+            "pedestrian_max_deviation_m": r.max_deviation,
+            "pedestrians_deviated_share": r.deviated_share,
+            "forecast_scores": r.forecast_scores,
             "safety_interventions": self.interventions,
         }
 
@@ -250,6 +266,11 @@ def benchmark_table(episodes: Sequence[Episode]) -> dict[str, Any]:
     table["collisions_standing"] = int(summary["collisions_standing"])
     table["collisions_reversing"] = int(summary["collisions_reversing"])
     table["collisions_appeared"] = int(summary["collisions_appeared"])
+    table["collisions_unavoidable"] = int(summary["collisions_unavoidable"])
+    table["collisions_avoidable"] = int(summary["collisions_avoidable"])
+    table["collisions_missed_forecast"] = int(summary["collisions_missed_forecast"])
+    table["pedestrian_deviation"] = dict(summary["pedestrian_deviation"])
+    table["forecast_scores"] = summary["forecast_scores"]
     table["safety_interventions"] = {
         "count": sum(e.interventions for e in episodes),
         "decisions": sum(e.steps for e in episodes),
@@ -318,17 +339,67 @@ def collision_note(table: dict[str, Any]) -> str:
             "the step's decision (they appear within reach of the car)"
         )
     )
+    unavoidable = table.get("collisions_unavoidable")
+    split = "" if unavoidable is None else f"; unavoidable {unavoidable} of {n}, avoidable {n - unavoidable}"
     return (
         f"\nPedestrian collisions: {table['collisions_standing']} of {n} with the ego below {STANDING_SPEED} m/s "
-        f"(a replayed pedestrian walked into a (nearly) standing car), {table['collisions_reversing']} of {n} "
-        f"while reversing{appeared}; |ego speed| at collision {_ms_cell(table['collision_speed'])} m/s.\n"
+        f"through the contact step (a pedestrian walked into a standing car), {table['collisions_reversing']} of {n} "
+        f"while reversing{appeared}{split}; |ego speed| at collision {_ms_cell(table['collision_speed'])} m/s.\n"
     )
 
 
-def markdown_table(rows: Sequence[list[str]]) -> str:
-    lines = ["| " + " | ".join(TABLE_COLUMNS) + " |", "|" + "---|" * len(TABLE_COLUMNS)]
+def markdown_table(rows: Sequence[list[str]], columns: Sequence[str] = TABLE_COLUMNS) -> str:
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines) + "\n"
+
+
+#: the diagnostics table beside the benchmark table (definitions: sharedspace_env.metrics)
+DIAGNOSTIC_COLUMNS = [
+    "policy",
+    "pedestrians",
+    "collisions (published total)",
+    "unavoidable: appeared on the car",
+    "unavoidable: walked into a standing car",
+    "avoidable",
+    "after a missed forecast",
+    "pedestrian deviation mean / max m",
+    "pedestrians deviated > 0.1 m",
+    "forecast ADE / FDE m",
+    "forecast NLL",
+    "forecast 1/2/3-sigma coverage %",
+]
+
+
+def diagnostics_row(name: str, table: dict[str, Any], pedestrians: str = "replay") -> list[str]:
+    """A row of :data:`DIAGNOSTIC_COLUMNS` for a :func:`benchmark_table` (``"-"`` where a file predates a figure)."""
+    n = table["collision"]["count"]
+
+    def count(key: str) -> str:
+        return "-" if table.get(key) is None else str(table[key])
+
+    dev = table.get("pedestrian_deviation")
+    fs = table.get("forecast_scores")
+    missed = count("collisions_missed_forecast") if fs is not None else "-"
+    cells = [
+        name,
+        pedestrians,
+        str(n),
+        count("collisions_appeared"),
+        count("collisions_standing"),
+        count("collisions_avoidable"),
+        missed,
+        "-" if dev is None else f"{dev['mean']:.3f} / {dev['max']:.2f}",
+        "-" if dev is None else f"{100 * dev['deviated_share']:.1f} %",
+    ]
+    if fs is None:
+        cells += ["-", "-", "-"]
+    else:
+        fde = "-" if fs["fde"] is None else f"{fs['fde']:.2f}"
+        cells.append(f"{fs['ade']:.2f} / {fde}")
+        cells.append("-" if fs["nll"] is None else f"{fs['nll']:.2f}")
+        cells.append("-" if fs["coverage"] is None else " / ".join(f"{100 * v:.0f}" for v in fs["coverage"].values()))
+    return cells
 
 
 def episodes_csv(episodes: Sequence[Episode]) -> str:
@@ -407,7 +478,9 @@ def write_results(out_stem: Path, name: str, protocol: dict[str, Any], episodes:
     out_stem.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_stem.with_name(out_stem.name + ".json"), json.dumps(payload, indent=1) + "\n")
     atomic_write_text(out_stem.with_name(out_stem.name + ".csv"), episodes_csv(episodes))
-    md = f"Protocol: {json.dumps(protocol)}\n\n" + markdown_table([table_row(name, table)]) + collision_note(table)
+    md = (f"Protocol: {json.dumps(protocol)}\n\n" + markdown_table([table_row(name, table)]) + collision_note(table)
+          + "\n" + markdown_table([diagnostics_row(name, table, protocol.get("pedestrians", "replay"))],
+                                  DIAGNOSTIC_COLUMNS))
     atomic_write_text(out_stem.with_name(out_stem.name + ".md"), md)
     return payload
 
@@ -610,6 +683,7 @@ def evaluation_header(
         f"trained on     {trained}",
         f"env            {setup.env_id}, rules {setup.rules}, action {action}",
         f"forecaster     {forecaster_description(config)}",
+        f"pedestrians    {pedestrians_description(config)}",
         f"normalization  {stats}",
         f"split          {split}, {n_scenarios} scenario{'s' if n_scenarios != 1 else ''}, deterministic policy",
     ]
@@ -628,7 +702,34 @@ def default_result_name(policy: Policy, setup: EvaluationSetup, safety: dict[str
     if isinstance(policy, TrainedPolicy) and setup.trained_forecaster and setup.forecaster:
         if setup.forecaster != evaluation_forecaster(setup.trained_forecaster):
             name += f"_eval-{setup.forecaster}"
+    model = pedestrians_name(setup.env_config)
+    if model != "replay":
+        name += f"_peds-{model}"
     return name + ("-filtered" if safety is not None else "")
+
+
+def pedestrian_options(config: dict[str, Any]) -> dict[str, Any]:
+    """The complete pedestrian model options (``{"type": name, **options}``) of an env config."""
+    from sharedspace_env.config import ENV_SCHEMA, PEDESTRIANS
+
+    value = config.get("pedestrians", ENV_SCHEMA["pedestrians"].default)
+    return PEDESTRIANS.options(value if isinstance(value, str) else {"type": "replay", **value})
+
+
+def pedestrians_name(config: dict[str, Any]) -> str:
+    """``"replay"``, ``"yield"`` or ``"social_force"``: the pedestrian model of an env config."""
+    try:
+        return str(pedestrian_options(config)["type"])
+    except (KeyError, ValueError, TypeError):  # a bad value: the env names it when it is made
+        return str(config.get("pedestrians"))
+
+
+def pedestrians_description(config: dict[str, Any]) -> str:
+    """``"replay (the recording)"`` or the model with its options."""
+    options = pedestrian_options(config)
+    if options["type"] == "replay":
+        return "replay (the recording: pedestrians do not react)"
+    return f"{options['type']} (" + ", ".join(f"{k} {v}" for k, v in options.items() if k != "type") + ")"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -731,6 +832,13 @@ def build_parser():
         help="the forecaster to test with (default: the policy's; pcg for a policy trained with pcg_cached)",
     )
     add_data_arguments(p)
+    p.add_argument(
+        "--pedestrians",
+        default=None,
+        metavar="MODEL",
+        help="how pedestrians move: replay (the recording, default), yield or social_force (react to the car), "
+        "or a JSON dict {\"type\": ..., options}; the same as --env-config '{\"pedestrians\": ...}'",
+    )
     add_policy_arguments(p)
     p.add_argument(
         "--scenarios", type=int_list, default=None, help="only these scenario ids (default: all of the split)"
@@ -802,6 +910,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         check_choice("--rules", args.rules, RULES)
     device = resolve_device(args.device)
     user_config = {**data_env_config(args), **(json_dict(args.env_config, "--env-config") if args.env_config else {})}
+    if args.pedestrians is not None:
+        text = args.pedestrians.strip()
+        user_config["pedestrians"] = json_dict(text, "--pedestrians") if text.startswith("{") else text
     safety = None
     if args.safety_filter is not None:
         from sharedspace_env.safety import safety_options
@@ -848,6 +959,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "deterministic": True,
         "policy": args.policy,
         "safety_filter": None if safety is None else _jsonable(safety),
+        "pedestrians": pedestrians_name(setup.env_config),
     }
     if isinstance(policy, TrainedPolicy):
         protocol["normalization"] = None if policy.normalization_path is None else str(policy.normalization_path)
@@ -887,6 +999,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         + "."
     )
     print(markdown_table(rows))
+    diagnostics = [diagnostics_row(row[0], result["table"], protocol["pedestrians"])
+                   for row, result in zip(rows, results.values())]
+    print(markdown_table(diagnostics, DIAGNOSTIC_COLUMNS))
     for note in (collision_note(result["table"]) for result in results.values()):
         if note:
             print(note.strip())

@@ -383,6 +383,12 @@ def _forecasters():
     return FORECASTERS
 
 
+def _pedestrian_models():
+    from .pedestrians import PEDESTRIAN_MODELS
+
+    return PEDESTRIAN_MODELS
+
+
 def _reward_schema() -> Schema:
     from .reward import REWARD_SCHEMA
 
@@ -409,6 +415,8 @@ OBSERVATION = Strategy("observation type", _observation_types,
                        example='{"type": "SharedSpaceObservation", "max_pedestrians": 60}')
 FORECASTER = Strategy("forecaster", _forecasters, shorthand=True,
                       example='"pcg" or {"type": "pcg_cached", "precompute": True}')
+PEDESTRIANS = Strategy("pedestrian model", _pedestrian_models, shorthand=True,
+                       example='"yield" or {"type": "social_force", "strength": 5.0}')
 
 
 @dataclass(frozen=True)
@@ -490,6 +498,9 @@ ENV_OPTIONS: tuple[Option, ...] = (
        "an overlap with a pedestrian ends the episode, or counts as an intrusion (human-replay rule)"),
     _o("other agents", "discomfort_distance", 1.0, Number(0.0), "m",
        "surface distance to a pedestrian below which a state is an intrusion"),
+    _o("other agents", "pedestrians", "replay", PEDESTRIANS, "",
+       "how pedestrians move: 'replay' (the recording, the published rule), 'yield' or 'social_force' (react to "
+       "the ego); a name or {'type': name, **options} (see the pedestrian models below)"),
     # observation and forecasts
     _o("observation and forecasts", "observation", None, OBSERVATION, "",
        "the observation type and its options (see the observation types below)",
@@ -680,15 +691,16 @@ def config_reference() -> str:
     """The configuration reference (markdown) generated from the schemas."""
     ref = _Reference()
     ref.lines += ["All keys of `SharedSpaceEnv.default_config()`, by topic. Option dicts (`action`, `observation`, "
-                  "`forecaster`, `reward`) merge into the current options when they keep the type (or name none) "
-                  "and replace them when they name another type; a plain forecaster name is that forecaster with "
-                  "its default options.", ""]
+                  "`forecaster`, `pedestrians`, `reward`) merge into the current options when they keep the type (or "
+                  "name none) and replace them when they name another type; a plain forecaster or pedestrian model "
+                  "name is that type with its default options.", ""]
     for group, options in option_groups().items():
         ref.lines += [f"#### {group[0].upper() + group[1:]}", ""]
         ref.table(options)
     sections = (("Observation types (`config['observation']`)", OBSERVATION),
                 ("Action types (`config['action']`)", ACTION),
-                ("Forecasters (`config['forecaster']`)", FORECASTER))
+                ("Forecasters (`config['forecaster']`)", FORECASTER),
+                ("Pedestrian models (`config['pedestrians']`)", PEDESTRIANS))
     for title, strategy in sections:
         ref.lines += [f"#### {title}", ""]
         for name, cls in strategy.registry().items():

@@ -3,8 +3,9 @@
 A highway-env :class:`~highway_env.envs.common.abstract.AbstractEnv`: the plaza is one
 ``StraightLane`` as wide as the recorded area, the ego a highway-env ``Vehicle`` subclass driven by
 an action type from :mod:`sharedspace_env.action`, the goal a ``Landmark``. Pedestrians, other cars
-and cyclists are replayed from the recording (they do not react), interpolated on an integer clock
-(:mod:`sharedspace_env.replay`); the dense crowd arrays are authoritative, and
+and cyclists are replayed from the recording, interpolated on an integer clock
+(:mod:`sharedspace_env.replay`), unless ``config["pedestrians"]`` makes the pedestrians react to the ego
+(:mod:`sharedspace_env.pedestrians`); the dense crowd arrays are authoritative, and
 :class:`ReplayedAgent` road objects mirror them whenever a viewer draws the scene. Collisions are
 checked every simulation tick with a vectorised distance test (pedestrian radius 0.3 m; the ego a
 rectangle, or a 1 m circle in paper mode).
@@ -34,13 +35,16 @@ from predictor.data import DATASETS, AgentClass, Dataset, Recording, check_rate,
 from predictor.data.driving import timeout_steps
 
 from .action import make_action_type
-from .config import FORECASTER, OBSERVATION, ConfigError, apply_config, default_config, did_you_mean
+from .config import FORECASTER, OBSERVATION, PEDESTRIANS, ConfigError, apply_config, default_config, did_you_mean
 from .config import merge_options  # noqa: F401  (public here: agents.config imports it from this module)
 from .forecasters import FORECAST_HORIZON, make_forecaster
+from .metrics import STANDING_SPEED
 from .observation import make_observation_type
+from .pedestrians import DEVIATED, CrowdRealism, EpisodeCrowd, make_pedestrian_model
 from .replay import ReplayWindow
 from .reward import forecast_hit_step, reward_terms
 from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline, start_check
+from .scoring import FORECAST_MISS_DISTANCE, ForecastLog
 
 
 #: the published benchmark's rules: unicycle ego, 1 m circle, other vehicles ignored
@@ -294,6 +298,19 @@ class SharedSpaceEnv(AbstractEnv):
             self.forecaster = make_forecaster(self.config)
             self._forecaster_key = key
 
+    @property
+    def pedestrian_options(self) -> dict:
+        """The pedestrian model's complete options: ``{"type": name, **options}``."""
+        return PEDESTRIANS.options(self.config["pedestrians"])
+
+    def _ensure_pedestrian_model(self) -> None:
+        cfg = self.config
+        key = repr((self.pedestrian_options, self.data_dt, cfg["ego_shape"], cfg["ego_length"], cfg["ego_width"],
+                    cfg["ego_radius"], cfg["pedestrian_radius"], cfg["simulation_frequency"], cfg["policy_frequency"]))
+        if key != getattr(self, "_pedestrian_key", None):
+            self.pedestrian_model = make_pedestrian_model(cfg, self.data_dt)
+            self._pedestrian_key = key
+
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         options = dict(options or {})
@@ -334,6 +351,15 @@ class SharedSpaceEnv(AbstractEnv):
             np.where(self.replay.agent_class == int(AgentClass.CYCLIST), cfg["cyclist_radius"], cfg["vehicle_radius"]),
         )
         self._check_vehicles = cfg["other_vehicles"] == "collide"
+        # the crowd as it actually is: the recording itself under "replay", else the episode's reactive crowd
+        self._ensure_pedestrian_model()
+        if self.pedestrian_model.reactive:
+            self.crowd = EpisodeCrowd(self.pedestrian_model, self.replay, start, self._substeps, sc.track)
+            self.crowd_positions, self.crowd_velocities = self.crowd.positions, self.crowd.velocities
+        else:
+            self.crowd = None
+            self.crowd_positions, self.crowd_velocities = self.replay.positions, self.replay.velocities
+        self._realism = CrowdRealism(self.replay.num_agents, DEVIATED)
 
         self.road = Road(network=self._network, vehicles=[], road_objects=[], np_random=self.np_random, record_history=cfg["show_trajectories"])
         pos, heading, speed = sc.start_state(self.data_dt, start)
@@ -353,7 +379,10 @@ class SharedSpaceEnv(AbstractEnv):
         self._distance = 0.0
         self._collision = self._vehicle_collision = False
         self._collision_appeared = False
+        self._contact = None
         self._step_row = start
+        self._step_speeds = np.full(self._substeps, abs(float(ego.speed)))
+        self._forecast_log = ForecastLog(FORECAST_HORIZON)
         self._success = self._out_of_bounds = False
         self._over = False
         self.ego_history = sc.track[start - HISTORY_FRAMES + 1 : start + 1].copy()
@@ -378,34 +407,56 @@ class SharedSpaceEnv(AbstractEnv):
         """
         return EGO_SHAPES[self.config["ego_shape"]](points - ego_pos, heading, self.config)
 
-    def _register_contacts(self, d: np.ndarray, is_ped: np.ndarray, idx: np.ndarray) -> None:
-        """Collision flags from surface distances ``d (..., m)`` to window agents ``idx (m,)`` (``is_ped (m,)``).
+    def _register_contacts(self, d: np.ndarray, is_ped: np.ndarray, idx: np.ndarray, pos: np.ndarray,
+                           ticks: np.ndarray, ego_pos: np.ndarray) -> None:
+        """Collision flags from surface distances ``d (T, m)`` to window agents ``idx (m,)`` (``is_ped (m,)``)
+        at positions ``pos (T, m, 2)``, at ticks ``ticks (T,)`` of the step (1..S; 0 at a reset), the ego
+        at ``ego_pos (T, 2)``.
 
-        A first pedestrian collision whose pedestrians were all absent from the recording at the
-        step's decision frame (they appear in it within reach of the car) sets ``collision_appeared``."""
-        if self.config["pedestrian_overlap"] == "collision" and is_ped.any() and d[..., is_ped].min() < 0:
+        The first pedestrian collision is recorded (:meth:`_first_contact`): ``collision_appeared`` when
+        every pedestrian in contact was absent at the step's decision frame, ``collision_standing`` when
+        the ego stood (below ``STANDING_SPEED``) through the step up to the contact."""
+        if self.config["pedestrian_overlap"] == "collision" and is_ped.any() and d[:, is_ped].min() < 0:
             if not self._collision:
-                contact = (d[..., is_ped] < 0).reshape(-1, int(is_ped.sum())).any(0)
-                new = ~self.replay.present[self._step_row, idx[is_ped]]
-                self._collision_appeared = bool(new[contact].all())
+                self._first_contact(d[:, is_ped], idx[is_ped], pos[:, is_ped], ticks, ego_pos)
             self._collision = True
-        if self._check_vehicles and not is_ped.all() and d[..., ~is_ped].min() < 0:
+        if self._check_vehicles and not is_ped.all() and d[:, ~is_ped].min() < 0:
             self._vehicle_collision = True
+
+    def _first_contact(self, d, cols, pos, ticks, ego_pos) -> None:
+        inside = d < 0  # (T, m)
+        t = int(np.argmax(inside.any(1)))
+        hit = inside[t]
+        tick = int(ticks[t])
+        new = ~self.replay.present[self._step_row, cols]
+        self._collision_appeared = bool(new[hit].all())
+        speeds = self._step_speeds[: max(tick, 1)]
+        self._contact = {"tick": tick, "cols": cols[hit], "positions": pos[t, hit], "ego": ego_pos[t].copy(),
+                         "standing": bool(speeds.max() < STANDING_SPEED), "row": self._step_row}
 
     def _update_crowd(self) -> None:
         """Crowd state at the current tick (present agents only), and the collision checks against it."""
         S = self._substeps
-        w = self.replay
-        idx, pos = w.state_at(self.start_frame + self._tick // S, (self._tick % S) / S)
-        self._set_decision_crowd(idx, pos, self._surface_distance(pos, self.vehicle.position, self.vehicle.heading))
+        ego = self.vehicle
+        if self.crowd is not None and self._tick > 0:
+            idx, pos = self.crowd.tick(self._tick, ego.position, ego.heading, ego.velocity)
+        else:
+            idx, pos = self.replay.state_at(self.start_frame + self._tick // S, (self._tick % S) / S)
+        self._set_decision_crowd(idx, pos, self._surface_distance(pos, ego.position, ego.heading),
+                                 (self._tick - 1) % S + 1 if self._tick else 0)
 
-    def _set_decision_crowd(self, idx, pos, dist) -> None:
+    def _set_decision_crowd(self, idx, pos, dist, tick: int) -> None:
         d = dist - self._radii[idx]
         is_ped = self.replay.is_pedestrian[idx]
         self._crowd_idx, self._crowd_pos = idx, pos
         ped_d = d[is_ped]
         self._min_distance = float(ped_d.min()) if ped_d.size else float("inf")
-        self._register_contacts(d, is_ped, idx)
+        self._register_contacts(d[None], is_ped, idx, pos[None], np.array([tick]), self.vehicle.position[None])
+        if tick in (0, self._substeps):  # a decision state: how far the pedestrians are off their recording
+            row = self.data_row
+            cols = idx[is_ped]
+            dev = self.crowd.deviation[row, cols] if self.crowd is not None else np.zeros(len(cols))
+            self._realism.add(cols, dev)
 
     def _intermediate_frames_wanted(self) -> bool:
         if self.viewer is None or not self.enable_auto_render:
@@ -428,15 +479,19 @@ class SharedSpaceEnv(AbstractEnv):
         self._step_row = row
         track = np.empty((S + 1, 2))
         heading = np.empty(S)
+        velocity = np.empty((S, 2))
         track[0] = ego.position
         sync = self.config["sync_road_objects"]
         tick_by_tick = sync or self._intermediate_frames_wanted()
+        self._step_speeds[:] = np.inf
         for frame in range(S):
             self.road.act()
             self.road.step(dt)
             self.steps += 1
             track[frame + 1] = ego.position
             heading[frame] = ego.heading
+            velocity[frame] = ego.velocity
+            self._step_speeds[frame] = abs(float(ego.speed))
             if tick_by_tick:
                 self._tick += 1
                 self._update_crowd()
@@ -445,16 +500,22 @@ class SharedSpaceEnv(AbstractEnv):
                 if frame < S - 1:
                     self._automatic_rendering()
         if not tick_by_tick:
+            if self.crowd is not None:  # the reactive crowd, tick by tick after the ego's ticks
+                ticks = [self.crowd.tick(self._tick + k, track[k], heading[k - 1], velocity[k - 1])
+                         for k in range(1, S + 1)]
             self._tick += S
             if S > 1:  # intermediate ticks: agents present at both data frames, interpolated
                 idx = w.both_idx[row]
-                frac = (np.arange(1, S) / S)[:, None, None]
-                pos = w.positions[row, idx] + frac * w.step_delta[row, idx]  # (S-1, m, 2)
+                if self.crowd is not None:
+                    pos = np.stack([p for _, p in ticks[:-1]])
+                else:
+                    frac = (np.arange(1, S) / S)[:, None, None]
+                    pos = w.positions[row, idx] + frac * w.step_delta[row, idx]  # (S-1, m, 2)
                 d = self._surface_distance(pos, track[1:S, None, :], heading[: S - 1, None]) - self._radii[idx]
-                self._register_contacts(d, w.is_pedestrian[idx], idx)
+                self._register_contacts(d, w.is_pedestrian[idx], idx, pos, np.arange(1, S), track[1:S])
             idx = w.present_idx[row + 1]
-            pos = w.positions[row + 1, idx]
-            self._set_decision_crowd(idx, pos, self._surface_distance(pos, track[S], heading[S - 1]))
+            pos = ticks[-1][1] if self.crowd is not None else w.positions[row + 1, idx]
+            self._set_decision_crowd(idx, pos, self._surface_distance(pos, track[S], heading[S - 1]), S)
         self.enable_auto_render = False
         step = np.diff(track, axis=0)
         self._distance += float(np.hypot(step[:, 0], step[:, 1]).sum())
@@ -476,7 +537,14 @@ class SharedSpaceEnv(AbstractEnv):
         self._step_count += 1
         obs, reward, terminated, truncated, info = super().step(action)
         self._over = terminated or truncated
+        if self._over:  # scored after the fact: what the pedestrians then did is known now
+            info["forecast_scores"] = self.forecast_scores()
         return obs, reward, terminated, truncated, info
+
+    def forecast_scores(self) -> dict:
+        """How the forecasts the policy saw this episode compare with what the pedestrians then did
+        (:meth:`sharedspace_env.scoring.ForecastLog.scores`): only frames the episode reached count."""
+        return self._forecast_log.scores(self.crowd_positions, self.replay.present, self.data_row)
 
     # ------------------------------------------------------------------ perception, reward, info
     def _select(self, mask: np.ndarray, d2: np.ndarray, count: int) -> np.ndarray:
@@ -510,7 +578,7 @@ class SharedSpaceEnv(AbstractEnv):
         mean, cov = self.forecaster.forecast(self, cols)
         row = self.data_row
         rel_pos = rel[sel] @ rot.T
-        rel_vel = (w.velocities[row, cols] - ego.velocity) @ rot.T
+        rel_vel = (self.crowd_velocities[row, cols] - ego.velocity) @ rot.T
         if mean is None:  # no forecaster: zero forecast columns
             mean = np.zeros((len(cols), FORECAST_HORIZON, 2))
             fc_rel = np.zeros_like(mean)
@@ -518,6 +586,8 @@ class SharedSpaceEnv(AbstractEnv):
             fc_rel = (mean - ego.position) @ rot.T
         cov_rel = None if cov is None else rot @ cov @ rot.T
         k = len(ped_cols)
+        if self.forecaster.provides_forecasts and k:
+            self._forecast_log.add(row, ped_cols, mean[:k], None if cov is None else cov[:k])
 
         def group(sl: slice) -> AgentGroup:
             return AgentGroup(cols[sl], rel_pos[sl], rel_vel[sl], mean[sl], fc_rel[sl], None if cov_rel is None else cov_rel[sl])
@@ -559,6 +629,7 @@ class SharedSpaceEnv(AbstractEnv):
 
     def _info(self, obs, action=None) -> dict:
         sc = self.scenario
+        contact = self._contact
         return {
             "scenario_id": sc.scenario_id,
             "scene_id": sc.scene_id,
@@ -571,6 +642,9 @@ class SharedSpaceEnv(AbstractEnv):
             "collision": bool(self._collision),
             # the pedestrians hit were not in the recording at this step's decision: no one could see them coming
             "collision_appeared": bool(self._collision_appeared),
+            "collision_standing": bool(contact is not None and contact["standing"]),
+            "collision_unavoidable": bool(contact is not None and (self._collision_appeared or contact["standing"])),
+            "collision_forecast": self._collision_forecast(),
             "vehicle_collision": bool(self._vehicle_collision),
             "out_of_bounds": bool(self._out_of_bounds),
             "timeout": self._is_truncated(),
@@ -580,7 +654,29 @@ class SharedSpaceEnv(AbstractEnv):
             "distance_travelled": self._distance,
             "distance_to_goal": self._goal_distance,
             "rewards": dict(self._last_terms),
+            "pedestrians": {"model": self.pedestrian_model.name, **self._realism.summary()},
         }
+
+    def _collision_forecast(self) -> dict:
+        """What the forecast of the contact step's decision said about the pedestrians of the first
+        collision: ``observed``, how many of them that decision observed (and forecast); ``error`` m, the
+        smallest distance between a colliding pedestrian's forecast position at the contact time
+        (interpolated between its position at the decision and the first forecast step) and where it was
+        at the contact (inf: none forecast); ``missed``: a forecaster ran and ``error`` exceeds
+        :data:`~sharedspace_env.scoring.FORECAST_MISS_DISTANCE` or none of them was forecast. 0 / inf /
+        False without a collision."""
+        out = {"observed": 0, "error": float("inf"), "missed": False}
+        contact = self._contact
+        if contact is None or not self.forecaster.provides_forecasts:
+            return out
+        error = self._forecast_log.contact_error(contact["row"], contact["cols"], contact["positions"],
+                                                 contact["tick"] / self._substeps, self.crowd_positions)
+        observed = int(np.isfinite(error).sum())
+        out["observed"] = observed
+        if observed:
+            out["error"] = float(np.nanmin(error))
+        out["missed"] = not observed or out["error"] > FORECAST_MISS_DISTANCE
+        return out
 
     # ------------------------------------------------------------------ rendering
     def sync_road_objects(self) -> list[ReplayedAgent]:
@@ -590,7 +686,7 @@ class SharedSpaceEnv(AbstractEnv):
             self._agent_objects.append(ReplayedAgent(self.road, np.zeros(2)))
         objs = self._agent_objects[: len(idx)]
         S = self._substeps
-        vel = self.replay.velocities[self.start_frame + self._tick // S]
+        vel = self.crowd_velocities[self.start_frame + self._tick // S]
         pos = self._crowd_pos
         for i, (obj, j) in enumerate(zip(objs, idx)):
             obj.position = pos[i].copy()

@@ -90,13 +90,17 @@ class ConstantVelocityForecaster(Forecaster):
     name = "constant_velocity"
 
     def forecast(self, env, cols):
-        w, r = env.replay, env.data_row
+        r = env.data_row
         steps = env.data_dt * np.arange(1, self.horizon + 1)
-        return w.positions[r, cols][:, None, :] + w.velocities[r, cols][:, None, :] * steps[None, :, None], None
+        pos, vel = env.crowd_positions[r, cols], env.crowd_velocities[r, cols]
+        return pos[:, None, :] + vel[:, None, :] * steps[None, :, None], None
 
 
 class GroundTruthForecaster(Forecaster):
-    """The recording's true future (an upper bound: it reads the future by design)."""
+    """The recording's true future (an upper bound: it reads the future by design).
+
+    Under a reactive pedestrian model it is the recorded future (where the pedestrian was going), not
+    what it will do: that depends on the ego's actions still to come."""
 
     name = "ground_truth"
 
@@ -210,14 +214,15 @@ class PCGForecaster(Forecaster):
         if len(peds) == 0:
             return mean, cov
         ego = env.ego_history[-1]
-        rel = w.positions[r] - ego
+        crowd = env.crowd_positions  # the crowd as it actually was (the recording unless it reacts)
+        rel = crowd[r] - ego
         near = w.present[r] & ((rel * rel).sum(1) < self.options["context_range"] ** 2)
         near[peds] = True
         ctx = np.nonzero(near)[0]
         M = len(ctx) + 1
         pos = np.zeros((1, OBS_LEN, M, 2))
         pres = np.zeros((1, OBS_LEN, M), dtype=bool)
-        pos[0, :, :-1] = w.positions[r - OBS_LEN + 1 : r + 1, ctx]
+        pos[0, :, :-1] = crowd[r - OBS_LEN + 1 : r + 1, ctx]
         pres[0, :, :-1] = w.present[r - OBS_LEN + 1 : r + 1, ctx]
         pos[0, :, -1] = env.ego_history  # the ego, as a vehicle the model sees
         pres[0, :, -1] = True
@@ -244,6 +249,12 @@ class CachedPCGForecaster(PCGForecaster):
     envs of a ``DummyVecEnv``, successive envs of an evaluation), so each row is computed once per
     process. Memory: float32 forecasts of the pedestrians present at each row, for the last
     ``MAX_SCENARIOS`` scenarios.
+
+    Under a reactive pedestrian model (``config["pedestrians"]``) the forecasts stay those of the PCG
+    model on the crowd without the ego, but of the crowd as it actually was: a row whose history (the
+    last 6 decision frames) has a pedestrian off its recording is forecast afresh from the actual
+    positions (and not memoised, since it depends on the ego); rows where the crowd still is the
+    recording come from the memo. The forecasts are then ego-independent only while nobody reacted.
     """
 
     name = "pcg_cached"
@@ -275,24 +286,33 @@ class CachedPCGForecaster(PCGForecaster):
     def _row(self, env, r: int):
         got = self._rows.get(r)
         if got is None:
-            w = env.replay
-            ctx = np.nonzero(w.present[r])[0]
-            peds = ctx[w.is_pedestrian[ctx]]
-            if len(peds) == 0:
-                got = (peds, np.zeros((0, self.horizon, 2), np.float32), np.zeros((0, self.horizon, 2, 2), np.float32))
-            else:
-                pos = w.positions[r - OBS_LEN + 1 : r + 1, ctx][None]
-                pres = w.present[r - OBS_LEN + 1 : r + 1, ctx][None]
-                classes = w.agent_class[ctx].astype(np.int64)[None]
-                targets = w.is_pedestrian[ctx][None]
-                mean, cov = self._predict(pos, pres, classes, targets)
-                where = np.searchsorted(ctx, peds)
-                got = (peds, mean[0, where].astype(np.float32), cov[0, where].astype(np.float32))
+            got = self._compute(env, r, env.replay.positions)
             self._rows[r] = got
         return got
 
+    def _compute(self, env, r: int, positions: np.ndarray):
+        """(pedestrian columns, float32 means, float32 covariances) of every pedestrian present at row ``r``,
+        from the agents' ``positions (W, M, 2)`` without the ego."""
+        w = env.replay
+        ctx = np.nonzero(w.present[r])[0]
+        peds = ctx[w.is_pedestrian[ctx]]
+        if len(peds) == 0:
+            return peds, np.zeros((0, self.horizon, 2), np.float32), np.zeros((0, self.horizon, 2, 2), np.float32)
+        pos = positions[r - OBS_LEN + 1 : r + 1, ctx][None]
+        pres = w.present[r - OBS_LEN + 1 : r + 1, ctx][None]
+        classes = w.agent_class[ctx].astype(np.int64)[None]
+        targets = w.is_pedestrian[ctx][None]
+        mean, cov = self._predict(pos, pres, classes, targets)
+        where = np.searchsorted(ctx, peds)
+        return peds, mean[0, where].astype(np.float32), cov[0, where].astype(np.float32)
+
     def forecast(self, env, cols):
-        peds, pmean, pcov = self._row(env, env.data_row)
+        r = env.data_row
+        crowd = getattr(env, "crowd", None)
+        if crowd is not None and crowd.deviated(slice(max(r - OBS_LEN + 1, 0), r + 1)):
+            peds, pmean, pcov = self._compute(env, r, env.crowd_positions)  # depends on the ego: not memoised
+        else:
+            peds, pmean, pcov = self._row(env, r)
         mean = np.zeros((len(cols), self.horizon, 2))
         cov = np.zeros((len(cols), self.horizon, 2, 2))
         is_ped = env.replay.is_pedestrian[cols]

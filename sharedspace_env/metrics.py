@@ -13,10 +13,24 @@ Definitions (they reproduce the published human-driver table exactly, see ``shar
 - minimum distance during intrusions / speed at those moments: the nearest-pedestrian surface
   distance and the ego speed at every intrusion state, pooled over all episodes (mean ± std);
 - speed at collision (diagnostic, not in the published table): the ego's speed when a pedestrian
-  collision ends the episode, how many collisions happen below :data:`STANDING_SPEED` (the
-  replayed pedestrians do not react, so they walk into a car that stands still), how many while
-  reversing faster than that, and how many with pedestrians who were not yet in the recording at
-  the step's decision (they appear within reach of the car: no forecast or policy could see them).
+  collision ends the episode, and how many collisions happen while reversing faster than
+  :data:`STANDING_SPEED`;
+- collision accounting (beside the published total): a pedestrian collision is *unavoidable* when
+  (a) every pedestrian in the first contact was absent from the recording at the decision that
+  chose the step's action: it appears at the step's end frame already overlapping the ego, so no
+  action chosen with it in view exists (``collisions_appeared``), or (b) the ego stood still: below
+  :data:`STANDING_SPEED` at every simulation tick of the contact step up to the contact, so the
+  pedestrian walked into it (``collisions_standing``; the replayed pedestrians do not react to a
+  standing car). Every other collision is *avoidable* (``collisions_avoidable``);
+- collisions after a missed forecast: the forecast of the contact step's decision put every
+  colliding pedestrian more than 0.5 m from where it was at the contact, or forecast none of them
+  (``sharedspace_env.scoring``); counted only when a forecaster ran;
+- pedestrian realism (``info["pedestrians"]``): per episode the mean and the max deviation (m) of the
+  present pedestrians from their recording over the decision states and the share of pedestrians
+  that deviated more than 0.1 m; reported as the mean over episodes (the max: over episodes);
+- in-loop forecast scores (``info["forecast_scores"]``): ADE / FDE (m), NLL (nats) and the 1/2/3-sigma
+  coverage of every forecast the policy saw, pooled over the episodes' forecasts (ADE, weighted by
+  each episode's forecasts), full-horizon forecasts (FDE) and counted steps (NLL, coverage).
 """
 
 from __future__ import annotations
@@ -48,6 +62,13 @@ class EpisodeRecord:
     intrusion_speeds: np.ndarray = field(repr=False)  # (n,) m/s
     final_speed: float = 0.0  # m/s, the ego speed at the end of the episode
     collision_appeared: bool = False  # the pedestrians hit were absent at the step's decision frame
+    collision_standing: bool = False  # the ego stood through the contact step up to the contact
+    collision_unavoidable: bool = False  # appeared or standing
+    collision_forecast_missed: bool = False  # the contact step's forecast missed every colliding pedestrian
+    mean_deviation: float = 0.0  # m, pedestrians off their recording, mean over (pedestrian, decision state)
+    max_deviation: float = 0.0  # m
+    deviated_share: float = 0.0  # of the episode's pedestrians, those more than 0.1 m off at a decision state
+    forecast_scores: dict | None = field(default=None, repr=False)  # sharedspace_env.scoring, None: no forecasts
 
     @classmethod
     def from_infos(cls, infos: list[dict], dt: float) -> "EpisodeRecord":
@@ -60,6 +81,13 @@ class EpisodeRecord:
         intr = np.array([s["intrusion"] for s in states], dtype=bool)
         dist = np.array([s["min_distance"] for s in states], dtype=np.float64)
         speed = np.array([s["speed"] for s in states], dtype=np.float64)
+        collision = bool(last["collision"])
+        appeared = bool(last.get("collision_appeared", False))
+        # files of infos without the precise flag: the ego's speed at the episode's end (the unicycle's
+        # speed through the step)
+        standing = bool(last.get("collision_standing", collision and abs(float(last["speed"])) < STANDING_SPEED))
+        crowd = last.get("pedestrians") or {}
+        scores = last.get("forecast_scores")
         return cls(
             scenario_id=int(last["scenario_id"]),
             steps=steps,
@@ -74,7 +102,14 @@ class EpisodeRecord:
             intrusion_distances=dist[intr],
             intrusion_speeds=speed[intr],
             final_speed=float(last["speed"]),
-            collision_appeared=bool(last.get("collision_appeared", False)),
+            collision_appeared=appeared,
+            collision_standing=collision and standing,
+            collision_unavoidable=bool(last.get("collision_unavoidable", collision and (appeared or standing))),
+            collision_forecast_missed=bool((last.get("collision_forecast") or {}).get("missed", False)),
+            mean_deviation=float(crowd.get("mean_deviation", 0.0)),
+            max_deviation=float(crowd.get("max_deviation", 0.0)),
+            deviated_share=float(crowd.get("deviated_share", 0.0)),
+            forecast_scores=scores if scores and scores.get("forecasts") else None,
         )
 
 
@@ -151,9 +186,39 @@ def summarize(records: list[EpisodeRecord], confidence: float = 0.95) -> dict:
     out["intrusion_states"] = int(dists.size)
     crash = np.array([r.final_speed for r in records if r.collision], dtype=np.float64)
     out["collision_speed"] = _mean_std(np.abs(crash))
-    out["collisions_standing"] = int((np.abs(crash) < STANDING_SPEED).sum())
+    out["collisions_standing"] = sum(bool(r.collision and r.collision_standing) for r in records)
     out["collisions_reversing"] = int((crash <= -STANDING_SPEED).sum())
     out["collisions_appeared"] = sum(bool(r.collision and r.collision_appeared) for r in records)
+    out["collisions_unavoidable"] = sum(bool(r.collision and r.collision_unavoidable) for r in records)
+    out["collisions_avoidable"] = out["collision"]["count"] - out["collisions_unavoidable"]
+    out["collisions_missed_forecast"] = sum(bool(r.collision and r.collision_forecast_missed) for r in records)
+    out["pedestrian_deviation"] = {
+        "mean": float(np.mean([r.mean_deviation for r in records])),
+        "max": float(np.max([r.max_deviation for r in records])),
+        "deviated_share": float(np.mean([r.deviated_share for r in records])),
+    }
+    out["forecast_scores"] = pooled_forecast_scores([r.forecast_scores for r in records])
+    return out
+
+
+def pooled_forecast_scores(scores: list[dict | None]) -> dict | None:
+    """The in-loop forecast scores of many episodes (``info["forecast_scores"]``) pooled: ADE over every
+    scored forecast, FDE over the full-horizon ones, NLL and coverage over the counted steps; None when
+    no episode had forecasts."""
+    have = [s for s in scores if s and s.get("forecasts")]
+    if not have:
+        return None
+    n = sum(s["forecasts"] for s in have)
+    out = {"forecasts": n, "ade": sum(s["ade"] * s["forecasts"] for s in have) / n}
+    nf = sum(s["fde_forecasts"] for s in have)
+    out["fde_forecasts"] = nf
+    out["fde"] = sum(s["fde"] * s["fde_forecasts"] for s in have if s["fde_forecasts"]) / nf if nf else None
+    with_cov = [s for s in have if s.get("covariance_points")]
+    npts = sum(s["covariance_points"] for s in with_cov)
+    out["covariance_points"] = npts
+    out["nll"] = sum(s["nll"] * s["covariance_points"] for s in with_cov) / npts if npts else None
+    out["coverage"] = ({k: sum(s["coverage"][k] * s["covariance_points"] for s in with_cov) / npts
+                        for k in with_cov[0]["coverage"]} if npts else None)
     return out
 
 
@@ -180,4 +245,18 @@ def format_table(summary: dict, title: str = "") -> str:
     lines.append(f"{'collisions below ' + str(STANDING_SPEED) + ' m/s':<28}{summary['collisions_standing']}/{collisions}")
     lines.append(f"{'collisions reversing':<28}{summary['collisions_reversing']}/{collisions}")
     lines.append(f"{'collisions, ped. appeared':<28}{summary['collisions_appeared']}/{collisions}")
+    lines.append(f"{'collisions unavoidable':<28}{summary['collisions_unavoidable']}/{collisions} "
+                 f"(avoidable {summary['collisions_avoidable']})")
+    dev = summary["pedestrian_deviation"]
+    lines.append(f"{'pedestrian deviation (m)':<28}mean {dev['mean']:.3f}, max {dev['max']:.2f}, "
+                 f"{100 * dev['deviated_share']:.1f} % deviated > 0.1 m")
+    fs = summary["forecast_scores"]
+    if fs is not None:
+        fde = "-" if fs["fde"] is None else f"{fs['fde']:.2f}"
+        line = f"{'forecasts seen (m)':<28}ADE {fs['ade']:.2f}, FDE {fde} ({fs['forecasts']} forecasts)"
+        if fs["nll"] is not None:
+            cov = ", ".join(f"{100 * v:.0f}" for v in fs["coverage"].values())
+            line += f", NLL {fs['nll']:.2f}, 1/2/3-sigma coverage {cov} %"
+        lines.append(line)
+        lines.append(f"{'collisions, forecast missed':<28}{summary['collisions_missed_forecast']}/{collisions}")
     return "\n".join(lines)

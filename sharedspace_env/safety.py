@@ -126,7 +126,7 @@ class ForecastSafetyFilter(gym.Wrapper):
     def _pedestrian_forecast(self, base) -> tuple[np.ndarray, np.ndarray]:
         """Positions now ``(K, 2)`` and forecasts ``(K, H, 2)`` m of the observed pedestrians."""
         peds = base.perception.pedestrians
-        now = base.replay.positions[base.data_row, peds.cols]
+        now = base.crowd_positions[base.data_row, peds.cols]
         if base.forecaster.provides_forecasts:
             return now, peds.forecast_world
         return now, self._fallback.forecast(base, peds.cols)[0]
