@@ -109,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--pcg-steps", type=int, default=300, help="timed steps for the PCG forecasters")
     parser.add_argument("--json", default=None, help="write the results as JSON here (atomic)")
     parser.add_argument("--no-vec", action="store_true", help="skip the vector-env measurements")
+    parser.add_argument("--pedestrians-only", action="store_true",
+                        help="only the pedestrian models' rows (paper rules, constant-velocity forecasts)")
     args = parser.parse_args(argv)
 
     import torch
@@ -139,12 +141,31 @@ def main(argv: list[str] | None = None) -> int:
         )
 
     print(f"SharedSpace-v0 throughput, one core ({cpu_model()}, torch threads 1, load average {os.getloadavg()[0]:.1f})")
+    paper_cv = {**PAPER_CONFIG, "forecaster": "constant_velocity"}
+    for model in ("replay", "yield", "social_force"):  # config["pedestrians"]
+        row(f"paper rules, constant velocity, {model} pedestrians", {**paper_cv, "pedestrians": model}, args.steps,
+            "pedestrian model")
+    if not args.pedestrians_only:
+        other_rows(row, rows, args, paper_cv)
+    if not (args.no_vec or args.pedestrians_only):
+        for kind, n in (("dummy", 4), ("subproc", 2)):
+            rate = measure_vec({"forecaster": "none"}, args.steps, n, kind)
+            rows.append({"setting": f"{kind} vec env x{n}, no forecasts", "forecaster": "none", "steps_per_s": round(rate, 1), "reference": "-", "target": "-", "note": "total over envs"})
+            print(f"{kind + ' vec env x' + str(n) + ', no forecasts':<42}{rate:>10.0f} steps/s   (total over envs; 2 cores shared)", flush=True)
+    write_json(args, argv, rows)
+    return 0
+
+
+def other_rows(row, rows: list, args, paper_cv: dict) -> None:
+    """Every configuration but the pedestrian models' (``row`` measures one and appends it to ``rows``)."""
+    import torch
+
+    from sharedspace_env.env import PAPER_CONFIG
+
     row("no forecasts (default env)", {"forecaster": "none"}, args.steps)
     row("no forecasts (paper rules: unicycle, circle)", {**PAPER_CONFIG, "forecaster": "none"}, args.steps)
     row("constant-velocity forecasts", {"forecaster": "constant_velocity"}, args.steps)
-    paper_cv = {**PAPER_CONFIG, "forecaster": "constant_velocity"}
-    row("paper rules, constant-velocity forecasts", paper_cv, args.steps)
-    row("  the same behind the safety filter", paper_cv, args.steps, "sharedspace_env.safety defaults", safety_filter={})
+    row("  paper rules, constant velocity, behind the safety filter", paper_cv, args.steps, "sharedspace_env.safety defaults", safety_filter={})
     row("ground-truth forecasts", {"forecaster": "ground_truth"}, args.steps)
     pcg_note = ""
     try:
@@ -171,12 +192,9 @@ def main(argv: list[str] | None = None) -> int:
         per_call = time_predict(predictor)
         print("  Predictor.predict per call (B=1), CPU: " + ", ".join(f"M={m}: {ms:.1f} ms" for m, ms in per_call.items()))
         rows.append({"setting": "Predictor.predict per call, B=1", "cpu_ms_by_agents": per_call, "note": pcg_note})
-    if not args.no_vec:
-        for kind, n in (("dummy", 4), ("subproc", 2)):
-            rate = measure_vec({"forecaster": "none"}, args.steps, n, kind)
-            rows.append({"setting": f"{kind} vec env x{n}, no forecasts", "forecaster": "none", "steps_per_s": round(rate, 1), "reference": "-", "target": "-", "note": "total over envs"})
-            print(f"{kind + ' vec env x' + str(n) + ', no forecasts':<42}{rate:>10.0f} steps/s   (total over envs; 2 cores shared)", flush=True)
 
+
+def write_json(args, argv, rows) -> None:
     if args.json:
         path = Path(args.json)
         payload = {
@@ -193,7 +211,6 @@ def main(argv: list[str] | None = None) -> int:
 
         atomic_write_text(path, json.dumps(payload, indent=2) + "\n")
         print(f"wrote {path}")
-    return 0
 
 
 if __name__ == "__main__":

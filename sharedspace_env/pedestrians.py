@@ -402,11 +402,15 @@ class YieldingPedestrians(PedestrianModel):
         d = fp.distance(pts - centre, ego.heading[e][:, None])
         reach = self.pedestrian_radius + o["clearance"]
         conflict = ok & (arc <= o["reaction_distance"]) & (d < reach)
-        if batch.car is not None:  # the recorded car's conflicts are in the recording already
+        in_sync = np.zeros(P, bool)
+        if batch.car is not None:
+            # the recorded car's conflicts are in the recording already, for a pedestrian still on its
+            # recorded timing (one held back walks its path at other times than the recording's)
             c_pos, c_heading, c_vel, c_there = batch.car.state(batch.envs[e], tau + 1.0, S, self.data_dt)
             d_car = fp.distance(pts - (c_pos[:, None, :] + c_vel[:, None, :] * when[None, :, None]),
                                 c_heading[:, None])
-            conflict &= ~(c_there[:, None] & (d_car < reach))
+            in_sync = c_there & (lag <= 0)
+            conflict &= ~(in_sync[:, None] & (d_car < reach))
         conflict[:, 0] = False  # where it stands is no conflict: an ego behind it is no reason to stop
         gap = np.where(conflict, arc, np.inf).min(1)
         span = o["reaction_distance"] - o["stop_distance"]
@@ -417,14 +421,29 @@ class YieldingPedestrians(PedestrianModel):
         catch = np.maximum(1.0, o["max_speed"] / np.maximum(seg_speed, 1e-9))
         free = np.where(lag > 0, np.minimum(1.0 + lag, catch), 1.0)
         tau_new = np.minimum(np.minimum(tau + free * scale, (seg + 1) * S), t0 + 1.0)
+        moved = self._on_path(pos, seg, tau_new)
+        # never a step into the ego's outline (a path grazing it would creep in between the samples)
+        rel = ego.position[e]
+        d_new = fp.distance(moved - rel, ego.heading[e])
+        hold = (d_new < reach) & (d_new < fp.distance(pts[:, 0] - rel, ego.heading[e]))
+        if batch.car is not None and hold.any():  # unless the recorded pedestrian came as close to the recorded car
+            hold &= ~(in_sync & (fp.distance(moved - c_pos, c_heading) < reach))
+        if hold.any():
+            tau_new = np.where(hold, tau, tau_new)
+            moved = np.where(hold[:, None], pts[:, 0], moved)
         lag_new = (t0 + 1.0) - tau_new
-        seg2 = np.floor((tau_new + 1e-9) / S).astype(np.int64)
-        j2 = np.minimum(np.maximum(seg2 - seg, 0), 1)
-        f2 = np.minimum(np.maximum((tau_new - seg2 * S) / S, 0.0), 1.0)
-        p1 = np.arange(P)
-        a, b = pos[p1, j2], pos[p1, j2 + 1]
-        moved = a + f2[:, None] * (b - a)
         return lag_new, np.where((lag_new <= 0)[:, None], recorded, moved)
+
+    def _on_path(self, pos: np.ndarray, seg: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Positions ``(P, 2)`` at recording time ``tau (P,)`` ticks on the recorded frames ``pos (P, F + 1, 2)``
+        from frame ``seg (P,)`` on (``tau`` within the first two of them)."""
+        S = self.substeps
+        seg2 = np.floor((tau + 1e-9) / S).astype(np.int64)
+        j2 = np.minimum(np.maximum(seg2 - seg, 0), 1)
+        f2 = np.minimum(np.maximum((tau - seg2 * S) / S, 0.0), 1.0)
+        p1 = np.arange(len(tau))
+        a, b = pos[p1, j2], pos[p1, j2 + 1]
+        return a + f2[:, None] * (b - a)
 
 
 class _Cache(dict):
@@ -456,11 +475,11 @@ class SocialForcePedestrians(PedestrianModel):
 
     name = "social_force"
     SCHEMA = Schema("config['pedestrians']", (
-        _positive("strength", 25.0, "m/s^2", "A: the ego's force per unit mass at contact", lo_open=False),
-        _positive("range", 0.3, "m", "B: the distance over which the ego's force falls by a factor e"),
+        _positive("strength", 10.0, "m/s^2", "A: the ego's force per unit mass at contact (fitted)", lo_open=False),
+        _positive("range", 0.1, "m", "B: the distance over which the ego's force falls by a factor e (fitted)"),
         Option("anisotropy", 0.3, Number(0.0, 1.0), "lambda: weight of an ego behind the pedestrian (1 ahead)"),
-        Option("sidestep", 0.5, Number(0.0, 1.0), "how much of the relaxation turns to walk around the ego when it "
-               "points into it (times the ego's force / max_acceleration, at most 1)"),
+        Option("sidestep", 1.0, Number(0.0, 1.0), "how much of the relaxation turns to walk around the ego when it "
+               "points into it (times the ego's force / max_acceleration, at most 1; fitted)"),
         _positive("tau", 0.5, "s", "relaxation time towards the recorded position and velocity"),
         _positive("anticipation", 0.5, "s", "the ego's footprint swept along its velocity for this long",
                   lo_open=False),

@@ -13,14 +13,26 @@ from sharedspace_env.env import HUMAN_REPLAY_CONFIG, PAPER_CONFIG, SharedSpaceEn
 MODELS = ("yield", "social_force")
 
 
-def crossing_scene(crossing_frame: int = 14, walk_speed: float = 1.0, last: int | None = None):
-    """The recorded car drives along +x at 2 m/s (x = frame); a pedestrian walks up the line x = 14 and
-    crosses the car's line at ``crossing_frame`` (the car reaches x = 14 at frame 14)."""
+def crossing_scene():
+    """The recorded car drives along +x at 1 m/s (x = frame / 2); a pedestrian walks up the line x = 11.5
+    at 1 m/s and crosses the car's line at frame 14, far ahead of the recorded car (at x = 7 then) but
+    just when an ego that took over at frame 5 (x = 2.5) at 2 m/s gets there."""
+    b = SceneBuilder(61)
+    b.add((0.0, 0.0), (1.0, 0.0), cls=AgentClass.VEHICLE)
+    b.add((-5.0, -8.0), (0.0, 0.0))
+    b.add((60.0, 8.0), (0.0, 0.0))
+    b.add((11.5, -7.0), (0.0, 1.0))
+    return b.build()
+
+
+def stopped_car_scene(last: int | None = None):
+    """The ego stops at x = 5 (the recorded car drives on along +x); a pedestrian walks up the line
+    x = 5.3, straight through the stopped car at frame 10."""
     b = SceneBuilder(41)
     b.add((0.0, 0.0), (2.0, 0.0), cls=AgentClass.VEHICLE)
     b.add((-5.0, -8.0), (0.0, 0.0))
     b.add((60.0, 8.0), (0.0, 0.0))
-    b.add((14.0, -crossing_frame * 0.5 * walk_speed), (0.0, walk_speed), last=last)
+    b.add((5.3, -6.0), (0.0, 1.2), last=last)
     return b.build()
 
 
@@ -50,10 +62,14 @@ def drive(env, action, steps: int = 100):
     return infos, np.array(actual), np.array(recorded)
 
 
-def human_crossing(model: str):
-    """The recorded car (Replay action) through the crossing, pedestrian overlaps counted as collisions."""
-    env = make_env(crossing_scene(), {**HUMAN_REPLAY_CONFIG, "pedestrian_overlap": "collision"}, pedestrians=model)
-    return drive(env, [0.0, 0.0])
+def crossing_env(model: str, **config) -> SharedSpaceEnv:
+    return make_env(crossing_scene(), PAPER_CONFIG, pedestrians=model, **config)
+
+
+def driving_crossing(model: str):
+    """The paper's unicycle through the crossing straight on at 2 m/s (the recorded car drove at 1 m/s)."""
+    env = crossing_env(model)
+    return drive(env, [env.action_type.speed_action(2.0), 0.0])
 
 
 # ---------------------------------------------------------------------------------------------- configuration
@@ -88,16 +104,16 @@ def test_bad_pedestrian_parameters_are_one_named_error(value, match):
 
 # ---------------------------------------------------------------------------------------------- hand-built scenes
 def test_replayed_pedestrian_on_a_collision_course_is_hit():
-    infos, actual, recorded = human_crossing("replay")
+    infos, actual, recorded = driving_crossing("replay")
     assert infos[-1]["collision"] and np.array_equal(actual, recorded)
     assert infos[-1]["pedestrians"] == {"model": "replay", "mean_deviation": 0.0, "max_deviation": 0.0,
                                         "deviated_share": 0.0, "pedestrians": 3}
 
 
 def test_yielding_pedestrian_stops_for_the_car_then_catches_up_on_its_path():
-    infos, actual, recorded = human_crossing("yield")
+    infos, actual, recorded = driving_crossing("yield")
     assert not any(i["collision"] for i in infos) and infos[-1]["is_success"]
-    assert np.allclose(actual[:, 0], 14.0)  # never leaves its path
+    assert np.allclose(actual[:, 0], 11.5)  # never leaves its path
     lag = recorded[:, 1] - actual[:, 1]
     assert (lag >= -1e-12).all() and lag.max() > 1.0  # held back by more than a metre ...
     y = actual[:, 1]
@@ -110,25 +126,20 @@ def test_yielding_pedestrian_stops_for_the_car_then_catches_up_on_its_path():
 
 
 def test_social_force_pedestrian_sidesteps_the_car_then_returns_to_its_track():
-    infos, actual, recorded = human_crossing("social_force")
+    infos, actual, recorded = driving_crossing("social_force")
     assert not any(i["collision"] for i in infos) and infos[-1]["is_success"]
     off = np.hypot(*(actual - recorded).T)
     assert off.max() > 1.0  # pushed off its track ...
-    assert (np.abs(actual[:, 0] - 14.0) > 0.3).any()  # ... sideways, not only held back
+    assert (np.abs(actual[:, 0] - 11.5) > 0.2).any()  # ... sideways too, not only held back
     assert off[-1] < 1e-12  # ... and back on it at the end, exactly
-    assert min(i["min_distance"] for i in infos) > 0.3
+    assert min(i["min_distance"] for i in infos) > 0.0
 
 
 @pytest.mark.parametrize("model", MODELS)
 def test_pedestrian_walking_into_a_stopped_car_keeps_out(model):
-    b = SceneBuilder(41)
-    b.add((0.0, 0.0), (2.0, 0.0), cls=AgentClass.VEHICLE)
-    b.add((-5.0, -8.0), (0.0, 0.0))
-    b.add((60.0, 8.0), (0.0, 0.0))
-    b.add((5.3, -6.0), (0.0, 1.2))  # straight through the stopped car (x = 5) at frame 10
-    env = make_env(b.build(), PAPER_CONFIG, pedestrians=model)
+    env = make_env(stopped_car_scene(), PAPER_CONFIG, pedestrians=model)
     stop = env.action_type.speed_action(0.0)
-    env_replay = make_env(b.build(), PAPER_CONFIG)
+    env_replay = make_env(stopped_car_scene(), PAPER_CONFIG)
     assert drive(env_replay, [stop, 0.0])[0][-1]["collision"]  # the replayed pedestrian walks into it
     infos, actual, recorded = drive(env, [stop, 0.0], steps=30)
     assert not any(i["collision"] for i in infos) and min(i["min_distance"] for i in infos) > 0.0
@@ -140,13 +151,8 @@ def test_pedestrian_walking_into_a_stopped_car_keeps_out(model):
 
 @pytest.mark.parametrize("model", MODELS)
 def test_a_track_that_ends_mid_reaction_leaves_without_nan(model):
-    # the pedestrian's recording ends at frame 16, while the stopped car holds it back
-    b = SceneBuilder(41)
-    b.add((0.0, 0.0), (2.0, 0.0), cls=AgentClass.VEHICLE)
-    b.add((-5.0, -8.0), (0.0, 0.0))
-    b.add((60.0, 8.0), (0.0, 0.0))
-    b.add((5.0, -6.0), (0.0, 1.2), last=16)
-    env = make_env(b.build(), PAPER_CONFIG, pedestrians=model, forecaster="constant_velocity")
+    # the pedestrian's recording ends at frame 12, while the stopped car holds it back (2-3 m off its recording)
+    env = make_env(stopped_car_scene(last=12), PAPER_CONFIG, pedestrians=model, forecaster="constant_velocity")
     stop = env.action_type.speed_action(0.0)
     obs, _ = env.reset(seed=0, options={"scenario_id": 0})
     col = walker(env)
@@ -154,9 +160,9 @@ def test_a_track_that_ends_mid_reaction_leaves_without_nan(model):
         obs, reward, terminated, truncated, info = env.step(np.asarray([stop, 0.0], np.float32))
         assert all(np.isfinite(v).all() for v in obs.values()) and np.isfinite(reward)
         assert np.isfinite(env.crowd_positions).all() and np.isfinite(env.crowd_velocities).all()
-        if env.data_row == 16:
-            assert col in env._crowd_idx and np.hypot(*(env.crowd_positions[16, col] - env.replay.positions[16, col])) > 0.5
-        if env.data_row > 16:
+        if env.data_row == 12:
+            assert col in env._crowd_idx and np.hypot(*(env.crowd_positions[12, col] - env.replay.positions[12, col])) > 1.0
+        if env.data_row > 12:
             assert col not in env._crowd_idx  # it left when the recording says
     assert not info["collision"]
 
@@ -182,14 +188,168 @@ def test_reactive_episodes_are_deterministic_given_the_seed(model, hbs):
         assert ia["pedestrians"] == ib["pedestrians"]
 
 
-def test_tick_by_tick_rendering_gives_the_same_crowd_as_the_fast_path():
-    rec = crossing_scene()
-    fast = make_env(rec, {**HUMAN_REPLAY_CONFIG, "pedestrian_overlap": "collision"}, pedestrians="social_force")
-    ticks = make_env(rec, {**HUMAN_REPLAY_CONFIG, "pedestrian_overlap": "collision"}, pedestrians="social_force",
-                     sync_road_objects=True)
+@pytest.mark.parametrize("model", MODELS)
+def test_tick_by_tick_rendering_gives_the_same_crowd_as_the_fast_path(model):
+    fast = crossing_env(model)
+    ticks = crossing_env(model, sync_road_objects=True)
     for env in (fast, ticks):
         env.reset(seed=0, options={"scenario_id": 0})
         for _ in range(15):
-            env.step(np.zeros(2, np.float32))
+            env.step(np.asarray([env.action_type.speed_action(2.0), 0.0], np.float32))
     assert np.array_equal(fast.crowd_positions, ticks.crowd_positions)
     assert np.array_equal(fast._crowd_pos, ticks._crowd_pos)
+
+
+# ---------------------------------------------------------------------------------------------- forecasts
+class CountingPredictor:
+    """PCG's interface, constant velocity; counts its calls and remembers the last input positions."""
+
+    obs_len, pred_len = 6, 6
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def predict(self, positions, present, classes, targets):
+        self.calls += 1
+        self.last = positions.copy()
+        v = positions[:, -1] - positions[:, -2]
+        mean = positions[:, -1][:, :, None, :] + v[:, :, None, :] * np.arange(1, 7)[None, None, :, None]
+        return mean, np.zeros(mean.shape[:3] + (2, 2))
+
+
+def test_pcg_cached_recomputes_the_rows_where_the_crowd_left_its_recording():
+    predictor = CountingPredictor()
+    fc = {"type": "pcg_cached", "predictor": predictor}
+    replay = make_env(crossing_scene(), HUMAN_REPLAY_CONFIG, forecaster=fc, pedestrians={"type": "yield"})
+    # with the recorded car nobody deviates: every row comes from the memo after the first episode
+    drive(replay, [0.0, 0.0])
+    first = predictor.calls
+    drive(replay, [0.0, 0.0])
+    assert first > 0 and predictor.calls == first
+    # a stopped car holds a walker back: those rows are forecast afresh from where it actually is
+    stopped = make_env(stopped_car_scene(), PAPER_CONFIG, forecaster=fc, pedestrians="yield")
+    stop = stopped.action_type.speed_action(0.0)
+    stopped.reset(seed=0, options={"scenario_id": 0})
+    col = walker(stopped)
+    for _ in range(12):
+        before = predictor.calls
+        stopped.step(np.asarray([stop, 0.0], np.float32))
+        r = stopped.data_row
+        if stopped.crowd.deviated(slice(r - 5, r + 1)):
+            assert predictor.calls == before + 1  # not memoised: it depends on the ego
+            k = int(np.nonzero(stopped.replay.present[r])[0].tolist().index(col))
+            np.testing.assert_array_equal(predictor.last[0, :, k], stopped.crowd_positions[r - 5 : r + 1, col])
+    assert stopped.crowd.deviated(slice(0, stopped.data_row + 1))
+
+
+# ---------------------------------------------------------------------------------------------- HBS
+@pytest.mark.parametrize("model", MODELS)
+def test_the_recorded_car_moves_no_pedestrian_and_the_human_table_is_unchanged(model, hbs):
+    from sharedspace_env.human import evaluate_human_driver
+
+    replay, _ = evaluate_human_driver("test")
+    table, records = evaluate_human_driver("test", extra_config={"pedestrians": model})
+    assert max(r.max_deviation for r in records) == 0.0 and all(r.mean_deviation == 0.0 for r in records)
+    for key in ("success", "nav_time", "path_length", "intrusion_ratio", "intrusion_min_distance", "intrusion_speed"):
+        assert table[key] == replay[key], key
+    assert round(table["intrusion_ratio"][0], 2) == 2.54 and round(table["intrusion_min_distance"][0], 2) == 0.62
+
+
+@pytest.fixture(scope="module")
+def stopped_env(hbs):
+    import gymnasium as gym
+
+    env = gym.make("SharedSpace-v0", config={**PAPER_CONFIG, "forecaster": "none"})
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_stopped_car_is_walked_into_in_at_most_2_of_the_58_test_scenarios(model, stopped_env):
+    from sharedspace_env.pedestrians import make_pedestrian_model
+    from sharedspace_env.scripted import scripted_rollout
+
+    base = stopped_env.unwrapped
+    base.reset(seed=0)
+    ids = base.scenarios.split_ids("test")
+    out = {}
+    for name in ("replay", model):
+        m = make_pedestrian_model({**base.config, "pedestrians": name}, base.data_dt, num_envs=len(ids))
+        out[name] = scripted_rollout(stopped_env, m, ids, "stopped")
+    assert out["replay"].collision.sum() == 30 and len(ids) == 58  # the published rules' walk-ins
+    assert out[model].collision.sum() <= 2
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_the_batched_rollout_is_the_single_env(model, stopped_env):
+    from sharedspace_env.pedestrians import make_pedestrian_model
+    from sharedspace_env.scripted import scripted_rollout
+
+    base = stopped_env.unwrapped
+    base.reset(seed=0)
+    ids = base.scenarios.split_ids("validation")[:8]
+    m = make_pedestrian_model({**base.config, "pedestrians": model}, base.data_dt, num_envs=len(ids))
+    batch = scripted_rollout(stopped_env, m, ids, "stopped")
+    base.configure({"pedestrians": model})
+    try:
+        for i, sid in enumerate(ids):
+            infos = drive_hbs(base, int(sid))
+            last = infos[-1]
+            assert last["collision"] == batch.collision[i]
+            assert last["pedestrians"]["mean_deviation"] == pytest.approx(batch.mean_deviation[i], abs=1e-12)
+            assert last["pedestrians"]["max_deviation"] == pytest.approx(batch.max_deviation[i], abs=1e-12)
+    finally:
+        base.configure({"pedestrians": "replay"})
+
+
+def drive_hbs(base, sid: int):
+    _, info = base.reset(seed=0, options={"scenario_id": sid})
+    infos = [info]
+    stop = np.asarray([base.action_type.speed_action(0.0), 0.0], np.float32)
+    while True:
+        _, _, terminated, truncated, info = base.step(stop)
+        infos.append(info)
+        if terminated or truncated:
+            return infos
+
+
+def test_the_defaults_are_the_fitted_points():
+    import json
+    from pathlib import Path
+
+    from sharedspace_env.pedestrians import PEDESTRIAN_MODELS
+
+    root = Path(__file__).resolve().parents[1]
+    for model in MODELS:
+        fit = json.loads((root / f"results/pedestrians/fit_{model}_train.json").read_text())
+        defaults = PEDESTRIAN_MODELS[model].SCHEMA.defaults()
+        assert fit["chosen"] is not None
+        assert {k: defaults[k] for k in fit["chosen"]["options"]} == fit["chosen"]["options"], model
+
+
+def test_evaluate_runs_under_a_pedestrian_model_and_the_tables_read_it(hbs, tmp_path, capsys):
+    import json
+
+    from agents.evaluate import main
+    from studies.driving.pedestrian_tables import main as tables
+
+    for model in ("replay", "yield"):
+        main(["--policy", "stopped", "--split", "validation", "--scenarios", "1", "--pedestrians", model,
+              "--forecaster", "constant_velocity", "--out-dir", str(tmp_path), "--no-progress"])
+    out = capsys.readouterr().out
+    assert "pedestrians    yield (reaction_distance" in out and "| stopped_peds-yield, forecaster constant_velocity" in out
+    payload = json.loads((tmp_path / "stopped_peds-yield_validation.json").read_text())
+    assert payload["protocol"]["pedestrians"] == "yield" and payload["protocol"]["env_config"]["pedestrians"] == "yield"
+    table = payload["table"]
+    assert table["pedestrian_deviation"]["max"] > 1.0 and table["collisions_unavoidable"] == 0
+    assert table["forecast_scores"]["forecasts"] > 0 and table["forecast_scores"]["nll"] is None
+    assert "| stopped_peds-yield | yield |" in (tmp_path / "stopped_peds-yield_validation.md").read_text()
+    replay = json.loads((tmp_path / "stopped_validation.json").read_text())["table"]
+    assert replay["pedestrian_deviation"] == {"mean": 0.0, "max": 0.0, "deviated_share": 0.0}
+    text = tables(["--results", str(tmp_path), "--protocol", "validation"])
+    rows = [line for line in text.splitlines() if line.startswith("| stopped |")]
+    assert [r.split(" | ")[1] for r in rows] == ["replay", "yield"]
+    with pytest.raises(SystemExit, match="--pedestrians: not valid JSON"):
+        main(["--policy", "stopped", "--pedestrians", "{bad", "--out-dir", str(tmp_path)])
+    with pytest.raises(SystemExit, match=r"unknown pedestrian model 'yeild' \(did you mean 'yield'\?\)"):
+        main(["--policy", "stopped", "--pedestrians", "yeild", "--out-dir", str(tmp_path)])

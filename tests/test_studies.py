@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from agents.errors import UserError
-from studies.driving import collision_sites, ppo_sweep, readme_tables, recipes, start_headings
+from studies.driving import (collision_sites, fit_pedestrians, pedestrian_gif, pedestrian_tables, ppo_sweep,
+                             readme_tables, recipes, start_headings)
 from studies.driving import tables as study_tables
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -332,7 +333,8 @@ def test_every_result_file_the_documents_cite_exists():
     assert cited > 20
 
 
-@pytest.mark.parametrize("module", [collision_sites, ppo_sweep, readme_tables, recipes, start_headings, study_tables],
+@pytest.mark.parametrize("module", [collision_sites, fit_pedestrians, pedestrian_gif, pedestrian_tables, ppo_sweep,
+                                    readme_tables, recipes, start_headings, study_tables],
                          ids=lambda m: m.__name__)
 def test_every_study_tool_has_help(module, capsys):
     with pytest.raises(SystemExit) as exc:

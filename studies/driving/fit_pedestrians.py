@@ -19,8 +19,8 @@ the recording that keeps the pedestrians from walking into a standing car:
    the 58 test scenarios), and the recorded car moves no pedestrian off its recording;
 3. chosen: the admissible point with the smallest mean deviation of the pedestrians from their
    recording around the stopped car (per scenario, over its pedestrians and decision states;
-   averaged over scenarios); ties by fewer walk-ins, then the smaller maximum deviation, then grid
-   order.
+   averaged over scenarios), compared to the millimetre; ties by fewer walk-ins, then the smaller
+   maximum deviation, then grid order.
 
 ``anticipation`` is not fitted (a standing car has no velocity to anticipate): 1 s for ``yield``,
 0.5 s for ``social_force``, the schema defaults.
@@ -96,7 +96,7 @@ def choose(points: list[dict], n: int) -> dict | None:
           and p["recorded"]["max_deviation"] == 0.0]
     if not ok:
         return None
-    return min(ok, key=lambda p: (p["stopped"]["mean_deviation"], p["stopped"]["collisions"],
+    return min(ok, key=lambda p: (round(p["stopped"]["mean_deviation"], 3), p["stopped"]["collisions"],
                                   p["stopped"]["max_deviation"], points.index(p)))
 
 
@@ -105,7 +105,8 @@ def markdown(model: str, split: str, replay: dict, points: list[dict], chosen: d
     lines = [f"# Fit of the `{model}` pedestrian model on HBS {split} ({n} scenarios)", "",
              f"Command: `python -m studies.driving.fit_pedestrians --model {model} --split {split}`. Rule: the "
              f"stopped car walked into in at most {allowed_walk_ins(n)} scenarios (2 per 58) and no pedestrian moved "
-             "by the recorded car, then the smallest mean deviation around the stopped car "
+             "by the recorded car, then the smallest mean deviation around the stopped car (to the millimetre; ties: "
+             "fewer walk-ins) "
              "(studies/driving/fit_pedestrians.py).", "",
              f"Replay (no reaction): the stopped car is walked into in {replay['stopped']['collisions']} of {n} "
              "scenarios.", ""]

@@ -42,6 +42,12 @@ SOURCES: dict[str, Source] = {
     "| larger protocol (174 episodes per seed, pooled) |": "results/agents/readme_tables_test.md",
     "| rank | setting | change |": "results/agents/ppo_sweep_validation.md",
     "| recipe | what it is | differs from the headline recipe in |": recipe_table_lines,
+    "| driver, HBS test (58 episodes) | replay |": "results/agents/pedestrians/pedestrian_tables_test.md",
+    "| driver, HBS test from start offsets 5, 10, 15 (174 episodes) | replay |":
+        "results/agents/pedestrians/pedestrian_tables_test_offsets.md",
+    "| policy | pedestrians | episodes |": "results/agents/pedestrians/pedestrian_tables_test.md",
+    "| policy, start offsets 5, 10, 15 | pedestrians | episodes |":
+        "results/agents/pedestrians/pedestrian_tables_test_offsets.md",
 }
 
 

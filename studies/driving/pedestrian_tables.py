@@ -1,0 +1,182 @@
+"""The tables of "Pedestrians that react" (docs/driving_study.md) from the result files of
+``studies/driving/pedestrians.sh``: every policy under every pedestrian model, and the headline
+recipe's runs trained on one model and tested on each (when they exist).
+
+    python -m studies.driving.pedestrian_tables --results results/agents/pedestrians --protocol test
+    python -m studies.driving.pedestrian_tables --protocol test_offsets --out results/agents/pedestrians/x.md
+
+Result names are ``agents.evaluate``'s: ``<policy>[_peds-<model>]_<protocol>.json`` (no suffix: replay).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+from typing import Any
+
+from agents.errors import UserError, command
+
+#: the pedestrian models, in table order
+MODELS = ("replay", "yield", "social_force")
+#: the baselines' rows after the bundled policies
+BASELINE_ROWS = ("human", "constant-speed", "stopped")
+#: trained-on prefixes of the headline recipe's runs -> the model they were trained among
+TRAINED_ON = {"ppo2rs_": "replay", "ppo2rsyl_": "yield", "ppo2rssf_": "social_force"}
+
+
+def _suffix(model: str) -> str:
+    return "" if model == "replay" else f"_peds-{model}"
+
+
+def _rate(entry: dict[str, Any]) -> str:
+    return f"{entry['rate']:.2f} ({entry['count']})"
+
+
+def _ms(entry: dict[str, Any]) -> str:
+    return "-" if entry.get("mean") is None else f"{entry['mean']:.2f} ± {entry['std']:.2f}"
+
+
+#: the first header cell of each protocol's tables (they are spliced into the README and the driving report)
+FIRST_COLUMN = {"test": "policy", "test_offsets": "policy, start offsets 5, 10, 15"}
+README_FIRST = {"test": "driver, HBS test (58 episodes)",
+                "test_offsets": "driver, HBS test from start offsets 5, 10, 15 (174 episodes)"}
+
+COLUMNS = ["policy", "pedestrians", "episodes", "success", "collision (published total)", "unavoidable",
+           "avoidable", "after a missed forecast", "timeout", "intrusion %", "pedestrian deviation mean / max m",
+           "pedestrians deviated > 0.1 m", "forecast ADE / FDE m"]
+
+
+def policy_row(label: str, model: str, table: dict[str, Any]) -> list[str]:
+    dev = table.get("pedestrian_deviation") or {}
+    fs = table.get("forecast_scores")
+    n = table["collision"]["count"]
+    unavoidable = table.get("collisions_unavoidable")
+    return [
+        label,
+        model,
+        str(table["episodes"]),
+        _rate(table["success"]),
+        _rate(table["collision"]),
+        "-" if unavoidable is None else f"{unavoidable} / {n}",
+        "-" if unavoidable is None else str(table["collisions_avoidable"]),
+        "-" if fs is None else f"{table['collisions_missed_forecast']} / {n}",
+        _rate(table["timeout"]),
+        _ms(table["intrusion_ratio"]),
+        "-" if not dev else f"{dev['mean']:.3f} / {dev['max']:.2f}",
+        "-" if not dev else f"{100 * dev['deviated_share']:.1f} %",
+        "-" if fs is None else f"{fs['ade']:.2f} / {'-' if fs['fde'] is None else format(fs['fde'], '.2f')}",
+    ]
+
+
+def readme_cell(table: dict[str, Any]) -> str:
+    n = table["collision"]["count"]
+    unavoidable = table.get("collisions_unavoidable")
+    split = "" if unavoidable is None else f" ({unavoidable} unavoidable)"
+    dev = table.get("pedestrian_deviation") or {}
+    moved = f", {100 * dev['deviated_share']:.0f} % moved" if dev.get("deviated_share") else ""
+    return f"success {table['success']['rate']:.2f}, collision {table['collision']['rate']:.2f}: {n}{split}{moved}"
+
+
+def policy_tables(results: Path, protocol: str) -> tuple[list[list[str]], list[str]]:
+    """Rows of every policy found under every model, and the files read."""
+    from agents.evaluate import load_result
+
+    names = sorted({re.sub(r"(_peds-[a-z_]+)?_" + re.escape(protocol) + r"\.json$", "", p.name)
+                    for p in results.glob(f"*_{protocol}.json")})
+    names = [n for n in names if not re.match(r"ppo2rs(yl|sf)?_", n)]  # the runs have their own table
+    order = sorted(names, key=lambda n: (n in BASELINE_ROWS, BASELINE_ROWS.index(n) if n in BASELINE_ROWS else 0, n))
+    rows, files = [], []
+    for name in order:
+        for model in MODELS:
+            path = results / f"{name}{_suffix(model)}_{protocol}.json"
+            if path.exists():
+                rows.append(policy_row(name, model, load_result(path)["table"]))
+                files.append(str(path))
+    return rows, files
+
+
+def cross_table(results: Path, protocol: str) -> tuple[list[str], list[str]]:
+    """Trained on X (rows), tested on Y (columns): success and collision rate, mean ± std over seeds."""
+    import numpy as np
+
+    from agents.evaluate import load_result
+
+    lines, files = [], []
+    cells: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    for prefix, trained in TRAINED_ON.items():
+        for model in MODELS:
+            pattern = f"{prefix}pcg_cached_s*_eval-pcg{_suffix(model)}_{protocol}.json"
+            for path in sorted(results.glob(pattern)):
+                t = load_result(path)["table"]
+                cells.setdefault((trained, model), []).append((t["success"]["rate"], t["collision"]["rate"]))
+                files.append(str(path))
+    if not cells:
+        return [], []
+    lines += ["| trained among \\ tested among | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS)]
+    for trained in MODELS:
+        row = [trained]
+        for model in MODELS:
+            got = cells.get((trained, model))
+            if not got:
+                row.append("-")
+                continue
+            a = np.array(got)
+            row.append(f"success {a[:, 0].mean():.2f} ± {a[:, 0].std():.2f}, collision {a[:, 1].mean():.2f} ± "
+                       f"{a[:, 1].std():.2f} ({len(a)} seeds)")
+        lines.append("| " + " | ".join(row) + " |")
+    return lines, files
+
+
+def markdown(results: Path, protocol: str) -> str:
+    from agents.evaluate import load_result
+
+    rows, files = policy_tables(results, protocol)
+    if not rows:
+        raise UserError(f"{results}: no result files *_{protocol}.json (run studies/driving/pedestrians.sh)")
+    what = "the 58 HBS test scenarios" if protocol == "test" else "the 58 HBS test scenarios from start offsets 5, 10, 15"
+    lines = [f"Policies under each pedestrian model, {what} (deterministic policies; "
+             "`bash studies/driving/pedestrians.sh`; definitions: sharedspace_env.metrics).", ""]
+    # the README's summary: one row per driver, one column per model
+    names = list(dict.fromkeys(r[0] for r in rows))
+    lines += ["| " + " | ".join([README_FIRST.get(protocol, protocol), *MODELS]) + " |", "|---|" + "---|" * len(MODELS)]
+    for name in names:
+        cells = []
+        for model in MODELS:
+            path = results / f"{name}{_suffix(model)}_{protocol}.json"
+            cells.append(readme_cell(load_result(path)["table"]) if path.exists() else "-")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "Success and collision rates; the collisions as a count, with how many were unavoidable (the "
+              "pedestrian appeared on the car, or walked into it standing) and the share of pedestrians moved more "
+              "than 0.1 m off their recording.", ""]
+    columns = [FIRST_COLUMN.get(protocol, protocol), *COLUMNS[1:]]
+    lines += ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    cross, cross_files = cross_table(results, protocol)
+    if cross:
+        lines += ["", "The headline recipe trained among one model and tested among each (online PCG forecasts):", ""]
+        lines += cross
+    lines += ["", "Files: " + ", ".join(Path(f).name for f in files + cross_files) + "."]
+    return "\n".join(lines) + "\n"
+
+
+@command
+def main(argv=None) -> str:
+    from agents.errors import ArgumentParser
+    from predictor.data.atomic import atomic_write_text
+
+    p = ArgumentParser(prog="python -m studies.driving.pedestrian_tables", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--results", default="results/agents/pedestrians", help="the result files' directory")
+    p.add_argument("--protocol", default="test", help="test (58 episodes) or test_offsets (174)")
+    p.add_argument("--out", default=None, help="markdown file to write")
+    args = p.parse_args(argv)
+    text = markdown(Path(args.results), args.protocol)
+    if args.out:
+        atomic_write_text(args.out, text)
+    print(text)
+    return text
+
+
+if __name__ == "__main__":
+    main()
