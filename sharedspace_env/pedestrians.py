@@ -8,6 +8,12 @@ Chosen by the env config entry ``"pedestrians"``, a name from :data:`PEDESTRIAN_
 - ``"yield"``: each pedestrian keeps its recorded path and controls only its progress along it. It
   slows down or stops while the ego is *in its way ahead* (below), and once free it catches up with
   its recorded timing at a bounded speed. It never leaves its path.
+
+Both models react to the ego only where it differs from the recorded car it replaced: the recorded
+pedestrians already reacted to that car. A yielding pedestrian still on its recorded timing ignores a
+conflict the recorded car posed at the same moment, and the social force is the ego's minus the
+recorded car's (:class:`RecordedCar`, as :class:`~sharedspace_env.ego.ReplayEgo` drives it; gone
+after its last frame). The recorded car as the ego therefore moves no pedestrian off its recording.
 - ``"social_force"``: each pedestrian follows its recorded track as its desired motion (a relaxation
   towards the recorded position and velocity with time constant ``tau``), is pushed away from the
   ego by an exponential, anisotropic social force (Helbing & Molnar 1995; the anisotropy of Helbing,
@@ -22,18 +28,17 @@ starts on its recording.
 
 **Geometry of "in its way ahead" (yield).** The pedestrian looks along its own recorded path ahead
 of where it is now (up to :data:`LOOKAHEAD_FRAMES` data frames, sampled :data:`SAMPLES_PER_FRAME`
-times per frame). A sample point at arc length ``s <= reaction_distance`` along the path, which the
-pedestrian would reach ``t`` seconds from now at its recorded pace, is *in conflict* when the ego's
-footprint (the env's circle or rectangle, at the ego's current heading) moved on at the ego's current
-velocity for ``min(t, anticipation)`` seconds comes closer than ``pedestrian_radius + clearance`` to
-it. With ``anticipation = 0`` this is a corridor along the path ahead against the ego's footprint
-now; with ``anticipation > 0`` it is a predicted conflict (a car that will have passed by the time
-the pedestrian gets there is not in its way). With ``g`` the arc length to the first conflicting
-sample, the pedestrian's progress along its path is scaled by
-``clip((g - stop_distance) / (reaction_distance - stop_distance), 0, 1)``: full speed with no conflict
-within ``reaction_distance``, standing still at ``stop_distance`` or closer. When free, a lagging
-pedestrian walks at ``max(max_speed, recorded speed)`` until it is back on its recorded timing, then
-replays it exactly.
+times per frame). A sample point at arc length ``s <= reaction_distance`` along the path is *in
+conflict* when it lies closer than ``pedestrian_radius + clearance`` to the ego's outline (the env's
+circle or rectangle, at the ego's heading) swept along the ego's current velocity over
+``anticipation`` seconds: a corridor along the path ahead against where the ego is and is about to
+be (a standing ego: its outline; a car that has passed the path is out of it). With ``g`` the arc
+length to the first conflicting sample, the pedestrian's progress along its path is scaled by
+``clip((g - stop_distance) / (reaction_distance - stop_distance), 0, 1)`` and never passes the last
+sample before that conflict, nor steps into the ego's outline now: full speed with no conflict
+within ``reaction_distance``, standing still at the conflict. When free, a lagging pedestrian walks
+at ``max(max_speed, recorded speed)`` until it is back on its recorded timing, then replays it
+exactly. It never runs from a car driving at it along its path (that collision is the ego's).
 
 **Social force.** With ``d`` the surface distance (m) from the ego's footprint swept along the ego's
 velocity over ``anticipation`` seconds (a stretched circle or rectangle, the role of the velocity
@@ -108,6 +113,20 @@ class Footprint:
             return np.hypot(rel[..., 0], rel[..., 1]) - self.radius
         c, s = np.cos(heading), np.sin(heading)
         qx = np.abs(c * rel[..., 0] + s * rel[..., 1]) - 0.5 * self.length
+        qy = np.abs(-s * rel[..., 0] + c * rel[..., 1]) - 0.5 * self.width
+        return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
+
+    def swept_distance(self, rel: np.ndarray, heading: np.ndarray, sweep: np.ndarray) -> np.ndarray:
+        """Signed distance (m) from the outline swept along ``sweep (..., 2)`` m (see
+        :meth:`swept_distance_normal`) to points ``rel (..., 2)`` m from its centre."""
+        if self.shape == "circle":
+            s2 = (sweep * sweep).sum(-1)
+            t = np.clip((rel * sweep).sum(-1) / np.where(s2 > 0, s2, 1.0), 0.0, 1.0)
+            diff = rel - t[..., None] * sweep
+            return np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) - self.radius
+        c, s = np.cos(heading), np.sin(heading)
+        ahead = c * sweep[..., 0] + s * sweep[..., 1]
+        qx = np.abs(c * rel[..., 0] + s * rel[..., 1] - 0.5 * ahead) - 0.5 * (self.length + np.abs(ahead))
         qy = np.abs(-s * rel[..., 0] + c * rel[..., 1]) - 0.5 * self.width
         return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
 
@@ -329,13 +348,13 @@ class YieldingPedestrians(PedestrianModel):
 
     name = "yield"
     SCHEMA = Schema("config['pedestrians']", (
-        _positive("reaction_distance", 2.0, "m", "how far along its path ahead a pedestrian heeds the ego"),
-        _positive("stop_distance", 0.3, "m", "arc length to the first conflict at which it stands still",
+        _positive("reaction_distance", 1.0, "m", "how far along its path ahead a pedestrian heeds the ego (fitted)"),
+        _positive("stop_distance", 0.2, "m", "arc length to the first conflict at which it stands still (fitted)",
                   lo_open=False),
-        _positive("clearance", 0.2, "m", "a path point closer than pedestrian_radius + clearance to the ego's "
-                  "footprint is in conflict", lo_open=False),
-        _positive("anticipation", 1.0, "s", "the ego's footprint is moved on at its current velocity for up to "
-                  "this long (0: the footprint now)", lo_open=False),
+        _positive("clearance", 0.0, "m", "a path point closer than pedestrian_radius + clearance to the ego's "
+                  "footprint is in conflict (fitted)", lo_open=False),
+        _positive("anticipation", 1.0, "s", "the ego's outline swept along its current velocity for this long is "
+                  "in the way (0: the outline now)", lo_open=False),
         _positive("max_speed", 1.8, "m/s", "walking speed when catching up with the recorded timing"),
     ), cross_check=lambda o, where: _yield_check(o, where))
 
@@ -396,10 +415,10 @@ class YieldingPedestrians(PedestrianModel):
         step = pts[:, 1:] - pts[:, :-1]
         arc = np.zeros(t_s.shape)
         np.cumsum(np.sqrt(step[..., 0] ** 2 + step[..., 1] ** 2), axis=1, out=arc[:, 1:])
-        when = np.minimum(offsets * self.tick_dt, o["anticipation"])  # (Q,) s the ego is moved on for
         ego = batch.ego
-        centre = ego.position[e][:, None, :] + ego.velocity[e][:, None, :] * when[None, :, None]
-        d = fp.distance(pts - centre, ego.heading[e][:, None])
+        # the ego's outline swept along its velocity over the anticipation: where it is and will be
+        sweep = (ego.velocity[e] * o["anticipation"])[:, None, :]
+        d = fp.swept_distance(pts - ego.position[e][:, None, :], ego.heading[e][:, None], sweep)
         reach = self.pedestrian_radius + o["clearance"]
         conflict = ok & (arc <= o["reaction_distance"]) & (d < reach)
         in_sync = np.zeros(P, bool)
@@ -407,20 +426,23 @@ class YieldingPedestrians(PedestrianModel):
             # the recorded car's conflicts are in the recording already, for a pedestrian still on its
             # recorded timing (one held back walks its path at other times than the recording's)
             c_pos, c_heading, c_vel, c_there = batch.car.state(batch.envs[e], tau + 1.0, S, self.data_dt)
-            d_car = fp.distance(pts - (c_pos[:, None, :] + c_vel[:, None, :] * when[None, :, None]),
-                                c_heading[:, None])
+            d_car = fp.swept_distance(pts - c_pos[:, None, :], c_heading[:, None],
+                                      (c_vel * o["anticipation"])[:, None, :])
             in_sync = c_there & (lag <= 0)
             conflict &= ~(in_sync[:, None] & (d_car < reach))
         conflict[:, 0] = False  # where it stands is no conflict: an ego behind it is no reason to stop
-        gap = np.where(conflict, arc, np.inf).min(1)
+        has = conflict.any(1)
+        first = np.argmax(conflict, axis=1)
+        gap = np.where(has, arc[np.arange(P), first], np.inf)
         span = o["reaction_distance"] - o["stop_distance"]
         scale = np.minimum(np.maximum((gap - o["stop_distance"]) / span, 0.0), 1.0)
+        limit = np.where(has, tau + offsets[np.maximum(first - 1, 0)], np.inf)  # not past the last free sample
         # free progress: the recorded pace, faster (up to max_speed) while behind the recorded timing
         seg_step = pos[:, 1] - pos[:, 0]
         seg_speed = np.sqrt(seg_step[:, 0] ** 2 + seg_step[:, 1] ** 2) / self.data_dt
         catch = np.maximum(1.0, o["max_speed"] / np.maximum(seg_speed, 1e-9))
         free = np.where(lag > 0, np.minimum(1.0 + lag, catch), 1.0)
-        tau_new = np.minimum(np.minimum(tau + free * scale, (seg + 1) * S), t0 + 1.0)
+        tau_new = np.minimum(np.minimum(np.minimum(tau + free * scale, (seg + 1) * S), t0 + 1.0), limit)
         moved = self._on_path(pos, seg, tau_new)
         # never a step into the ego's outline (a path grazing it would creep in between the samples)
         rel = ego.position[e]

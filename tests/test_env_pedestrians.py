@@ -334,7 +334,7 @@ def test_evaluate_runs_under_a_pedestrian_model_and_the_tables_read_it(hbs, tmp_
     from studies.driving.pedestrian_tables import main as tables
 
     for model in ("replay", "yield"):
-        main(["--policy", "stopped", "--split", "validation", "--scenarios", "1", "--pedestrians", model,
+        main(["--policy", "stopped", "--split", "validation", "--scenarios", "0", "--pedestrians", model,
               "--forecaster", "constant_velocity", "--out-dir", str(tmp_path), "--no-progress"])
     out = capsys.readouterr().out
     assert "pedestrians    yield (reaction_distance" in out and "| stopped_peds-yield, forecaster constant_velocity" in out
@@ -347,8 +347,10 @@ def test_evaluate_runs_under_a_pedestrian_model_and_the_tables_read_it(hbs, tmp_
     replay = json.loads((tmp_path / "stopped_validation.json").read_text())["table"]
     assert replay["pedestrian_deviation"] == {"mean": 0.0, "max": 0.0, "deviated_share": 0.0}
     text = tables(["--results", str(tmp_path), "--protocol", "validation"])
-    rows = [line for line in text.splitlines() if line.startswith("| stopped |")]
-    assert [r.split(" | ")[1] for r in rows] == ["replay", "yield"]
+    rows = [line.split(" | ") for line in text.splitlines() if line.startswith("| stopped |")]
+    summary, *full = rows  # the README's summary row (one column per model), then one row per model
+    assert summary[1].startswith("success 0.00, collision 1.00: 1") and summary[3].rstrip(" |") == "-"
+    assert [r[1] for r in full] == ["replay", "yield"]
     with pytest.raises(SystemExit, match="--pedestrians: not valid JSON"):
         main(["--policy", "stopped", "--pedestrians", "{bad", "--out-dir", str(tmp_path)])
     with pytest.raises(SystemExit, match=r"unknown pedestrian model 'yeild' \(did you mean 'yield'\?\)"):
