@@ -355,3 +355,12 @@ def test_evaluate_runs_under_a_pedestrian_model_and_the_tables_read_it(hbs, tmp_
         main(["--policy", "stopped", "--pedestrians", "{bad", "--out-dir", str(tmp_path)])
     with pytest.raises(SystemExit, match=r"unknown pedestrian model 'yeild' \(did you mean 'yield'\?\)"):
         main(["--policy", "stopped", "--pedestrians", "yeild", "--out-dir", str(tmp_path)])
+
+
+def test_the_environment_page_carries_the_fit_table():
+    from pathlib import Path
+
+    from studies.driving.fit_pedestrians import summary_table
+
+    text = (Path(__file__).resolve().parents[1] / "docs/environment.md").read_text()
+    assert summary_table() in text, "python -m studies.driving.fit_pedestrians --summary: paste it into docs/environment.md"

@@ -3,6 +3,7 @@
     python -m studies.driving.fit_pedestrians --model yield                       # the grid on train
     python -m studies.driving.fit_pedestrians --model social_force
     python -m studies.driving.fit_pedestrians --model yield --check validation    # the chosen point on validation
+    python -m studies.driving.fit_pedestrians --summary        # the table of docs/environment.md, from the files
 
 Two egos whose motion does not depend on the crowd (:mod:`sharedspace_env.scripted`): a car standing
 still from its first decision (the paper's rules: 1 m circle), which the replayed pedestrians walk
@@ -127,12 +128,35 @@ def markdown(model: str, split: str, replay: dict, points: list[dict], chosen: d
     return "\n".join(lines) + "\n"
 
 
+def summary_table(out_dir: Path = OUT_DIR) -> str:
+    """The fits and their validation checks (``results/pedestrians/fit_<model>_{train,validation}.json``)
+    as the markdown table of docs/environment.md."""
+    lines = ["| model | fitted defaults | train (195): stopped car walked into, replay -> model | mean deviation "
+             "there m | validation (48): walked into, replay -> model | mean deviation there m | recorded car: "
+             "max deviation m |", "|---|---|---|---|---|---|---|"]
+    for model in GRIDS:
+        try:
+            fit = json.loads((out_dir / f"fit_{model}_train.json").read_text())
+            check = json.loads((out_dir / f"fit_{model}_validation.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise UserError(f"{out_dir}: the fit and check of {model!r} are needed ({exc})") from None
+        chosen, m, r = fit["chosen"], check["model_result"], check["replay"]
+        options = ", ".join(f"`{k}` {v}" for k, v in chosen["options"].items())
+        recorded = max(chosen["recorded"]["max_deviation"], m["recorded"]["max_deviation"])
+        lines.append(f"| `{model}` | {options} | {fit['replay']['stopped']['collisions']} -> "
+                     f"{chosen['stopped']['collisions']} | {chosen['stopped']['mean_deviation']:.3f} | "
+                     f"{r['stopped']['collisions']} -> {m['stopped']['collisions']} | "
+                     f"{m['stopped']['mean_deviation']:.3f} | {recorded:g} |")
+    return "\n".join(lines) + "\n"
+
+
 def build_parser():
     from agents.errors import ArgumentParser
 
     p = ArgumentParser(prog="python -m studies.driving.fit_pedestrians", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", required=True, help=f"the pedestrian model: {', '.join(GRIDS)}")
+    p.add_argument("--model", default=None, help=f"the pedestrian model: {', '.join(GRIDS)}")
+    p.add_argument("--summary", action="store_true", help="instead: print the table of the fits and checks")
     p.add_argument("--split", default="train", help="the split the grid is fitted on (default train)")
     p.add_argument("--check", default=None, metavar="SPLIT",
                    help="instead of fitting: roll the chosen point of the --split fit out on SPLIT (e.g. validation)")
@@ -146,9 +170,16 @@ def main(argv=None) -> dict:
     from agents.errors import check_choice
     from predictor.data.atomic import atomic_write_text
 
-    args = build_parser().parse_args(argv)
-    check_choice("--model", args.model, list(GRIDS))
+    parser = build_parser()
+    args = parser.parse_args(argv)
     out_dir = Path(args.out_dir)
+    if args.summary:
+        text = summary_table(out_dir)
+        print(text, end="")
+        return {"summary": text}
+    if args.model is None:
+        parser.error("--model is required (or --summary)")
+    check_choice("--model", args.model, list(GRIDS))
     envs = _envs()
     fit_path = out_dir / f"fit_{args.model}_{args.split}.json"
     if args.check:
