@@ -11,7 +11,15 @@ import pytest
 
 from agents.config import TrainConfig
 from agents.errors import UserError
-from agents.recipes import BOOKKEEPING, HEADLINE, differences, load_recipe, recipe_names, recipe_table
+from agents.recipes import (
+    BOOKKEEPING,
+    HEADLINE,
+    STUDY_HEADLINE,
+    differences,
+    load_recipe,
+    recipe_names,
+    recipe_table,
+)
 from agents.train import build_parser, config_from_args
 
 RECIPE_FIELDS = sorted(f.name for f in dataclasses.fields(TrainConfig) if f.name not in BOOKKEEPING)
@@ -62,12 +70,16 @@ def test_flags_override_the_recipe_and_env_config_merges_onto_it(tmp_path):
     cfg = _config("--config", str(path), "--n-epochs", "7")
     assert (cfg.recipe, cfg.learning_rate, cfg.n_epochs, cfg.ent_coef) == (None, 1e-4, 7, 0.001)  # not a named recipe
     assert _config("--recipe", "goal-30", "--config", str(path)).recipe == "goal-30"
-    # --data names the recording the run trains on
+    # --data names the dataset the run trains on (the data layer's options and one-line errors)
+    from predictor.data import DataError
+    from predictor.data.synthetic import random_plaza, write_csv
+
     csv = tmp_path / "plaza.csv"
-    csv.write_text("frame_id,agent_id,pos_x,pos_y,label,timestamp\n")
+    write_csv(random_plaza(60, vehicles=3, seed=1), csv)
     cfg = _config("--recipe", "goal-30", "--data", str(csv))
-    assert cfg.env_config["recording"] == str(csv) and cfg.env_config["reward"]["goal"] == 30.0
-    with pytest.raises(UserError, match="--data .*nowhere.csv: no such file"):
+    assert cfg.env_config["dataset"] == str(csv) and cfg.env_config["reward"]["goal"] == 30.0
+    assert _config("--data", "dut").env_config["dataset"] == "dut"
+    with pytest.raises(DataError, match="nowhere.csv: no such file"):
         _config("--data", str(tmp_path / "nowhere.csv"))
     # another env id: the recipe's env options are not carried over
     assert _config("--env-id", "Other-v0", "--env-config", '{"n": 1}').env_config == {"n": 1}
@@ -83,7 +95,7 @@ def test_an_unknown_recipe_is_one_line_with_a_suggestion():
 
 
 def test_differences_name_every_changed_setting():
-    diff = differences(load_recipe("off-path-reverse-limit-goal-margin"), load_recipe(HEADLINE))
+    diff = differences(load_recipe("off-path-reverse-limit-goal-margin"), load_recipe(STUDY_HEADLINE))
     assert diff == {
         "env_config.action.max_reverse_speed": (None, 1.3889),
         "env_config.goal_margin": (None, 0.25),
@@ -118,7 +130,8 @@ def test_sharedspace_train_recipe_writes_the_recipe_plus_the_overrides(hbs, tmp_
     written = json.loads((run / "config.json").read_text())
     recipe = _recipe_file(HEADLINE)
     recipe.pop("description")
-    assert written == {**recipe, **overrides, "run_dir": str(run), "seed": 0, "device": "cpu", "recipe": HEADLINE}
+    assert written == {**recipe, **overrides, "run_dir": str(run), "seed": 0, "device": "cpu", "update_threads": 1,
+                       "recipe": HEADLINE}
     assert json.loads((run / "final" / "config.json").read_text()) == written
 
 
