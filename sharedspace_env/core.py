@@ -40,6 +40,9 @@ from predictor.data import AgentClass
 from .crowd import CROWD_MODELS, CrowdModel, CrowdState, CrowdTable, EgoTrack
 from .forecast_cache import BATCH_FORECASTERS
 from .forecasters import FORECAST_HORIZON
+from .metrics import STANDING_SPEED
+from .pedestrians import DEVIATED
+from .scoring import FORECAST_MISS_DISTANCE, BatchForecastLog
 from .observation import CURVATURE_BOUND, OBSERVATION_KEYS
 from .replay import ReplayWindow
 from .scenarios import HISTORY_FRAMES
@@ -180,19 +183,20 @@ class CoreSpec:
             raise ValueError(f"env {env!r}{_did_you_mean(env, ENV_CLASSES)}: the batched core mirrors one of "
                              f"{', '.join(repr(e) for e in ENV_CLASSES)}")
         env_class = getattr(env_module, ENV_CLASSES[env])
-        defaults = env_class.default_config()
         user = dict(config or {})
-        if "pedestrians" in defaults:
-            pedestrians = user.get("pedestrians", defaults["pedestrians"])
-        else:  # the env has no crowd-model option: the core's own
-            pedestrians = user.pop("pedestrians", "replay")
-        pedestrians = dict(pedestrians) if isinstance(pedestrians, dict) else {"type": pedestrians}
-        kind = pedestrians.get("type")
-        if kind not in CROWD_MODELS:
-            raise ValueError(f"unknown pedestrians model {kind!r}{_did_you_mean(kind, CROWD_MODELS)}; "
-                             f"expected one of {sorted(CROWD_MODELS)}")
-        template = env_class(config=user)
+        own = user.get("pedestrians")  # a crowd model only the core has (registered in CROWD_MODELS)
+        own = dict(own) if isinstance(own, dict) else ({"type": own} if isinstance(own, str) else None)
+        from .pedestrians import PEDESTRIAN_MODELS
+
+        core_only = own is not None and own.get("type") in CROWD_MODELS and own.get("type") not in PEDESTRIAN_MODELS
+        template = env_class(config={**user, "pedestrians": "replay"} if core_only else user)
         try:
+            # the env's checked options with its defaults filled (a core-only model's options as given)
+            pedestrians = own if core_only else dict(template.pedestrian_options)
+            kind = pedestrians.get("type")
+            if kind not in CROWD_MODELS:
+                raise ValueError(f"the batched core does not implement pedestrian model {kind!r}"
+                                 f"{_did_you_mean(kind, CROWD_MODELS)}; it has {sorted(CROWD_MODELS)}")
             return cls._from_env(template, pedestrians, env)
         finally:
             template.close()
@@ -501,8 +505,9 @@ class StepBatch:
 
 #: info keys of the single env, in its order
 INFO_KEYS = ("scenario_id", "scene_id", "agent_id", "split", "start_frame", "step", "time", "is_success", "collision",
-             "collision_appeared", "vehicle_collision", "out_of_bounds", "timeout", "min_distance", "intrusion",
-             "speed", "distance_travelled", "distance_to_goal", "rewards")
+             "collision_appeared", "collision_standing", "collision_unavoidable", "collision_forecast",
+             "vehicle_collision", "out_of_bounds", "timeout", "min_distance", "intrusion", "speed",
+             "distance_travelled", "distance_to_goal", "rewards", "pedestrians", "forecast_scores")
 #: reward terms, in the single env's order (the reward is their sum in this order)
 REWARD_TERMS = ("event", "intrusion", "progress", "forecast_collision", "steering", "reversing", "off_path")
 
@@ -568,12 +573,24 @@ class SharedSpaceCore:
         self.collision = np.zeros(N, bool)
         self.vehicle_collision = np.zeros(N, bool)
         self.collision_appeared = np.zeros(N, bool)
+        self.collision_standing = np.zeros(N, bool)
+        self.collision_fc_observed = np.zeros(N, np.int64)
+        self.collision_fc_error = np.full(N, np.inf)
+        self.collision_fc_missed = np.zeros(N, bool)
+        self._contact_tick = np.zeros(N, np.int64)
+        self._reset_contacts: dict[int, np.ndarray] = {}
+        self._step_speeds = np.zeros((spec.substeps, N))
+        M1 = self.crowd.table.max_agents + 1
+        self.dev_sum, self.dev_count, self.dev_max = np.zeros(N), np.zeros(N, np.int64), np.zeros(N)
+        self.seen, self.peak = np.zeros((N, M1), bool), np.zeros((N, M1))
         self.success = np.zeros(N, bool)
         self.out_of_bounds = np.zeros(N, bool)
         self.over = np.ones(N, bool)  # no episode yet
         self.started = np.zeros(N, bool)
         self._crowd_state: CrowdState | None = None
         self.forecaster = BATCH_FORECASTERS[spec.forecaster](self)
+        self.forecast_log = BatchForecastLog(N, FORECAST_HORIZON, spec.max_pedestrians, M1 - 1,
+                                             self.forecaster.provides_covariance)
 
     # -------------------------------------------------------------------------- observation setup
     def _init_observation(self) -> None:
@@ -616,13 +633,16 @@ class SharedSpaceCore:
         return outside + np.minimum(np.maximum(qx, qy), 0.0)
 
     def _contacts(self, d: np.ndarray, env: np.ndarray, agent_class: np.ndarray, appeared: np.ndarray | None,
-                  envs=None) -> None:
-        """Collision flags from surface distances ``d (..., P)`` m (ticks first) to ``P`` agents of
-        envs ``env (P,)`` (indices into ``envs``, default all).
+                  envs=None, *, agents: np.ndarray, positions: np.ndarray, ticks: np.ndarray) -> None:
+        """Collision flags from surface distances ``d (T, P)`` or ``(P,)`` m (ticks first) to ``P`` agents
+        (window columns ``agents (P,)``, at ``positions (T, P, 2)`` / ``(P, 2)``) of envs ``env (P,)``
+        (indices into ``envs``, default all), at ticks ``ticks (T,)`` of the step (1..S; 0: a reset).
 
         ``appeared (P,)`` at a step's decision tick: a first pedestrian collision counts as
         ``collision_appeared`` when every pedestrian hit was absent at the step's decision frame.
-        None: the agents were all present at that frame (ticks between frames, a reset state)."""
+        None: the agents were all present at that frame (ticks between frames, a reset state). A first
+        collision also records ``collision_standing`` and what the step's forecast said
+        (:meth:`_first_contacts`)."""
         n = self.num_envs if envs is None else len(envs)
         ix = slice(None) if envs is None else envs
         inside = (d < 0).any(axis=tuple(range(d.ndim - 1))) if d.ndim > 1 else d < 0  # (P,)
@@ -640,6 +660,7 @@ class SharedSpaceCore:
                     old[env[ped & ~appeared]] = True
                     new = ~old
                 self.collision_appeared[ix] = np.where(first, new, self.collision_appeared[ix])
+                self._first_contacts(d, env, is_ped, first, ix, agents, positions, ticks)
             self.collision[ix] = before | hit
         if self.spec.other_vehicles == "collide":
             veh = inside & ~is_ped
@@ -647,6 +668,62 @@ class SharedSpaceCore:
                 hit = np.zeros(n, bool)
                 hit[env[veh]] = True
                 self.vehicle_collision[ix] = self.vehicle_collision[ix] | hit
+
+    def _first_contacts(self, d, env, is_ped, first, ix, agents, positions, ticks) -> None:
+        """The first pedestrian collision of the envs ``first`` (over the ``ix`` envs): its tick, whether
+        the ego stood through the step up to it, and the forecast of the step's decision about the
+        pedestrians in contact (as the single env's ``_first_contact`` and ``_collision_forecast``)."""
+        S = self.spec.substeps
+        d2 = d[None] if d.ndim == 1 else d
+        pos = positions[None] if positions.ndim == 2 else positions
+        inside = (d2 < 0) & is_ped[None] & first[env][None]  # (T, P)
+        pairs = np.nonzero(inside.any(0))[0]
+        t_pair = inside[:, pairs].argmax(0)  # each pair's first tick row
+        n = len(first)
+        t_env = np.full(n, d2.shape[0], np.int64)
+        np.minimum.at(t_env, env[pairs], t_pair)
+        hit = pairs[inside[t_env[env[pairs]], pairs]]  # the pairs in contact at their env's first contact tick
+        idx = np.nonzero(first)[0]
+        tick = np.asarray(ticks, np.int64)[t_env[idx]]
+        envs = np.arange(self.num_envs)[ix][idx]  # core env indices
+        speeds = np.maximum.accumulate(self._step_speeds, axis=0)[np.maximum(tick - 1, 0), envs]
+        speeds = np.where(tick == 0, np.abs(self.speed[envs]), speeds)
+        self.collision_standing[envs] = speeds < STANDING_SPEED
+        self._contact_tick[envs] = tick
+        he = np.arange(self.num_envs)[ix][env[hit]]
+        if tick.min() == 0:  # at a reset: the forecasts come after the contacts (:meth:`_reset_contact_forecasts`)
+            for e in np.unique(he).tolist():
+                self._reset_contacts[e] = agents[hit][he == e]
+        if not self.spec.provides_forecasts or tick.max() == 0:
+            return
+        at = ~np.isin(he, envs[tick == 0])
+        he, hit = he[at], hit[at]
+        err = self.forecast_log.contact_errors(he, self.step_count[he], agents[hit],
+                                               pos[t_env[env[hit]], hit], self._contact_tick[he] / S)
+        best = np.full(self.num_envs, np.inf)
+        np.minimum.at(best, he, err)
+        observed = np.zeros(self.num_envs, np.int64)
+        np.add.at(observed, he, np.isfinite(err))
+        done = envs[tick > 0]
+        self.collision_fc_error[done] = best[done]
+        self.collision_fc_observed[done] = observed[done]
+        self.collision_fc_missed[done] = (observed[done] == 0) | (best[done] > FORECAST_MISS_DISTANCE)
+
+    def _reset_contact_forecasts(self, scene: "Scene") -> None:
+        """The collision forecast of envs that start in contact: the reset decision's forecast of the
+        pedestrians in contact puts them where they are (error 0) if it forecast them."""
+        if not self._reset_contacts:
+            return
+        for j, e in enumerate(scene.envs.tolist()):  # the few envs that started in contact
+            cols = self._reset_contacts.pop(e, None)
+            if cols is None or not self.spec.provides_forecasts:
+                continue
+            rows = (scene.row_env == j) & scene.row_is_pedestrian
+            seen = np.isin(cols, scene.crowd.agent[j, scene.row_slot[rows]])
+            n = int(seen.sum())
+            self.collision_fc_observed[e] = n
+            self.collision_fc_error[e] = 0.0 if n else np.inf
+            self.collision_fc_missed[e] = n == 0
 
     def _decision_contacts(self, state: CrowdState, envs, appeared: bool) -> None:
         """Minimum pedestrian distance and contacts at the decision state of ``envs`` (None: all)."""
@@ -663,7 +740,22 @@ class SharedSpaceCore:
             starts = np.concatenate([[0], np.nonzero(pe[1:] != pe[:-1])[0] + 1])
             nearest[pe[starts]] = np.minimum.reduceat(pd, starts)
         self.min_distance[ix] = nearest
-        self._contacts(d, e, cls, state.appeared[e, k] if appeared else None, envs)
+        self._contacts(d, e, cls, state.appeared[e, k] if appeared else None, envs, agents=state.agent[e, k],
+                       positions=state.positions[e, k], ticks=np.array([self.spec.substeps if appeared else 0]))
+        self._realism(state, ix)
+
+    def _realism(self, state: CrowdState, ix) -> None:
+        """How far the pedestrians of a decision state are off their recording (``info["pedestrians"]``)."""
+        ped = state.present & (state.agent_class == int(AgentClass.PEDESTRIAN))
+        dev = np.where(ped, state.deviation, 0.0)
+        envs = np.arange(self.num_envs)[ix]
+        self.dev_sum[envs] += dev.sum(1)
+        self.dev_count[envs] += ped.sum(1)
+        self.dev_max[envs] = np.maximum(self.dev_max[envs], dev.max(1) if dev.shape[1] else 0.0)
+        e, k = np.nonzero(ped)
+        cols = state.agent[e, k]
+        self.seen[envs[e], cols] = True
+        np.maximum.at(self.peak, (envs[e], cols), dev[e, k])
 
     # -------------------------------------------------------------------------- reset
     def _resolve(self, envs: np.ndarray, seeds, scenario_ids, start_frames) -> tuple[np.ndarray, np.ndarray]:
@@ -717,8 +809,16 @@ class SharedSpaceCore:
         self.step_count[envs] = 0
         self.tick[envs] = 0
         self.distance[envs] = 0.0
-        for flag in (self.collision, self.vehicle_collision, self.collision_appeared, self.success, self.out_of_bounds):
+        for flag in (self.collision, self.vehicle_collision, self.collision_appeared, self.success, self.out_of_bounds,
+                     self.collision_standing, self.collision_fc_missed):
             flag[envs] = False
+        self.collision_fc_observed[envs] = 0
+        self.collision_fc_error[envs] = np.inf
+        for a in (self.dev_sum, self.dev_count, self.dev_max, self.seen, self.peak):
+            a[envs] = 0
+        for e in np.asarray(envs).tolist():
+            self._reset_contacts.pop(e, None)
+        self.forecast_log.reset(envs)
         self.over[envs] = False
         self.started[envs] = True
         self.progress_made[envs] = 0.0
@@ -760,7 +860,38 @@ class SharedSpaceCore:
         self._reset_state(envs, scn, start)
         scene = self._scene(envs)
         mean, cov = self.forecaster.compute(self.forecaster.request(scene))
+        self._log_forecasts(scene, mean, cov)
         return ResetBatch(envs, self._observe(scene, mean, cov), self._info(scene, None))
+
+    # -------------------------------------------------------------------------- forecasts scored in the loop
+    def _log_forecasts(self, scene: "Scene", mean, cov, keep: np.ndarray | None = None) -> None:
+        """The forecasts of the scene's observed pedestrians (of its envs ``keep``, default all), into the
+        in-loop scoring log."""
+        if mean is None or not self.forecaster.provides_forecasts:
+            return
+        keep = np.ones(len(scene.envs), bool) if keep is None else keep
+        index = np.cumsum(keep) - 1  # scene env -> kept env
+        ped = scene.row_is_pedestrian & keep[scene.row_env]
+        e = scene.row_env[ped]
+        self.forecast_log.add(scene.envs[keep], self.step_count[scene.envs[keep]], index[e], scene.row_out[ped],
+                              scene.crowd.agent[e, scene.row_slot[ped]], mean[ped],
+                              None if cov is None else cov[ped], scene.row_positions[ped])
+        self._reset_contact_forecasts(scene)
+
+    def _score_decision(self, scene: "Scene") -> None:
+        """The scene's decision frame reached: the logged forecasts' steps at it are scored."""
+        if not self.forecaster.provides_forecasts:
+            return
+        st = scene.crowd
+        n, M1 = len(scene.envs), self.forecast_log.M1
+        cols = np.where(st.agent >= 0, st.agent, M1 - 1)
+        positions = np.zeros((n, M1, 2))
+        present = np.zeros((n, M1), bool)
+        rows = np.arange(n)[:, None]
+        positions[rows, cols] = st.positions
+        present[rows, cols] = st.present
+        present[:, M1 - 1] = False
+        self.forecast_log.observe(scene.envs, self.step_count[scene.envs], positions, present)
 
     # -------------------------------------------------------------------------- step
     def check_actions(self, actions, envs: np.ndarray | None = None) -> np.ndarray:
@@ -799,12 +930,15 @@ class SharedSpaceCore:
             headings[k] = self.heading
             speeds[k] = self.speed
         self.tick += S
+        self._step_speeds = np.abs(speeds)
         step = self.crowd.advance(EgoTrack(track[1:], headings, speeds))
         if S > 1 and len(step.tick_env):  # the ticks between the decision frames
             e = step.tick_env
             rel = step.tick_positions - track[1:S, e, :]
             d = self.surface_distance(rel, headings[: S - 1, e]) - self._radius[step.tick_class + 1]
-            self._contacts(np.where(step.tick_present, d, np.inf), e, step.tick_class, None)
+            self._contacts(np.where(step.tick_present, d, np.inf), e, step.tick_class, None,
+                           agents=self._crowd_state.agent[e, step.tick_slot], positions=step.tick_positions,
+                           ticks=np.arange(1, S))
         self._crowd_state = step.decision
         self._decision_contacts(step.decision, None, appeared=True)
         moved = np.diff(track, axis=0)  # (S, N, 2)
@@ -849,6 +983,9 @@ class SharedSpaceCore:
         all_stepped = len(stepped) == self.num_envs
         sel = slice(None) if all_stepped else stepped
         scene = self._scene(None if all_stepped else stepped)
+        self._score_decision(scene)
+        ended = stepped[(terminated | truncated)[stepped]]
+        final_scores = dict(zip(ended.tolist(), self.forecast_log.scores(ended))) if len(ended) else {}
         request = self.forecaster.request(scene)
         terms_in = {"actions": actions[sel], "reversing": self.kinematics.reversing(self)[sel]}
         info_state = self._info_state(sel)
@@ -867,11 +1004,17 @@ class SharedSpaceCore:
             n = len(scene.row_env)
             split = lambda x: (None, None) if x is None else (x[:n], x[n:])  # noqa: E731
             (mean, r_mean), (cov, r_cov) = split(mean), split(cov)
+            self._log_forecasts(reset_scene, r_mean, r_cov)
         else:
             mean, cov = self.forecaster.compute(request)
+        live = ~np.isin(scene.envs, reset_envs)  # the envs reset in this step have their reset's forecasts
+        if live.any():
+            self._log_forecasts(scene, mean, cov, live)
         obs = self._observe(scene, mean, cov)
         rewards, terms = self._reward(scene, mean, terms_in, info_state)
         info = self._info(scene, terms, info_state, truncated=trunc)
+        if final_scores:
+            info["forecast_scores"] = np.array([final_scores.get(int(e)) for e in scene.envs], dtype=object)
         reset = None
         if reset_scene is not None:
             reset = ResetBatch(reset_envs, self._observe(reset_scene, r_mean, r_cov), self._info(reset_scene, None))
@@ -1073,6 +1216,11 @@ class SharedSpaceCore:
             "collision": self.collision[ix].copy(),
             "vehicle_collision": self.vehicle_collision[ix].copy(),
             "collision_appeared": self.collision_appeared[ix].copy(),
+            "collision_standing": self.collision_standing[ix].copy(),
+            "collision_fc_observed": self.collision_fc_observed[ix].copy(),
+            "collision_fc_error": self.collision_fc_error[ix].copy(),
+            "collision_fc_missed": self.collision_fc_missed[ix].copy(),
+            "realism": self._realism_summary(ix),
             "success": self.success[ix].copy(),
             "out_of_bounds": self.out_of_bounds[ix].copy(),
             "min_distance": self.min_distance[ix].copy(),
@@ -1109,6 +1257,10 @@ class SharedSpaceCore:
             "is_success": st["success"],
             "collision": st["collision"],
             "collision_appeared": st["collision_appeared"],
+            "collision_standing": st["collision_standing"],
+            "collision_unavoidable": st["collision"] & (st["collision_appeared"] | st["collision_standing"]),
+            "collision_forecast": {"observed": st["collision_fc_observed"], "error": st["collision_fc_error"],
+                                   "missed": st["collision_fc_missed"]},
             "vehicle_collision": st["vehicle_collision"],
             "out_of_bounds": st["out_of_bounds"],
             "timeout": truncated,
@@ -1118,7 +1270,20 @@ class SharedSpaceCore:
             "distance_travelled": st["distance"],
             "distance_to_goal": scene.goal_distance,
             "rewards": {} if terms is None else terms,
+            "pedestrians": st["realism"],
         }
+
+    def _realism_summary(self, ix) -> dict:
+        """``info["pedestrians"]`` of the ``ix`` envs (arrays): the single env's ``CrowdRealism.summary``."""
+        n_seen = self.seen[ix].sum(1)
+        count = self.dev_count[ix]
+        moved = (self.seen[ix] & (self.peak[ix] > DEVIATED)).sum(1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(count > 0, self.dev_sum[ix] / np.maximum(count, 1), 0.0)
+            share = np.where(n_seen > 0, moved / np.maximum(n_seen, 1), 0.0)
+        return {"model": np.full(len(count), str(self.spec.pedestrians["type"]), dtype=object),
+                "mean_deviation": mean, "max_deviation": self.dev_max[ix].copy(), "deviated_share": share,
+                "pedestrians": n_seen}
 
 
 def _subset(state: CrowdState, idx) -> CrowdState:
@@ -1127,15 +1292,21 @@ def _subset(state: CrowdState, idx) -> CrowdState:
 
 def info_dicts(info: dict, n: int) -> list[dict]:
     """The info arrays of a batch (leading axis ``n``) as ``n`` single-env info dicts, with the
-    single env's Python types (int, float, bool, str)."""
-    keys = [k for k in INFO_KEYS if k != "rewards" and k in info]
-    columns = [info[k].tolist() for k in keys]
+    single env's Python types (int, float, bool, str); ``forecast_scores`` only where an episode ended."""
+    keys = [k for k in INFO_KEYS if k not in ("rewards", "forecast_scores") and k in info]
+    columns = [{sub: v.tolist() for sub, v in info[k].items()} if isinstance(info[k], dict) else info[k].tolist()
+               for k in keys]
     rewards = info.get("rewards") or {}
     r_keys = [k for k in REWARD_TERMS if k in rewards]
     r_rows = list(zip(*[rewards[k].tolist() for k in r_keys])) if r_keys else [()] * n
+    scores = info.get("forecast_scores")
     out = []
     for i in range(n):
-        d = {k: col[i] for k, col in zip(keys, columns)}
+        d = {}
+        for k, col in zip(keys, columns):
+            d[k] = {sub: v[i] for sub, v in col.items()} if isinstance(col, dict) else col[i]
         d["rewards"] = dict(zip(r_keys, r_rows[i]))
+        if scores is not None and scores[i] is not None:
+            d["forecast_scores"] = scores[i]
         out.append(d)
     return out

@@ -44,6 +44,7 @@ import numpy as np
 
 from predictor.data import AgentClass
 
+from .pedestrians import PEDESTRIAN_MODELS
 from .replay import ReplayWindow
 
 
@@ -59,6 +60,8 @@ class CrowdState:
         present: (n, K) bool.
         velocities: (n, K, 2) m/s (the recording's backward differences for a replayed agent).
         appeared: (n, K) bool, present now but absent at the previous decision frame.
+        env: (n,) int, the core's env of each state row (a crowd model's own state is per env).
+        deviation: (n, K) metres from the recording (0 for a replayed agent).
     """
 
     row: np.ndarray
@@ -68,6 +71,8 @@ class CrowdState:
     present: np.ndarray
     velocities: np.ndarray
     appeared: np.ndarray
+    env: np.ndarray
+    deviation: np.ndarray
 
 
 @dataclass
@@ -174,8 +179,9 @@ class CrowdTable:
     def num_rows(self) -> int:
         return int(self.present.shape[0])
 
-    def state(self, rows: np.ndarray) -> CrowdState:
-        """The recorded crowd at table ``rows (n,)`` (fresh arrays)."""
+    def state(self, rows: np.ndarray, envs: np.ndarray | None = None) -> CrowdState:
+        """The recorded crowd at table ``rows (n,)`` of ``envs (n,)`` (default ``0..n-1``; fresh arrays)."""
+        n = len(rows)
         return CrowdState(
             row=np.asarray(rows, dtype=np.int64).copy(),
             agent=self.agent[rows].astype(np.int64),
@@ -184,6 +190,8 @@ class CrowdTable:
             present=self.present[rows],
             velocities=self.velocities[rows],
             appeared=self.appeared[rows],
+            env=np.arange(n) if envs is None else np.asarray(envs, dtype=np.int64).copy(),
+            deviation=np.zeros(self.present[rows].shape),
         )
 
     def gather(self, rows: np.ndarray, agents: np.ndarray, values: str = "positions"):
@@ -208,8 +216,8 @@ class CrowdModel(ABC):
 
     A reactive model keeps its agents' actual positions (e.g. an offset from the recording per
     window column), returns them from :meth:`decision_state` and :meth:`advance`, and its own record
-    of them from :meth:`history`; the ``pcg_cached`` forecasts are those of the recording by design
-    (ego-independent), every other forecaster reads the model's states.
+    of them from :meth:`history`; every forecaster reads the model's states (``pcg_cached`` forecasts
+    the rows whose history left the recording afresh, :meth:`deviated`).
     """
 
     #: the model's options (``config["pedestrians"] = {"type": name, **options}``), for validation
@@ -269,7 +277,7 @@ class ReplayCrowd(CrowdModel):
 
     def decision_state(self, envs=None) -> CrowdState:
         rows = self._row if envs is None else self._row[envs]
-        return self.table.state(rows)
+        return self.table.state(rows, envs)
 
     def advance(self, ego: EgoTrack) -> CrowdStep:
         t = self.table
@@ -282,11 +290,192 @@ class ReplayCrowd(CrowdModel):
         self._row = np.minimum(g + 1, self._last)
         return CrowdStep(e, k, t.agent_class[rows, k], ticks, present, t.state(self._row))
 
+    def deviated(self, state) -> np.ndarray:
+        """(n,) bool: never (the recording itself)."""
+        return np.zeros(len(state.row), bool)
+
     def history(self, state, obs_len):
         rows = state.row[:, None] - np.arange(obs_len - 1, -1, -1)[None, :]  # (n, O)
         return self.table.gather(rows[:, :, None], state.agent[:, None, :])
 
 
+class TableTracks:
+    """:class:`~sharedspace_env.pedestrians.TrackSource` of a crowd table for a crowd model's env rows
+    (each env's scenario window: table rows ``offset[env] + window row``)."""
+
+    def __init__(self, table: CrowdTable, offset: np.ndarray, rows: np.ndarray) -> None:
+        self.table, self.offset, self.rows = table, offset, rows  # (N,) arrays, updated in place at resets
+
+    def gather(self, envs, cols, frames):
+        e = np.broadcast_to(envs[..., None], frames.shape)
+        c = np.broadcast_to(cols[..., None], frames.shape)
+        ok = (frames >= 0) & (frames < self.rows[e]) & (c >= 0)
+        g = self.offset[e] + np.where(ok, frames, 0)
+        values, present = self.table.gather(g, np.where(ok, c, -1))
+        return values, present & ok
+
+
+class ReactiveCrowd(CrowdModel):
+    """Pedestrians that react to the ego: a :class:`~sharedspace_env.pedestrians.PedestrianModel` (the
+    single env's, the same functions) over every env and slot, tick by tick; cars and cyclists replayed.
+
+    The model's state is per (env, window column); the decision states carry the actual positions,
+    velocities (the recording's plus the change of the deviation since the previous data frame) and
+    deviations, and :meth:`history` the actual positions of the last decision frames, exactly as the
+    single env's :class:`~sharedspace_env.pedestrians.EpisodeCrowd` records them."""
+
+    MODEL: str = ""  # the pedestrian model's name (sharedspace_env.pedestrians.PEDESTRIAN_MODELS)
+    HISTORY = 6  # decision frames of actual positions kept per env (the forecasters read 6)
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.MODEL:
+            cls.OPTIONS = frozenset(PEDESTRIAN_MODELS[cls.MODEL].SCHEMA.names)
+
+    def __init__(self, table: CrowdTable, num_envs: int, substeps: int, spec=None, **options) -> None:
+        from .pedestrians import Footprint, RecordedCar
+
+        super().__init__(table, num_envs, substeps, spec, **options)
+        if spec is None:
+            raise ValueError(f"pedestrians model {self.MODEL!r} needs the core's spec (the ego's outline, clocks)")
+        N, M = self.num_envs, table.max_agents
+        checked = PEDESTRIAN_MODELS[self.MODEL].SCHEMA.check(options)
+        footprint = Footprint(spec.ego_shape, spec.ego_length, spec.ego_width, spec.ego_radius)
+        self.model = PEDESTRIAN_MODELS[self.MODEL](checked, footprint, spec.pedestrian_radius, substeps, spec.data_dt,
+                                                   N, M)
+        self.data_dt = float(spec.data_dt)
+        self._row = np.zeros(N, np.int64)
+        self._last = np.zeros(N, np.int64)
+        self._offset = np.zeros(N, np.int64)
+        self._rows = np.ones(N, np.int64)
+        self.tracks = TableTracks(table, self._offset, self._rows)
+        tracks = [spec.scenarios[int(i)].track for i in spec.scenarios.ids]  # the core's scenario order
+        self._tracks = tracks
+        L = max(len(t) for t in tracks)
+        self.car = RecordedCar(np.zeros((N, L, 2)), np.zeros((N, L)), np.ones(N, np.int64))
+        self._offset_dev = np.zeros((N, M + 1, 2))  # deviation at the current decision frame, per column
+        O = self.HISTORY
+        self._hist_pos = np.zeros((N, O, M + 1, 2))  # actual positions at decision frames, window row % O
+        self._hist_row = np.full((N, O), -1, np.int64)  # the window row each slot holds (-1: none)
+        self._hist_moved = np.zeros((N, O), bool)  # an agent was off its recording at that row
+
+    def reset(self, envs, scenarios, start_rows) -> None:
+        from .pedestrians import held_headings
+
+        t = self.table
+        off = t.offsets[scenarios]
+        self._offset[envs] = off
+        self._rows[envs] = t.rows[scenarios]
+        self._row[envs] = off + start_rows
+        self._last[envs] = off + t.rows[scenarios] - 1
+        self.model.reset(envs)
+        self._offset_dev[envs] = 0.0
+        self._hist_row[envs] = -1
+        self._hist_moved[envs] = False
+        L = self.car.track.shape[1]
+        for e, k, start in zip(np.asarray(envs).tolist(), np.asarray(scenarios).tolist(),
+                               np.asarray(start_rows).tolist()):  # per reset: the env's recorded car
+            track = self._tracks[k]
+            self.car.track[e, : len(track)] = track
+            self.car.track[e, len(track):] = track[-1]
+            self.car.heading[e] = np.pad(held_headings(track, int(start)), (0, L - len(track)), mode="edge")
+            self.car.length[e] = len(track)
+
+    def decision_state(self, envs=None) -> CrowdState:
+        envs = np.arange(self.num_envs) if envs is None else np.asarray(envs)
+        st = self.table.state(self._row[envs], envs)
+        cols = np.where(st.agent >= 0, st.agent, self.table.max_agents)
+        dev = np.where(st.present[..., None], self._offset_dev[envs[:, None], cols], 0.0)
+        st.positions = st.positions + dev
+        st.deviation = np.hypot(dev[..., 0], dev[..., 1])
+        return st
+
+    def advance(self, ego: EgoTrack) -> CrowdStep:
+        from .pedestrians import EgoState, TickBatch
+
+        t, S, N = self.table, self.substeps, self.num_envs
+        g = self._row
+        g1 = np.minimum(g + 1, self._last)  # a finished episode may be stepped once more: stay in its window
+        envs = np.arange(N)
+        window = g - self._offset
+        e, k = np.nonzero(t.present_both[g])
+        ticks = np.empty((S - 1, len(e), 2))
+        pos = None
+        for tick in range(1, S + 1):
+            if tick < S:
+                rows, moving = g, t.present_both[g]
+                recorded = t.positions[g] + (tick / S) * t.step_delta[g]
+                velocity = t.step_delta[g] / self.data_dt
+            else:
+                rows = g1
+                moving = t.present[g1] & ~t.appeared[g1]
+                recorded = t.positions[g1]
+                velocity = t.gather(g[:, None], t.agent[g1].astype(np.int64), "step_delta")[0] / self.data_dt
+            heading = ego.headings[tick - 1]
+            state = EgoState(ego.positions[tick - 1], heading,
+                             ego.speeds[tick - 1][:, None] * np.stack([np.cos(heading), np.sin(heading)], -1))
+            batch = TickBatch(envs, t.agent[rows].astype(np.int64), moving, t.is_pedestrian[rows],
+                              window * S + tick - 1, recorded, velocity, state, self.car)
+            pos = self.model.tick(batch, self.tracks)
+            if tick < S:
+                ticks[tick - 1] = pos[e, k]
+        self._row = g1
+        decision = t.state(g1, envs)
+        cols = np.where(decision.agent >= 0, decision.agent, t.max_agents)
+        offset = pos - t.positions[g1]
+        before = np.where(decision.appeared[..., None], 0.0, self._offset_dev[envs[:, None], cols])
+        present = decision.present[..., None]
+        decision.positions = np.where(present, pos, 0.0)
+        decision.velocities = np.where(present, t.velocities[g1] + (offset - before) / self.data_dt, 0.0)
+        offset = np.where(present, offset, 0.0)
+        decision.deviation = np.hypot(offset[..., 0], offset[..., 1])
+        self._offset_dev[envs[:, None], cols] = np.where(present, offset, self._offset_dev[envs[:, None], cols])
+        self._offset_dev[:, t.max_agents] = 0.0
+        # the decision frame's actual positions, for the history
+        w1 = g1 - self._offset
+        slot = w1 % self.HISTORY
+        self._hist_pos[envs, slot] = 0.0
+        self._hist_pos[envs[:, None], slot[:, None], cols] = decision.positions
+        self._hist_row[envs, slot] = w1
+        self._hist_moved[envs, slot] = (decision.deviation > 0).any(1)
+        return CrowdStep(e, k, t.agent_class[g[e], k], ticks, np.ones(ticks.shape[:2], bool), decision)
+
+    def history(self, state, obs_len):
+        if obs_len > self.HISTORY:
+            raise ValueError(f"the crowd keeps {self.HISTORY} decision frames of history, {obs_len} were asked")
+        back = np.arange(obs_len - 1, -1, -1)[None, :]  # oldest first
+        rows = state.row[:, None] - back  # (n, O) table rows
+        pos, present = self.table.gather(rows[:, :, None], state.agent[:, None, :])
+        e = state.env
+        w = rows - self._offset[e][:, None]  # window rows
+        slot = w % self.HISTORY
+        written = self._hist_row[e[:, None], slot] == w  # (n, O): a decision frame the crowd has been at
+        cols = np.where(state.agent >= 0, state.agent, self.table.max_agents)
+        actual = self._hist_pos[e[:, None, None], slot[:, :, None], cols[:, None, :]]
+        pos = np.where((written[:, :, None] & present)[..., None], actual, pos)
+        return pos, present
+
+    def deviated(self, state) -> np.ndarray:
+        """(n,) bool: an agent of the env was off its recording at one of the last 6 decision frames."""
+        e = state.env
+        w = (state.row - self._offset[e])[:, None] - np.arange(self.HISTORY)[None, :]
+        slot = w % self.HISTORY
+        return ((self._hist_row[e[:, None], slot] == w) & self._hist_moved[e[:, None], slot]).any(1)
+
+
+class YieldingCrowd(ReactiveCrowd):
+    """``config["pedestrians"] = "yield"``: pedestrians keep their recorded path and yield to the ego."""
+
+    MODEL = "yield"
+
+
+class SocialForceCrowd(ReactiveCrowd):
+    """``config["pedestrians"] = "social_force"``: pedestrians pushed away from the ego by a social force."""
+
+    MODEL = "social_force"
+
+
 #: registry of crowd models: config["pedestrians"] (a name, or {"type": name, **options}) ->
 #: class(table, num_envs, substeps, spec, **options)
-CROWD_MODELS: dict[str, type[CrowdModel]] = {"replay": ReplayCrowd}
+CROWD_MODELS: dict[str, type[CrowdModel]] = {"replay": ReplayCrowd, "yield": YieldingCrowd,
+                                            "social_force": SocialForceCrowd}

@@ -3,9 +3,10 @@
     python -m sharedspace_env.equivalence                      # the full check (HBS test split)
     python -m sharedspace_env.equivalence --data dut           # the DUT test scenarios (each on its own scene)
     python -m sharedspace_env.equivalence --forecasters none --rules paper --scenarios 5   # a quick one
+    python -m sharedspace_env.equivalence --pedestrians replay,yield,social_force          # reactive crowds too
 
-For each rule set (``paper`` = :data:`~sharedspace_env.env.PAPER_CONFIG`, ``bicycle`` = the default
-config), forecaster and action sequence, every (test scenario, start frame) episode is run in the
+For each pedestrian model (``config["pedestrians"]``, default ``replay`` only), rule set (``paper`` =
+:data:`~sharedspace_env.env.PAPER_CONFIG`, ``bicycle`` = the default config), forecaster and action sequence, every (test scenario, start frame) episode is run in the
 single env (:class:`~sharedspace_env.env.SharedSpaceEnv`, one episode after the other) and in the
 batched core (:class:`~sharedspace_env.core.SharedSpaceCore`, all episodes at once, the single env's
 actions replayed), and every value is compared: the observation arrays, the reward, ``terminated``
@@ -34,6 +35,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 FORECASTERS = ("none", "constant_velocity", "ground_truth", "pcg_cached", "pcg")
+PEDESTRIANS = ("replay", "yield", "social_force")
 RULES = ("paper", "bicycle")
 ACTIONS = ("scripted", "random")
 
@@ -244,6 +246,8 @@ class Comparison:
                         self.mismatches.append((*where, "info.rewards keys", sorted(a), sorted(b)))
                     for term in a.keys() & b.keys():
                         self._num(f"info.rewards.{term}", a[term], b[term], where)
+                elif isinstance(a, dict) and isinstance(b, dict):  # numbers within the tolerance, the rest exactly
+                    self._nested(f"info.{key}", a, b, where)
                 elif isinstance(a, float) and not isinstance(b, bool):
                     if type(a) is not type(b):
                         self.mismatches.append((*where, f"info.{key} (type)", type(a).__name__, type(b).__name__))
@@ -252,6 +256,20 @@ class Comparison:
                     if type(a) is not type(b):
                         self.mismatches.append((*where, f"info.{key} (type)", type(a).__name__, type(b).__name__))
                     self._exact(f"info.{key}", a, b, where)
+
+    def _nested(self, name: str, a: dict, b: dict, where) -> None:
+        if a.keys() != b.keys():
+            self.mismatches.append((*where, f"{name} keys", sorted(a), sorted(b)))
+        for k in a.keys() & b.keys():
+            x, y = a[k], b[k]
+            if isinstance(x, dict) and isinstance(y, dict):
+                self._nested(f"{name}.{k}", x, y, where)
+            elif isinstance(x, float) and isinstance(y, float):
+                self._num(f"{name}.{k}", x, y, where)
+            else:
+                if type(x) is not type(y):
+                    self.mismatches.append((*where, f"{name}.{k} (type)", type(x).__name__, type(y).__name__))
+                self._exact(f"{name}.{k}", x, y, where)
 
     def summary(self) -> dict:
         return {"episodes": self.episodes, "steps": self.steps, "ok": self.ok, "tolerance": self.tolerance,
@@ -313,13 +331,15 @@ def check_draws(config: dict, seeds: Sequence[int], resets: int = 5) -> list:
     return [(s, w, g) for s, w, g in zip(seeds, want, got) if w != g]
 
 
-def human_tables(split: str = "test", progress: bool = False, dataset="hbs") -> tuple[dict, dict]:
+def human_tables(split: str = "test", progress: bool = False, dataset="hbs",
+                 pedestrians: str = "replay") -> tuple[dict, dict]:
     """The human-driver summary of the single env (``evaluate_human_driver``) and of the core."""
     from .human import evaluate_human_driver
     from .metrics import EpisodeRecord, summarize
 
-    single, _ = evaluate_human_driver(split, progress=progress, dataset=dataset)
-    config = {**rules_config("human"), "split": split, "dataset": dataset}
+    single, _ = evaluate_human_driver(split, progress=progress, dataset=dataset,
+                                      extra_config={"pedestrians": pedestrians})
+    config = {**rules_config("human"), "split": split, "dataset": dataset, "pedestrians": pedestrians}
     from .core import CoreSpec
 
     scenarios = CoreSpec.from_env_config(config).scenarios
@@ -348,6 +368,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--forecasters", default=",".join(FORECASTERS),
                    help=f"comma-separated (default {','.join(FORECASTERS)})")
     p.add_argument("--rules", default=",".join(RULES), help="comma-separated: paper, bicycle (default both)")
+    p.add_argument("--pedestrians", default="replay",
+                   help=f"comma-separated pedestrian models: {', '.join(PEDESTRIANS)} (default replay)")
     p.add_argument("--actions", default=",".join(ACTIONS), help="comma-separated: scripted, random (default both)")
     p.add_argument("--start-frames", default="5,10,15",
                    help="take-over frames; 5 = the published protocol (default 5,10,15)")
@@ -371,7 +393,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     forecasters, rules, actions = _csv(args.forecasters), _csv(args.rules), _csv(args.actions)
-    choices = (("forecaster", forecasters, FORECASTERS), ("rules", rules, RULES), ("actions", actions, ACTIONS))
+    models = _csv(args.pedestrians)
+    choices = (("forecaster", forecasters, FORECASTERS), ("rules", rules, RULES), ("actions", actions, ACTIONS),
+               ("pedestrians", models, PEDESTRIANS))
     for name, values, valid in choices:
         bad = [v for v in values if v not in valid]
         if bad:
@@ -385,26 +409,29 @@ def _run(args) -> int:
                     "start_frames": starts, "tolerance": args.tolerance, "groups": []}
     ok = True
     t0 = time.process_time()
-    print(f"{'rules':<8} {'forecaster':<18} {'actions':<9} {'episodes':>8} {'steps':>7}  {'largest difference':<22} "
-          f"{'result':<9} single env outcomes")
-    for rule in rules:
-        for fc in forecasters:
-            config = {**rules_config(rule), "forecaster": fc, "split": args.split, "dataset": args.data}
-            scenarios = CoreSpec.from_env_config(config).scenarios
-            jobs, skipped = protocol_jobs(scenarios, args.split, starts, args.scenarios)
-            for act in actions:
-                comp = check_group(config, jobs, act, tolerance=args.tolerance,
-                                   forecast_cache_dir=args.forecast_cache_dir, progress=progress,
-                                   desc=f"{rule}/{fc}/{act}")
-                worst = max(comp.max_diff.items(), key=lambda kv: kv[1]) if comp.max_diff else ("-", 0.0)
-                ok &= comp.ok
-                outcomes = ", ".join(f"{k} {v}" for k, v in sorted(comp.outcomes.items()))
-                print(f"{rule:<8} {fc:<18} {act:<9} {comp.episodes:>8} {comp.steps:>7}  {worst[1]:<8.2g} "
-                      f"{worst[0]:<13} {'OK' if comp.ok else 'DIFFERENT':<9} {outcomes}", flush=True)
-                for m in comp.mismatches[:5]:
-                    print(f"    episode {m[0]} step {m[1]}: {m[2]}: single {m[3]} core {m[4]}")
-                report["groups"].append({"rules": rule, "forecaster": fc, "actions": act, "jobs_left_out": skipped,
-                                         **comp.summary()})
+    print(f"{'pedestrians':<13} {'rules':<8} {'forecaster':<18} {'actions':<9} {'episodes':>8} {'steps':>7}  "
+          f"{'largest difference':<22} {'result':<9} single env outcomes")
+    for model in models:
+        for rule in rules:
+            for fc in forecasters:
+                config = {**rules_config(rule), "forecaster": fc, "split": args.split, "dataset": args.data,
+                          "pedestrians": model}
+                scenarios = CoreSpec.from_env_config(config).scenarios
+                jobs, skipped = protocol_jobs(scenarios, args.split, starts, args.scenarios)
+                for act in actions:
+                    comp = check_group(config, jobs, act, tolerance=args.tolerance,
+                                       forecast_cache_dir=args.forecast_cache_dir, progress=progress,
+                                       desc=f"{model}/{rule}/{fc}/{act}")
+                    worst = max(comp.max_diff.items(), key=lambda kv: kv[1]) if comp.max_diff else ("-", 0.0)
+                    ok &= comp.ok
+                    outcomes = ", ".join(f"{k} {v}" for k, v in sorted(comp.outcomes.items()))
+                    print(f"{model:<13} {rule:<8} {fc:<18} {act:<9} {comp.episodes:>8} {comp.steps:>7}  "
+                          f"{worst[1]:<8.2g} {worst[0]:<13} {'OK' if comp.ok else 'DIFFERENT':<9} {outcomes}",
+                          flush=True)
+                    for m in comp.mismatches[:5]:
+                        print(f"    episode {m[0]} step {m[1]}: {m[2]}: single {m[3]} core {m[4]}")
+                    report["groups"].append({"pedestrians": model, "rules": rule, "forecaster": fc, "actions": act,
+                                             "jobs_left_out": skipped, **comp.summary()})
     draw_cfg = {**rules_config("paper"), "forecaster": "none", "split": "train", "random_start_frames": 10,
                 "dataset": args.data}
     bad_draws = check_draws(draw_cfg, list(range(8)))
@@ -413,14 +440,17 @@ def _run(args) -> int:
           f"{'OK' if not bad_draws else 'DIFFERENT ' + str(bad_draws[:2])}")
     report["draws"] = {"ok": not bad_draws, "mismatches": [str(b) for b in bad_draws]}
     if not args.no_human:
-        single, core = human_tables(args.split, progress=progress, dataset=args.data)
-        same = _same_summary(single, core)
-        ok &= same
         from .metrics import format_table
 
-        print(f"human-driver table ({args.split}): {'identical' if same else 'DIFFERENT'}")
-        print(format_table(core, "through the core:"))
-        report["human"] = {"identical": same, "core": _jsonable(core), "single": _jsonable(single)}
+        report["human"] = {}
+        for model in models:
+            single, core = human_tables(args.split, progress=progress, dataset=args.data, pedestrians=model)
+            same = _same_summary(single, core)
+            ok &= same
+            print(f"human-driver table ({args.split}, {model} pedestrians): {'identical' if same else 'DIFFERENT'}")
+            if model == models[0]:
+                print(format_table(core, "through the core:"))
+            report["human"][model] = {"identical": same, "core": _jsonable(core), "single": _jsonable(single)}
     report["ok"] = bool(ok)
     report["cpu_seconds"] = round(time.process_time() - t0, 1)
     print(f"{'all equal' if ok else 'DIFFERENCES FOUND'} ({report['cpu_seconds']} CPU-s)")

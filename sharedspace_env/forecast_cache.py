@@ -598,7 +598,8 @@ class BatchForecaster:
     def __init__(self, core: "SharedSpaceCore") -> None:
         self.core = core
         self.dt = core.spec.data_dt
-        self.want_covariance = bool(core.spec.forecast_covariance)
+        # covariances when observed, and for the in-loop scores of a forecaster that has them
+        self.want_covariance = bool(core.spec.forecast_covariance) or self.provides_covariance
 
     def request(self, scene: "Scene") -> dict:
         raise NotImplementedError
@@ -642,7 +643,11 @@ class GroundTruthBatchForecaster(BatchForecaster):
     def request(self, scene):
         # (R, H, 2) m and (R, H)
         truth, there = self.core.crowd.recorded_future(scene.crowd, self.horizon, scene.row_env, scene.row_slot)
-        vel, prev = scene.row_velocities, scene.row_positions
+        # carried on from the recorded state too (a reactive crowd's actual one differs)
+        table, st = self.core.crowd.table, scene.crowd
+        rows, agents = st.row[scene.row_env], st.agent[scene.row_env, scene.row_slot]
+        prev = table.gather(rows, agents)[0]
+        vel = table.gather(rows, agents, "velocities")[0]
         still = np.ones(len(prev), dtype=bool)
         out = np.empty((len(prev), self.horizon, 2))
         for k in range(self.horizon):  # the 6 horizon steps; vectorised over envs and agents
@@ -726,7 +731,30 @@ class CachedPCGBatchForecaster(_PCGBase):
         if self.want_covariance:
             cov = np.zeros((R, H, 2, 2))
             cov[ped] = self.cov[idx]
+        moved = self.core.crowd.deviated(scene.crowd)  # a reactive crowd left the recording: forecast afresh
+        if moved.any():
+            self._afresh(scene, moved, mean, cov)
         return {"mean": self._with_vehicles(scene, mean), "cov": cov}
+
+    def _afresh(self, scene, moved: np.ndarray, mean: np.ndarray, cov: np.ndarray | None) -> None:
+        """The pedestrian rows of the envs ``moved (n,)`` forecast from the crowd as it actually was, without
+        the ego (the single env's ``CachedPCGForecaster`` does the same, and memoises neither)."""
+        if getattr(self, "_batch", None) is None:
+            self._batch = BatchPredictor(self.core.spec.predictor)
+        envs = np.nonzero(moved)[0]
+        st = _subset(scene.crowd, envs)
+        hist, hpres = self.core.crowd.history(st, OBS_LEN)
+        ctx = st.present  # every agent present at the frame is the scene the model sees
+        is_ped = st.agent_class == int(AgentClass.PEDESTRIAN)
+        classes = np.where(ctx, st.agent_class, -1).astype(np.int64)
+        m, c = self._batch.predict(hist, hpres & ctx[:, None, :], classes, ctx & is_ped)
+        where = np.full(len(scene.envs), -1)
+        where[envs] = np.arange(len(envs))
+        rows = np.nonzero(scene.row_is_pedestrian & (where[scene.row_env] >= 0))[0]
+        b, slot = where[scene.row_env[rows]], scene.row_slot[rows]
+        mean[rows] = np.asarray(m, np.float64)[b, slot].astype(np.float32)  # the memo's float32, as the single env
+        if cov is not None:
+            cov[rows] = np.asarray(c, np.float64)[b, slot].astype(np.float32)
 
 
 class OnlinePCGBatchForecaster(_PCGBase):

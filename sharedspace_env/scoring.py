@@ -114,3 +114,137 @@ class ForecastLog:
                 pred = start + fraction * (self._means[i][hit[0], 0] - start)
                 out[j] = float(np.hypot(*(pred - at_contact[j])))
         return out
+
+
+class BatchForecastLog:
+    """:class:`ForecastLog` for the ``N`` episodes of the batched core, scored as the episodes go: the
+    forecasts of the last ``horizon`` decisions of every env in a ring, each step of a forecast scored
+    when its frame is reached (the same counted steps, errors and sums as :meth:`ForecastLog.scores`).
+
+    ``rows``: forecasts kept per decision of an env (the observation's pedestrian rows);
+    ``num_agents``: window columns per env; ``covariance``: the forecasts carry covariances.
+    """
+
+    def __init__(self, num_envs: int, horizon: int, rows: int, num_agents: int, covariance: bool) -> None:
+        N, H, P = int(num_envs), int(horizon), max(int(rows), 1)
+        self.N, self.H, self.P, self.M1 = N, H, P, int(num_agents) + 1
+        self.mean = np.zeros((N, H, P, H, 2))
+        self.cov = np.zeros((N, H, P, H, 2, 2)) if covariance else None
+        self.col = np.full((N, H, P), -1, np.int64)
+        self.start = np.zeros((N, H, P, 2))  # each forecast pedestrian's position at its decision
+        self.decision = np.full((N, H), -1, np.int64)  # the decision (step index) each ring slot holds
+        self.err = np.zeros((N, H, P))
+        self.count = np.zeros((N, H, P), np.int64)
+        self.ade = np.zeros(N)
+        self.forecasts = np.zeros(N, np.int64)
+        self.fde = np.zeros(N)
+        self.fde_forecasts = np.zeros(N, np.int64)
+        self.points = np.zeros(N, np.int64)
+        self.nll = np.zeros(N)
+        self.inside = np.zeros((N, len(SIGMA_MASS)), np.int64)
+
+    def reset(self, envs: np.ndarray) -> None:
+        self.col[envs] = -1
+        self.decision[envs] = -1
+        self.err[envs] = 0.0
+        self.count[envs] = 0
+        for a in (self.ade, self.forecasts, self.fde, self.fde_forecasts, self.points, self.nll, self.inside):
+            a[envs] = 0
+
+    def _finalise(self, envs: np.ndarray, slots: np.ndarray) -> None:
+        """Close the forecasts of ring ``slots`` of ``envs`` (both (n,)): their ADE into the sums."""
+        counted = self.count[envs, slots]  # (n, P)
+        some = counted > 0
+        mean_err = np.where(some, self.err[envs, slots] / np.maximum(counted, 1), 0.0)
+        self.ade[envs] += mean_err.sum(1)
+        self.forecasts[envs] += some.sum(1)
+
+    def add(self, envs: np.ndarray, decisions: np.ndarray, row_env: np.ndarray, row_out: np.ndarray,
+            cols: np.ndarray, mean: np.ndarray, cov: np.ndarray | None, start: np.ndarray) -> None:
+        """The forecasts of decision ``decisions (n,)`` of ``envs (n,)``: ``R`` rows, row ``r`` of env
+        ``envs[row_env[r]]`` at place ``row_out[r]`` (< rows), window column ``cols[r]``, ``mean (R, H, 2)``,
+        ``cov (R, H, 2, 2)`` or None, the pedestrian's position ``start (R, 2)`` m."""
+        slots = decisions % self.H
+        held = self.decision[envs, slots] >= 0
+        if held.any():  # the forecast made H decisions ago has had its last step scored
+            self._finalise(envs[held], slots[held])
+        self.col[envs, slots] = -1
+        self.err[envs, slots] = 0.0
+        self.count[envs, slots] = 0
+        self.decision[envs, slots] = decisions
+        e, s = envs[row_env], slots[row_env]
+        self.col[e, s, row_out] = cols
+        self.mean[e, s, row_out] = mean
+        self.start[e, s, row_out] = start
+        if self.cov is not None and cov is not None:
+            self.cov[e, s, row_out] = cov
+
+    def observe(self, envs: np.ndarray, decisions: np.ndarray, positions: np.ndarray, present: np.ndarray) -> None:
+        """Decision ``decisions (n,)`` of ``envs (n,)`` reached: the agents' actual ``positions (n, M + 1, 2)``
+        and presence ``(n, M + 1)`` by window column; every forecast step of that frame is scored."""
+        h = decisions[:, None] - self.decision[envs]  # (n, H) the step each ring slot's forecast is at
+        live = (self.decision[envs] >= 0) & (h >= 1) & (h <= self.H)
+        i, b, p = np.nonzero(live[:, :, None] & (self.col[envs] >= 0))
+        if not len(i):
+            return
+        e, c = envs[i], self.col[envs[i], b, p]
+        there = present[i, c]
+        i, b, p, e, c = i[there], b[there], p[there], e[there], c[there]
+        step = h[i, b] - 1
+        actual = positions[i, c]
+        d = self.mean[e, b, p, step] - actual
+        err = np.hypot(d[:, 0], d[:, 1])
+        np.add.at(self.err, (e, b, p), err)
+        np.add.at(self.count, (e, b, p), 1)
+        np.add.at(self.points, e, 1)
+        last = step == self.H - 1
+        np.add.at(self.fde, e[last], err[last])
+        np.add.at(self.fde_forecasts, e[last], 1)
+        if self.cov is not None:
+            cv = self.cov[e, b, p, step]
+            a, bb, cc = cv[:, 0, 0], cv[:, 0, 1], cv[:, 1, 1]
+            det = np.maximum(a * cc - bb * bb, 1e-12)
+            x, y = -d[:, 0], -d[:, 1]
+            m2 = (cc * x ** 2 - 2 * bb * x * y + a * y ** 2) / det
+            np.add.at(self.nll, e, 0.5 * m2 + 0.5 * np.log(det) + math.log(2 * math.pi))
+            for j, k in enumerate(SIGMA_MASS):
+                np.add.at(self.inside[:, j], e, m2 <= k * k)
+
+    def scores(self, envs: np.ndarray) -> list[dict]:
+        """Every env's scores (:meth:`ForecastLog.scores`'s dict), its forecasts all closed; call at the
+        episode's end (the env is reset afterwards)."""
+        for b in range(self.H):
+            slots = np.full(len(envs), b)
+            held = self.decision[envs, slots] >= 0
+            if held.any():
+                self._finalise(envs[held], slots[held])
+            self.decision[envs[held], b] = -1
+        out = []
+        for e in np.asarray(envs).tolist():  # the ended episodes' dicts
+            s = empty_scores()
+            n = int(self.forecasts[e])
+            if n:
+                s.update(forecasts=n, ade=float(self.ade[e] / n), points=int(self.points[e]))
+                if self.fde_forecasts[e]:
+                    s.update(fde_forecasts=int(self.fde_forecasts[e]), fde=float(self.fde[e] / self.fde_forecasts[e]))
+                if self.cov is not None and self.points[e]:
+                    pts = int(self.points[e])
+                    s.update(covariance_points=pts, nll=float(self.nll[e] / pts),
+                             coverage={str(k): float(self.inside[e, j] / pts) for j, k in enumerate(SIGMA_MASS)})
+            out.append(s)
+        return out
+
+    def contact_errors(self, envs: np.ndarray, decisions: np.ndarray, cols: np.ndarray, positions: np.ndarray,
+                       fraction: np.ndarray) -> np.ndarray:
+        """:meth:`ForecastLog.contact_error` of ``C`` contacts: pedestrian ``cols (C,)`` of ``envs (C,)`` at
+        ``positions (C, 2)``, ``fraction (C,)`` of a frame after decision ``decisions (C,)``; inf (not NaN,
+        as the single env's info has it after its min) for one not forecast."""
+        slots = decisions % self.H
+        ok = self.decision[envs, slots] == decisions
+        match = (self.col[envs, slots] == cols[:, None]) & ok[:, None]  # (C, P)
+        found = match.any(1)
+        p = match.argmax(1)
+        start = self.start[envs, slots, p]
+        pred = start + fraction[:, None] * (self.mean[envs, slots, p, 0] - start)
+        d = pred - positions
+        return np.where(found, np.hypot(d[:, 0], d[:, 1]), np.inf)

@@ -80,10 +80,20 @@ def _batch_obs(n: int, parts: list[tuple[np.ndarray, Any]], space_keys) -> Any:
     return out
 
 
+#: info keys the single env has only at an episode's end (object arrays of dicts, None elsewhere)
+PER_EPISODE_INFO = ("forecast_scores",)
+
+
 def _add_vector_info(out: dict, n: int, envs: np.ndarray, info: dict) -> dict:
     """Gymnasium's vector info layout (as ``VectorEnv._add_info``): each key an array over envs with a
     ``"_key"`` bool mask, nested dicts the same way; ``info`` holds arrays over ``envs``."""
     for key, value in info.items():
+        if key in PER_EPISODE_INFO:
+            # a dict in the envs whose episode ended only (None elsewhere): as Gymnasium adds each env's
+            for e, v in zip(np.asarray(envs).tolist(), value):
+                if v is not None:
+                    out = _add_env_info(out, n, e, {key: v})
+            continue
         if isinstance(value, dict):
             array = _add_vector_info(out.get(key, {}), n, envs, value)
         else:
@@ -99,6 +109,27 @@ def _add_vector_info(out: dict, n: int, envs: np.ndarray, info: dict) -> dict:
         if mask is None:
             mask = np.zeros(n, np.bool_)
         mask[envs] = True
+        out[key], out[f"_{key}"] = array, mask
+    return out
+
+
+def _add_env_info(out: dict, n: int, env: int, info: dict) -> dict:
+    """One env's ``info`` dict into the vector infos ``out``, exactly as ``VectorEnv._add_info`` does."""
+    for key, value in info.items():
+        if isinstance(value, dict):
+            array = _add_env_info(out.get(key, {}), n, env, value)
+        else:
+            if key in out:
+                array = out[key]
+            elif type(value) in (int, float, bool) or issubclass(type(value), np.number):
+                array = np.zeros(n, dtype=type(value))
+            elif isinstance(value, np.ndarray):
+                array = np.zeros((n, *value.shape), dtype=value.dtype)
+            else:
+                array = np.full(n, None, dtype=object)
+            array[env] = value
+        mask = out.get(f"_{key}", np.zeros(n, dtype=np.bool_))
+        mask[env] = True
         out[key], out[f"_{key}"] = array, mask
     return out
 

@@ -36,6 +36,12 @@ def dut():
         pytest.fail(f"the DUT dataset is required for this test and was not found:\n{exc}", pytrace=False)
 
 
+@pytest.fixture(scope="session")
+def table_dir(tmp_path_factory):
+    """The tests' own ``pcg_cached`` forecast-table cache (the whole HBS table is built once per session)."""
+    return tmp_path_factory.mktemp("forecast_tables")
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

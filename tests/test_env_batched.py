@@ -31,12 +31,6 @@ def predictor():
     return Predictor.load(name="pv-cg-env-holdout")
 
 
-@pytest.fixture(scope="module")
-def table_dir(tmp_path_factory):
-    """The tests' own forecast-table cache (the whole HBS table is built once per session)."""
-    return tmp_path_factory.mktemp("forecast_tables")
-
-
 def _assert_equal(comp: Comparison) -> None:
     assert comp.episodes > 0 and comp.steps > 0
     assert comp.ok, f"core differs from the single env: {comp.mismatches[:5]}; largest: {comp.max_diff}"
@@ -257,7 +251,7 @@ def test_core_reads_the_env_config_schema_nested_and_deprecated_flat():
         CoreSpec.from_env_config({**SYNTH, "forecaster": {"type": "pcg", "contxt_range": 3}})
     with pytest.raises(KeyError, match="sensor_rang"):  # the env's own validation
         CoreSpec.from_env_config({**SYNTH, "observation": {"sensor_rang": 3}})
-    with pytest.raises(ValueError, match="unknown pedestrians model 'replya'.*did you mean 'replay'"):
+    with pytest.raises(ValueError, match="unknown pedestrian model 'replya'.*did you mean 'replay'"):
         CoreSpec.from_env_config({**SYNTH, "pedestrians": "replya"})
     with pytest.raises(ValueError, match="did you mean 'SharedSpacePaper-v0'"):
         CoreSpec.from_env_config(SYNTH, env="SharedSpacePapr-v0")
