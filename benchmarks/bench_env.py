@@ -16,7 +16,10 @@ Sections:
    recording is loaded from its disk cache, or built first, outside the timing) and online PCG
    (one batched predictor call per step), each with its ratio to the single env with the same
    forecaster and rules measured in this run; the Gymnasium vector env and the SB3 adapter around the
-   core at the largest N (their per-step overhead on top of the core).
+   core at the largest N (their per-step overhead on top of the core);
+3. with ``--pedestrians``: the pedestrian models (``config["pedestrians"]``: replay, yield, social_force)
+   in the single env (paper rules, constant-velocity forecasts) and in the batched core (paper rules,
+   precomputed PCG forecasts) at the largest N; only this section runs.
 
 Targets (batched core, paper rules): >= 50,000 env steps per CPU-s with precomputed PCG forecasts,
 >= 5,000 with online PCG. Reference: the published HBS crowd-navigation env runs about 315 steps per
@@ -161,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     add("--batched-only", action="store_true", help="only the batched core and the single-env rows it is compared to")
     add("--json", default=None, help="write the results as JSON here (atomic)")
     add("--no-vec", action="store_true", help="skip the SB3 DummyVecEnv/SubprocVecEnv rows of the single env")
+    add("--pedestrians", action="store_true", help="only section 3: the pedestrian models, single env and core")
     args = parser.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
 
@@ -187,6 +191,21 @@ def main(argv: list[str] | None = None) -> int:
         return per_cpu
 
     paper = dict(PAPER_CONFIG)
+    if args.pedestrians:
+        print("\n3. pedestrian models")
+        for model in ("replay", "yield", "social_force"):
+            row(f"single env, paper rules, constant velocity, {model}",
+                {**paper, "forecaster": "constant_velocity", "pedestrians": model}, args.steps)
+        if predictor is not None and sizes:
+            n = max(sizes)
+            for model in ("replay", "yield", "social_force"):
+                config = {**paper, "forecaster": {"type": "pcg_cached", "predictor": predictor}, "pedestrians": model}
+                res = measure_batched(config, n, args.core_steps)
+                rows.append({"setting": f"batched core N={n}, precomputed PCG, {model} pedestrians", "env": "core",
+                             "num_envs": n, "forecaster": "pcg_cached", "pedestrians": model, **res})
+                _print_rate(f"N={n}, precomputed PCG, {model}", res)
+        _write(args, argv, rows, load_start)
+        return 0
     print("\n1. single env")
     if everything:
         row("no forecasts (default env)", {"forecaster": "none"}, args.steps)
@@ -249,6 +268,11 @@ def main(argv: list[str] | None = None) -> int:
                              "forecaster": "pcg_cached", **res, "ratio_to_single_env": round(ratio, 2)})
                 _print_rate(f"{label} N={n}, precomputed PCG", res, f"x{ratio:.1f} single env")
 
+    _write(args, argv, rows, load_start)
+    return 0
+
+
+def _write(args, argv, rows: list, load_start: list) -> None:
     load_end = [round(x, 2) for x in os.getloadavg()]
     print(f"\nload average at start {load_start}, at end {load_end} (2 cores shared with other jobs)")
     if args.json:
@@ -268,7 +292,6 @@ def main(argv: list[str] | None = None) -> int:
 
         atomic_write_text(path, json.dumps(payload, indent=2) + "\n")
         print(f"wrote {path}")
-    return 0
 
 
 def _predictor():

@@ -41,11 +41,11 @@ from .crowd import CROWD_MODELS, CrowdModel, CrowdState, CrowdTable, EgoTrack
 from .forecast_cache import BATCH_FORECASTERS
 from .forecasters import FORECAST_HORIZON
 from .metrics import STANDING_SPEED
-from .pedestrians import DEVIATED
-from .scoring import FORECAST_MISS_DISTANCE, BatchForecastLog
 from .observation import CURVATURE_BOUND, OBSERVATION_KEYS
+from .pedestrians import DEVIATED
 from .replay import ReplayWindow
 from .scenarios import HISTORY_FRAMES
+from .scoring import FORECAST_MISS_DISTANCE, BatchForecastLog
 
 #: the autoreset modes of :meth:`SharedSpaceCore.step`
 AUTORESET_MODES = ("next_step", "same_step", "disabled")

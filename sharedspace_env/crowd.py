@@ -354,10 +354,10 @@ class ReactiveCrowd(CrowdModel):
         L = max(len(t) for t in tracks)
         self.car = RecordedCar(np.zeros((N, L, 2)), np.zeros((N, L)), np.ones(N, np.int64))
         self._offset_dev = np.zeros((N, M + 1, 2))  # deviation at the current decision frame, per column
-        O = self.HISTORY
-        self._hist_pos = np.zeros((N, O, M + 1, 2))  # actual positions at decision frames, window row % O
-        self._hist_row = np.full((N, O), -1, np.int64)  # the window row each slot holds (-1: none)
-        self._hist_moved = np.zeros((N, O), bool)  # an agent was off its recording at that row
+        hist = self.HISTORY
+        self._hist_pos = np.zeros((N, hist, M + 1, 2))  # actual positions at decision frames, window row % hist
+        self._hist_row = np.full((N, hist), -1, np.int64)  # the window row each slot holds (-1: none)
+        self._hist_moved = np.zeros((N, hist), bool)  # an agent was off its recording at that row
 
     def reset(self, envs, scenarios, start_rows) -> None:
         from .pedestrians import held_headings
@@ -373,8 +373,8 @@ class ReactiveCrowd(CrowdModel):
         self._hist_row[envs] = -1
         self._hist_moved[envs] = False
         L = self.car.track.shape[1]
-        for e, k, start in zip(np.asarray(envs).tolist(), np.asarray(scenarios).tolist(),
-                               np.asarray(start_rows).tolist()):  # per reset: the env's recorded car
+        for e, k, start in zip(np.asarray(envs).tolist(), np.asarray(scenarios).tolist(),  # per reset: its car
+                               np.asarray(start_rows).tolist(), strict=True):
             track = self._tracks[k]
             self.car.track[e, : len(track)] = track
             self.car.track[e, len(track):] = track[-1]

@@ -35,8 +35,16 @@ from predictor.data import DATASETS, AgentClass, Dataset, Recording, check_rate,
 from predictor.data.driving import timeout_steps
 
 from .action import make_action_type
-from .config import FORECASTER, OBSERVATION, PEDESTRIANS, ConfigError, apply_config, default_config, did_you_mean
-from .config import merge_options  # noqa: F401  (public here: agents.config imports it from this module)
+from .config import (
+    FORECASTER,
+    OBSERVATION,
+    PEDESTRIANS,
+    ConfigError,
+    apply_config,
+    default_config,
+    did_you_mean,
+    merge_options,  # noqa: F401  (public here: agents.config imports it from this module)
+)
 from .forecasters import FORECAST_HORIZON, make_forecaster
 from .metrics import STANDING_SPEED
 from .observation import make_observation_type
@@ -45,7 +53,6 @@ from .replay import ReplayWindow
 from .reward import forecast_hit_step, reward_terms
 from .scenarios import HISTORY_FRAMES, ScenarioSet, distance_to_polyline, start_check
 from .scoring import FORECAST_MISS_DISTANCE, ForecastLog
-
 
 #: the published benchmark's rules: unicycle ego, 1 m circle, other vehicles ignored
 PAPER_CONFIG = {

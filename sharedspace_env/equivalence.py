@@ -6,7 +6,8 @@
     python -m sharedspace_env.equivalence --pedestrians replay,yield,social_force          # reactive crowds too
 
 For each pedestrian model (``config["pedestrians"]``, default ``replay`` only), rule set (``paper`` =
-:data:`~sharedspace_env.env.PAPER_CONFIG`, ``bicycle`` = the default config), forecaster and action sequence, every (test scenario, start frame) episode is run in the
+:data:`~sharedspace_env.env.PAPER_CONFIG`, ``bicycle`` = the default config), forecaster and action
+sequence, every (test scenario, start frame) episode is run in the
 single env (:class:`~sharedspace_env.env.SharedSpaceEnv`, one episode after the other) and in the
 batched core (:class:`~sharedspace_env.core.SharedSpaceCore`, all episodes at once, the single env's
 actions replayed), and every value is compared: the observation arrays, the reward, ``terminated``

@@ -223,7 +223,7 @@ class RecordedCar:
         L = max(len(t) for t in tracks)
         track = np.zeros((len(tracks), L, 2))
         heading = np.zeros((len(tracks), L))
-        for i, (t, start) in enumerate(zip(tracks, starts)):  # per reset: one vectorised pass per track
+        for i, (t, start) in enumerate(zip(tracks, starts, strict=True)):  # per reset: one pass per track
             track[i, : len(t)] = t
             track[i, len(t):] = t[-1]
             heading[i] = held_headings(track[i], int(start))
@@ -366,7 +366,7 @@ class YieldingPedestrians(PedestrianModel):
         self.lag[slice(None) if envs is None else envs] = 0.0
 
     def tick(self, batch: TickBatch, tracks: TrackSource) -> np.ndarray:
-        o, S = self.options, self.substeps
+        o = self.options
         cols = np.where(batch.cols >= 0, batch.cols, self.num_agents)
         rows = batch.envs[:, None]
         lag_all = self.lag[rows, cols]
@@ -698,7 +698,8 @@ class EpisodeCrowd:
         self.deviation = np.zeros(window.present.shape)
         self._envs = np.zeros(1, np.int64)
 
-    def tick(self, tick: int, position: np.ndarray, heading: float, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def tick(self, tick: int, position: np.ndarray, heading: float,
+             velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance to ``tick`` (1-based, ticks since the take-over) with the ego after its move in it;
         returns the agents present ``idx (m,)`` and their positions ``(m, 2)`` m."""
         S, w = self.substeps, self.window

@@ -41,7 +41,7 @@ def test_core_equals_single_env_with_reactive_pedestrians(hbs, model, rules, for
     single = run_single(config, jobs, policy)
     core = run_core(config, jobs, [e.actions for e in single], forecast_cache_dir=table_dir)
     comp = Comparison()
-    for k, (a, b) in enumerate(zip(single, core)):
+    for k, (a, b) in enumerate(zip(single, core, strict=True)):
         comp.add(a, b, k)
     _assert_equal(comp)
     if policy == "zero":  # not vacuous: around the stopped car the crowd left its recording

@@ -51,7 +51,8 @@ def drive(env, action, steps: int = 100):
     positions at every decision state."""
     obs, info = env.reset(seed=0, options={"scenario_id": 0})
     col = walker(env)
-    infos, actual, recorded = [info], [env.crowd_positions[env.data_row, col]], [env.replay.positions[env.data_row, col]]
+    infos = [info]
+    actual, recorded = [env.crowd_positions[env.data_row, col]], [env.replay.positions[env.data_row, col]]
     for _ in range(steps):
         obs, _, terminated, truncated, info = env.step(np.asarray(action, np.float32))
         infos.append(info)
@@ -84,10 +85,12 @@ def test_replay_is_the_default_and_names_and_dicts_are_accepted():
 
 @pytest.mark.parametrize("value, match", [
     ("yeild", r"config\['pedestrians'\]: unknown pedestrian model 'yeild' \(did you mean 'yield'\?\)"),
-    ({"type": "social_force", "strength": -1.0}, r"config\['pedestrians'\]\['strength'\] = -1.0: expected a number >= 0"),
+    ({"type": "social_force", "strength": -1.0},
+     r"config\['pedestrians'\]\['strength'\] = -1.0: expected a number >= 0"),
     ({"type": "social_force", "range": 0.0}, r"config\['pedestrians'\]\['range'\] = 0.0: expected a number > 0"),
     ({"type": "social_force", "anisotropy": 1.5}, r"\['anisotropy'\] = 1.5: expected a number in \[0, 1\]"),
-    ({"type": "yield", "stop_distance": 3.0, "reaction_distance": 2.0}, r"\['stop_distance'\] = 3.0: expected a number in "
+    ({"type": "yield", "stop_distance": 3.0, "reaction_distance": 2.0},
+     r"\['stop_distance'\] = 3.0: expected a number in "
      r"\[0, reaction_distance = 2.0\)"),
     ({"type": "yield", "max_speed": "fast"}, r"\['max_speed'\] = 'fast': expected a number > 0"),
     (3, r"config\['pedestrians'\] = 3: expected a type name or a dict"),
@@ -161,7 +164,8 @@ def test_a_track_that_ends_mid_reaction_leaves_without_nan(model):
         assert all(np.isfinite(v).all() for v in obs.values()) and np.isfinite(reward)
         assert np.isfinite(env.crowd_positions).all() and np.isfinite(env.crowd_velocities).all()
         if env.data_row == 12:
-            assert col in env._crowd_idx and np.hypot(*(env.crowd_positions[12, col] - env.replay.positions[12, col])) > 1.0
+            off = env.crowd_positions[12, col] - env.replay.positions[12, col]
+            assert col in env._crowd_idx and np.hypot(*off) > 1.0
         if env.data_row > 12:
             assert col not in env._crowd_idx  # it left when the recording says
     assert not info["collision"]
@@ -183,7 +187,7 @@ def test_reactive_episodes_are_deterministic_given_the_seed(model, hbs):
         return out
 
     a, b = run(), run()
-    for (oa, ra, ia), (ob, rb, ib) in zip(a, b):
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b, strict=True):
         assert ra == rb and all(np.array_equal(oa[k], ob[k]) for k in oa)
         assert ia["pedestrians"] == ib["pedestrians"]
 
@@ -337,7 +341,8 @@ def test_evaluate_runs_under_a_pedestrian_model_and_the_tables_read_it(hbs, tmp_
         main(["--policy", "stopped", "--split", "validation", "--scenarios", "0", "--pedestrians", model,
               "--forecaster", "constant_velocity", "--out-dir", str(tmp_path), "--no-progress"])
     out = capsys.readouterr().out
-    assert "pedestrians    yield (reaction_distance" in out and "| stopped_peds-yield, forecaster constant_velocity" in out
+    assert "pedestrians    yield (reaction_distance" in out
+    assert "| stopped_peds-yield, forecaster constant_velocity" in out
     payload = json.loads((tmp_path / "stopped_peds-yield_validation.json").read_text())
     assert payload["protocol"]["pedestrians"] == "yield" and payload["protocol"]["env_config"]["pedestrians"] == "yield"
     table = payload["table"]
@@ -363,4 +368,4 @@ def test_the_environment_page_carries_the_fit_table():
     from studies.driving.fit_pedestrians import summary_table
 
     text = (Path(__file__).resolve().parents[1] / "docs/environment.md").read_text()
-    assert summary_table() in text, "python -m studies.driving.fit_pedestrians --summary: paste it into docs/environment.md"
+    assert summary_table() in text, "docs/environment.md: paste python -m studies.driving.fit_pedestrians --summary"

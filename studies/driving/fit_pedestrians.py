@@ -200,14 +200,15 @@ def main(argv=None) -> dict:
         m, r = result["model_result"], result["replay"]
         print(f"{args.model} on {args.check} ({n} scenarios), options {options}: stopped car walked into in "
               f"{m['stopped']['collisions']} (replay {r['stopped']['collisions']}, allowed {allowed_walk_ins(n)}), "
-              f"mean deviation there {m['stopped']['mean_deviation']:.4f} m, max {m['stopped']['max_deviation']:.2f} m, "
+              f"mean deviation there {m['stopped']['mean_deviation']:.4f} m, "
+              f"max {m['stopped']['max_deviation']:.2f} m, "
               f"{100 * m['stopped']['deviated_share']:.2f} % of the pedestrians deviated; around the recorded car "
               f"max deviation {m['recorded']['max_deviation']:.2g} m. Written to {path}")
         return result
     from tqdm import tqdm
 
     grid = GRIDS[args.model]
-    combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
+    combos = [dict(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())]
     replay = evaluate_point(envs, "replay", {}, args.split)
     n = replay["stopped"]["scenarios"]
     points = []

@@ -53,7 +53,8 @@ def main(argv=None) -> str:
     p = ArgumentParser(prog="python -m studies.driving.pedestrian_gif", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policy", default="stopped", help="the driver (default stopped: stands at its start)")
-    p.add_argument("--scenario", type=int, default=DEFAULT_SCENARIO, help=f"HBS test scenario (default {DEFAULT_SCENARIO})")
+    p.add_argument("--scenario", type=int, default=DEFAULT_SCENARIO,
+                   help=f"HBS test scenario (default {DEFAULT_SCENARIO})")
     p.add_argument("--model", default="social_force", help="the right-hand pedestrian model (default social_force)")
     p.add_argument("--seconds", type=float, default=20.0, help="length of the video (default 20 s)")
     p.add_argument("--fps", type=float, default=10.0, help="frames per second (10 = real time)")
@@ -65,7 +66,7 @@ def main(argv=None) -> str:
     n = max(len(left), len(right))
     pad = lambda frames: frames + [frames[-1]] * (n - len(frames))  # noqa: E731 - the shorter one holds its end
     gap = np.full((size[1], 4, 3), 255, np.uint8)
-    frames = [np.concatenate([a, gap, b], axis=1) for a, b in zip(pad(left), pad(right))]
+    frames = [np.concatenate([a, gap, b], axis=1) for a, b in zip(pad(left), pad(right), strict=True)]
     written = write_video(frames, args.out, fps=args.fps)
     print(f"{args.out}: {written} frames, scenario {args.scenario}, {args.policy}: replay | {args.model}")
     return args.out

@@ -134,7 +134,8 @@ def markdown(results: Path, protocol: str) -> str:
     rows, files = policy_tables(results, protocol)
     if not rows:
         raise UserError(f"{results}: no result files *_{protocol}.json (run studies/driving/pedestrians.sh)")
-    what = "the 58 HBS test scenarios" if protocol == "test" else "the 58 HBS test scenarios from start offsets 5, 10, 15"
+    what = ("the 58 HBS test scenarios" if protocol == "test"
+            else "the 58 HBS test scenarios from start offsets 5, 10, 15")
     lines = [f"Policies under each pedestrian model, {what} (deterministic policies; "
              "`bash studies/driving/pedestrians.sh`; definitions: sharedspace_env.metrics).", ""]
     # the README's summary: one row per driver, one column per model
