@@ -519,6 +519,8 @@ ENV_OPTIONS: tuple[Option, ...] = (
     _o("rendering", "render_reference_path", False, Boolean(), "",
        "draw the recorded (human) car's path of the scenario"),
     _o("rendering", "render_legend", True, Boolean(), "", "draw a legend of the colours on every frame"),
+    _o("rendering", "render_zoom", 1.0, Number(1.0), "",
+       "1: the whole plaza; above 1 that much closer, the camera following the ego"),
     _o("rendering", "sync_road_objects", False, Boolean(), "",
        "write the crowd into highway-env road objects at every sub-step (for code reading road.objects)"),
     # highway-env's own keys, same meaning

@@ -121,7 +121,8 @@ class SharedSpaceViewer(EnvViewer):
         pygame.display.set_caption("SharedSpace-v0")
         lo, hi = env.plaza_bounds
         w, h = self.config["screen_width"], self.config["screen_height"]
-        self.sim_surface.scaling = 0.98 * min(w / (hi[0] - lo[0]), h / (hi[1] - lo[1]))
+        zoom = float(env.config.get("render_zoom", 1.0))
+        self.sim_surface.scaling = 0.98 * zoom * min(w / (hi[0] - lo[0]), h / (hi[1] - lo[1]))
         self.sim_surface.centering_position = [0.5, 0.5]
 
     def check_frame(self, frame: np.ndarray | None) -> None:
@@ -135,6 +136,8 @@ class SharedSpaceViewer(EnvViewer):
                                "render headless with SDL_VIDEODRIVER=offscreen")
 
     def window_position(self) -> np.ndarray:
+        if self.env.config.get("render_zoom", 1.0) > 1.0:  # closer: the camera follows the ego
+            return np.array(self.env.vehicle.position, dtype=float)
         lo, hi = self.env.plaza_bounds
         return 0.5 * (lo + hi)
 
