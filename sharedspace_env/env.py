@@ -415,22 +415,21 @@ class SharedSpaceEnv(AbstractEnv):
         return EGO_SHAPES[self.config["ego_shape"]](points - ego_pos, heading, self.config)
 
     def _register_contacts(self, d: np.ndarray, is_ped: np.ndarray, idx: np.ndarray, pos: np.ndarray,
-                           ticks: np.ndarray, ego_pos: np.ndarray) -> None:
+                           ticks: np.ndarray) -> None:
         """Collision flags from surface distances ``d (T, m)`` to window agents ``idx (m,)`` (``is_ped (m,)``)
-        at positions ``pos (T, m, 2)``, at ticks ``ticks (T,)`` of the step (1..S; 0 at a reset), the ego
-        at ``ego_pos (T, 2)``.
+        at positions ``pos (T, m, 2)``, at ticks ``ticks (T,)`` of the step (1..S; 0 at a reset).
 
         The first pedestrian collision is recorded (:meth:`_first_contact`): ``collision_appeared`` when
         every pedestrian in contact was absent at the step's decision frame, ``collision_standing`` when
         the ego stood (below ``STANDING_SPEED``) through the step up to the contact."""
         if self.config["pedestrian_overlap"] == "collision" and is_ped.any() and d[:, is_ped].min() < 0:
             if not self._collision:
-                self._first_contact(d[:, is_ped], idx[is_ped], pos[:, is_ped], ticks, ego_pos)
+                self._first_contact(d[:, is_ped], idx[is_ped], pos[:, is_ped], ticks)
             self._collision = True
         if self._check_vehicles and not is_ped.all() and d[:, ~is_ped].min() < 0:
             self._vehicle_collision = True
 
-    def _first_contact(self, d, cols, pos, ticks, ego_pos) -> None:
+    def _first_contact(self, d, cols, pos, ticks) -> None:
         inside = d < 0  # (T, m)
         t = int(np.argmax(inside.any(1)))
         hit = inside[t]
@@ -438,7 +437,7 @@ class SharedSpaceEnv(AbstractEnv):
         new = ~self.replay.present[self._step_row, cols]
         self._collision_appeared = bool(new[hit].all())
         speeds = self._step_speeds[: max(tick, 1)]
-        self._contact = {"tick": tick, "cols": cols[hit], "positions": pos[t, hit], "ego": ego_pos[t].copy(),
+        self._contact = {"tick": tick, "cols": cols[hit], "positions": pos[t, hit],
                          "standing": bool(speeds.max() < STANDING_SPEED), "row": self._step_row}
 
     def _update_crowd(self) -> None:
@@ -458,7 +457,7 @@ class SharedSpaceEnv(AbstractEnv):
         self._crowd_idx, self._crowd_pos = idx, pos
         ped_d = d[is_ped]
         self._min_distance = float(ped_d.min()) if ped_d.size else float("inf")
-        self._register_contacts(d[None], is_ped, idx, pos[None], np.array([tick]), self.vehicle.position[None])
+        self._register_contacts(d[None], is_ped, idx, pos[None], np.array([tick]))
         if tick in (0, self._substeps):  # a decision state: how far the pedestrians are off their recording
             row = self.data_row
             cols = idx[is_ped]
@@ -519,7 +518,7 @@ class SharedSpaceEnv(AbstractEnv):
                     frac = (np.arange(1, S) / S)[:, None, None]
                     pos = w.positions[row, idx] + frac * w.step_delta[row, idx]  # (S-1, m, 2)
                 d = self._surface_distance(pos, track[1:S, None, :], heading[: S - 1, None]) - self._radii[idx]
-                self._register_contacts(d, w.is_pedestrian[idx], idx, pos, np.arange(1, S), track[1:S])
+                self._register_contacts(d, w.is_pedestrian[idx], idx, pos, np.arange(1, S))
             idx = w.present_idx[row + 1]
             pos = ticks[-1][1] if self.crowd is not None else w.positions[row + 1, idx]
             self._set_decision_crowd(idx, pos, self._surface_distance(pos, track[S], heading[S - 1]), S)

@@ -36,7 +36,8 @@ be (a standing ego: its outline; a car that has passed the path is out of it). W
 length to the first conflicting sample, the pedestrian's progress along its path is scaled by
 ``clip((g - stop_distance) / (reaction_distance - stop_distance), 0, 1)`` and never passes the last
 sample before that conflict, nor steps into the ego's outline now: full speed with no conflict
-within ``reaction_distance``, standing still at the conflict. When free, a lagging pedestrian walks
+within ``reaction_distance``, standing still at the conflict. A pedestrian already in the ego's way
+(where it stands is in conflict) walks on to clear it rather than stop in front of the car. When free, a lagging pedestrian walks
 at ``max(max_speed, recorded speed)`` until it is back on its recorded timing, then replays it
 exactly. It never runs from a car driving at it along its path (that collision is the ego's).
 
@@ -430,7 +431,9 @@ class YieldingPedestrians(PedestrianModel):
                                       (c_vel * o["anticipation"])[:, None, :])
             in_sync = c_there & (lag <= 0)
             conflict &= ~(in_sync[:, None] & (d_car < reach))
-        conflict[:, 0] = False  # where it stands is no conflict: an ego behind it is no reason to stop
+        # already in the ego's way: it walks on and clears it (a pedestrian does not stop in front of a car
+        # coming at it), stepping into the ego's outline only never (below)
+        conflict &= ~conflict[:, :1]
         has = conflict.any(1)
         first = np.argmax(conflict, axis=1)
         gap = np.where(has, arc[np.arange(P), first], np.inf)
