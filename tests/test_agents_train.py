@@ -382,10 +382,11 @@ def test_stop_at_ends_the_session_resumably_with_the_whole_runs_schedule(tmp_pat
     assert not (run / "final").exists()  # not finished: driving_study.sh and training_record.py see it as unfinished
     assert json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"] == 512
     assert [h["num_timesteps"] for h in json.loads((run / "selection.json").read_text())["history"]] == [256, 512]
-    # the schedule is the 1024-step run's: the learning rate at the stop is half the initial one, not 0
+    # the schedule is the 1024-step run's (linear from the initial rate), not one that ends at the stop
     model = PPO.load(run / "checkpoints" / "step_512" / "model.zip", device="cpu")
     assert model._total_timesteps == 1024
-    assert model.lr_schedule(model._current_progress_remaining) == pytest.approx(2e-4 * (1 - 256 / 1024))
+    lr = TrainConfig().learning_rate
+    assert model.lr_schedule(model._current_progress_remaining) == pytest.approx(lr * (1 - 256 / 1024))
     timing = json.loads((run / "training_time.json").read_text())
     assert timing["sessions"][0]["stopped"] is True and timing["num_timesteps"] == 512
     summary = train_main(["--resume", str(run)])
