@@ -180,16 +180,25 @@ def _code_blocks(text: str, language: str) -> list[str]:
     return re.findall(rf"```{language}\n(.*?)```", text, flags=re.S)
 
 
-def test_the_readme_python_snippets_run(hbs, capsys):
+def test_the_readme_python_snippets_run(hbs, dut, capsys, tmp_path, monkeypatch):
     blocks = _code_blocks((ROOT / "README.md").read_text(), "python")
-    assert len(blocks) >= 2  # the environment and the predictor in five lines
+    assert len(blocks) >= 4  # the environment, reactive pedestrians, the predictor, your own data
+    monkeypatch.chdir(tmp_path)  # the own-data snippet writes runs/my-pcg
+    spaces = []
     for block in blocks:
         namespace: dict = {}
         exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - the README's own code
-    mean, cov = namespace["mean"], namespace["cov"]  # the predictor snippet: (B, M, 6, 2) metres
+        spaces.append(namespace)
+    assert "(60, 16)" in capsys.readouterr().out  # the environment snippet printed its observation
+    assert spaces[1]["env"].unwrapped.config["pedestrians"] == "social_force"
+    predictor = next(ns for ns in spaces if "cov" in ns)
+    mean, cov = predictor["mean"], predictor["cov"]  # the predictor snippet: (B, M, 6, 2) metres
     assert mean.shape == (1, 2, 6, 2) and cov.shape == (1, 2, 6, 2, 2)
     assert mean[0, 0, -1, 0] > 3.0 and mean[0, 1, -1, 0] < 7.0  # both keep walking on from x = 3 and x = 7
-    assert "(60, 16)" in capsys.readouterr().out  # the environment snippet printed its observation
+    own = next(ns for ns in spaces if "run_evaluation" in ns)  # trained 2 epochs on DUT, tested on its test clips
+    assert (tmp_path / "runs" / "my-pcg" / "best.pt").is_file()
+    assert own["results"]["header"]["windows"] == len(own["splits"].test) > 0
+    assert 0.0 < own["ade"] < 5.0
 
 
 def test_the_readme_install_commands_are_what_ci_runs():

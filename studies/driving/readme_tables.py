@@ -168,26 +168,26 @@ HEADLINE = [
 README = [
     *HEADLINE[:5],
     (
-        "**ours: headline recipe, PCG forecasts** (trained with `pcg_cached`, tested with online `pcg`; {seeds} seeds)",
+        "**ours: `headline-1.5m`, PCG forecasts** (trained with `pcg_cached`, tested with online `pcg`; {seeds} seeds)",
         "seeds",
         f"{CURRENT}: {PCG}",
     ),
     (
-        "ours: headline recipe, PCG, behind the forecast safety filter ({seeds} seeds)",
+        "ours: `headline-1.5m`, PCG, behind the forecast safety filter ({seeds} seeds)",
         "seeds",
         f"{CURRENT}: {PCG} behind the safety filter",
     ),
     (
-        "ours: headline recipe, ground-truth forecasts ({seeds} seeds)",
+        "ours: `headline-1.5m`, ground-truth forecasts ({seeds} seeds)",
         "seeds",
         f"{CURRENT}: trained with ground_truth, tested with ground_truth",
     ),
     (
-        "ours: headline recipe, constant-velocity forecasts ({seeds} seeds)",
+        "ours: `headline-1.5m`, constant-velocity forecasts ({seeds} seeds)",
         "seeds",
         f"{CURRENT}: trained with constant_velocity, tested with constant_velocity",
     ),
-    ("ours: headline recipe, no forecasts ({seeds} seeds)", "seeds", f"{CURRENT}: trained with none, tested with none"),
+    ("ours: `headline-1.5m`, no forecasts ({seeds} seeds)", "seeds", f"{CURRENT}: trained with none, tested with none"),
     (
         "ours: off-path recipe, PCG, behind the forecast safety filter ({seeds} seeds)",
         "seeds",
@@ -243,20 +243,20 @@ LARGER = [
 
 #: the README's short larger-protocol table
 README_LARGER = [
-    ("headline recipe, PCG (tested with online `pcg`; {seeds} seeds)", f"{CURRENT}: {PCG}"),
+    ("`headline-1.5m`, PCG (tested with online `pcg`; {seeds} seeds)", f"{CURRENT}: {PCG}"),
     (
-        "headline recipe, PCG, behind the forecast safety filter ({seeds} seeds)",
+        "`headline-1.5m`, PCG, behind the forecast safety filter ({seeds} seeds)",
         f"{CURRENT}: {PCG} behind the safety filter",
     ),
     (
-        "headline recipe, ground truth ({seeds} seeds)",
+        "`headline-1.5m`, ground truth ({seeds} seeds)",
         f"{CURRENT}: trained with ground_truth, tested with ground_truth",
     ),
     (
-        "headline recipe, constant velocity ({seeds} seeds)",
+        "`headline-1.5m`, constant velocity ({seeds} seeds)",
         f"{CURRENT}: trained with constant_velocity, tested with constant_velocity",
     ),
-    ("headline recipe, none ({seeds} seeds)", f"{CURRENT}: trained with none, tested with none"),
+    ("`headline-1.5m`, none ({seeds} seeds)", f"{CURRENT}: trained with none, tested with none"),
     (
         "off-path recipe, PCG, behind the forecast safety filter ({seeds} seeds)",
         f"{CURRENT}, {PATH}: {PCG} behind the safety filter",

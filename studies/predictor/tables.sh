@@ -1,6 +1,12 @@
 #!/usr/bin/env bash
 # Every predictor table of docs/predictor_study.md and the README from the runs of studies/predictor/run.sh.
 #   bash studies/predictor/tables.sh        (also: bash studies/predictor/run.sh evaluate)
+#   PARTS="main robustness cross env readme" bash studies/predictor/tables.sh   # some of them
+# Parts (PARTS, default all): main (Tables I/II), robustness (Gaussian and random-walk noise),
+# attribution (noise on targets or neighbours only, the noise gain), protocol (the reference-code
+# protocol switches, independent sampling), cross (the cross-dataset table), env (the environment's
+# forecaster), figure, readme (the README's tables from the result files). A model with no finished
+# run is left out of every table.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 export OMP_NUM_THREADS=1
@@ -8,6 +14,8 @@ PY=${PYTHON:-python}
 R=${RUNS:-runs/predictor}
 OUT=${OUT:-results/predictor}
 mkdir -p "$OUT"
+PARTS=${PARTS:-"main robustness attribution protocol cross env figure readme"}
+want() { [[ " $PARTS " == *" $1 "* ]]; }
 
 seeds() { ls -d $R/$1-s*/history.json 2>/dev/null | sed 's|/history.json$|/best.pt|' | paste -sd, - || true; }
 add() { local name=$1 ck; ck=$(seeds "$2"); [ -n "$ck" ] && runs+=("$name=$ck") || true; }
@@ -19,45 +27,62 @@ for m in vanilla-lstm social-lstm social-lstm-ttc p-cg v-cg pcg; do
   add $m hbs/$m
   add $m@noise hbs-noise/$m
 done
-$PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables
-$PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables --noise 0,0.01,0.02,0.05
-$PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables --noise 0,0.01,0.02 --noise-model random-walk
-# the reference-code protocol switches (does the ordering depend on the protocol?) and the paper's independent sampling
-for p in a c d acd; do
-  $PY -m predictor evaluate --data hbs --runs vanilla-lstm=$(seeds hbs/vanilla-lstm) pcg=$(seeds hbs/pcg) --protocol $p --out "$OUT" --name protocol-$p
-done
-$PY -m predictor evaluate --data hbs --runs pcg=$R/hbs/pcg-s0/best.pt --sampling independent --out "$OUT" --name pcg-independent-sampling
-# whose noise breaks a clean-trained model: the target's own track or its neighbours'
-$PY -m predictor evaluate --data hbs --runs pcg=$(seeds hbs/pcg) pcg@noise=$(seeds hbs-noise/pcg) constant-velocity=$R/hbs/cv/best.pt \
-  --out "$OUT" --name tables --noise 0,0.01,0.05 --noise-agents neighbours
-$PY -m predictor evaluate --data hbs --runs pcg=$(seeds hbs/pcg) pcg@noise=$(seeds hbs-noise/pcg) constant-velocity=$R/hbs/cv/best.pt \
-  --out "$OUT" --name tables --noise 0,0.01,0.05 --noise-agents targets
-# how strongly each forecast amplifies noise on the target's own track
-$PY -m predictor noise-gain --data hbs --runs pcg=$R/hbs/pcg-s0/best.pt pcg@noise=$R/hbs-noise/pcg-s0/best.pt \
-  vanilla-lstm=$R/hbs/vanilla-lstm-s0/best.pt vanilla-lstm@noise=$R/hbs-noise/vanilla-lstm-s0/best.pt \
-  least-squares=$R/hbs/least-squares/best.pt least-squares@noise=$R/hbs-noise/least-squares/best.pt --out "$OUT/noise_gain.md"
-
-# the cross-dataset table: trained on HBS, DUT or both, tested on the HBS test split and the DUT test clips
-for test in hbs dut; do
-  runs=(linear@hbs=$R/hbs/linear/best.pt constant-velocity@hbs=$R/hbs/cv/best.pt
-        linear@dut=$R/dut/linear/best.pt constant-velocity@dut=$R/dut/cv/best.pt
-        linear@hbs+dut=$R/hbs-dut/linear/best.pt constant-velocity@hbs+dut=$R/hbs-dut/cv/best.pt)
-  for m in vanilla-lstm pcg; do
-    add $m@hbs hbs/$m
-    add $m@hbs-noise hbs-noise/$m
-    add $m@dut dut/$m
-    add $m@dut-noise dut-noise/$m
-    add $m@hbs+dut-noise both-noise/$m
+if want main; then $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables; fi
+if want robustness; then
+  $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables --noise 0,0.01,0.02,0.05
+  $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables --noise 0,0.01,0.02 --noise-model random-walk
+fi
+if want protocol; then
+  # the reference-code protocol switches (does the ordering depend on the protocol?) and the paper's independent sampling
+  for p in a c d acd; do
+    $PY -m predictor evaluate --data hbs --runs vanilla-lstm=$(seeds hbs/vanilla-lstm) pcg=$(seeds hbs/pcg) --protocol $p \
+      --out "$OUT" --name protocol-$p
   done
-  $PY -m predictor evaluate --data $test --runs "${runs[@]}" --out "$OUT" --name cross_$test
-done
-$PY -m studies.predictor.cross_dataset --results "$OUT" --out "$OUT/cross_dataset.md"
-
-# the environment's forecaster (bundled as pv-cg-env-holdout), clean and under noise
-$PY -m predictor evaluate --data hbs --runs pcg=$R/env-holdout-noise/pcg-s0/best.pt constant-velocity=$R/hbs/cv/best.pt \
-  --out "$OUT" --name env-holdout --noise 0,0.01,0.02,0.05
-$PY -m predictor evaluate --data hbs --runs pcg=$R/env-holdout-noise/pcg-s0/best.pt --out "$OUT" --name env-holdout
-$PY -m predictor evaluate --data dut --runs pcg=$R/env-holdout-noise/pcg-s0/best.pt constant-velocity=$R/dut/cv/best.pt \
-  --out "$OUT" --name env-holdout_dut
-$PY -m predictor figure --data hbs --runs linear=$R/hbs/linear/best.pt constant-velocity=$R/hbs/cv/best.pt \
-  vanilla-lstm=$R/hbs-noise/vanilla-lstm-s0/best.pt pcg=$R/hbs-noise/pcg-s0/best.pt --out "$OUT/figure.png"
+  $PY -m predictor evaluate --data hbs --runs pcg=$R/hbs/pcg-s0/best.pt --sampling independent --out "$OUT" \
+    --name pcg-independent-sampling
+fi
+if want attribution; then
+  # whose noise breaks a clean-trained model: the target's own track or its neighbours'
+  for who in neighbours targets; do
+    $PY -m predictor evaluate --data hbs --runs pcg=$(seeds hbs/pcg) pcg@noise=$(seeds hbs-noise/pcg) \
+      constant-velocity=$R/hbs/cv/best.pt --out "$OUT" --name tables --noise 0,0.01,0.05 --noise-agents $who
+  done
+  # how strongly each forecast amplifies noise on the target's own track
+  $PY -m predictor noise-gain --data hbs --runs pcg=$R/hbs/pcg-s0/best.pt pcg@noise=$R/hbs-noise/pcg-s0/best.pt \
+    vanilla-lstm=$R/hbs/vanilla-lstm-s0/best.pt vanilla-lstm@noise=$R/hbs-noise/vanilla-lstm-s0/best.pt \
+    least-squares=$R/hbs/least-squares/best.pt least-squares@noise=$R/hbs-noise/least-squares/best.pt \
+    --out "$OUT/noise_gain.md"
+fi
+if want cross; then
+  # the cross-dataset table: trained on HBS, DUT or both, tested on the HBS test split and the DUT test clips
+  for test in hbs dut; do
+    runs=(linear@hbs=$R/hbs/linear/best.pt constant-velocity@hbs=$R/hbs/cv/best.pt
+          linear@dut=$R/dut/linear/best.pt constant-velocity@dut=$R/dut/cv/best.pt
+          linear@hbs+dut=$R/hbs-dut/linear/best.pt constant-velocity@hbs+dut=$R/hbs-dut/cv/best.pt)
+    for m in vanilla-lstm pcg; do
+      add $m@hbs hbs/$m
+      add $m@hbs-noise hbs-noise/$m
+      add $m@dut dut/$m
+      add $m@dut-noise dut-noise/$m
+      add $m@hbs+dut-noise both-noise/$m
+    done
+    $PY -m predictor evaluate --data $test --runs "${runs[@]}" --out "$OUT" --name cross_$test
+  done
+  $PY -m studies.predictor.cross_dataset --results "$OUT" --out "$OUT/cross_dataset.md"
+fi
+if want env; then
+  # the environment's forecaster (bundled as pv-cg-env-holdout), clean and under noise
+  $PY -m predictor evaluate --data hbs --runs pcg=$R/env-holdout-noise/pcg-s0/best.pt constant-velocity=$R/hbs/cv/best.pt \
+    --out "$OUT" --name env-holdout --noise 0,0.01,0.02,0.05
+  $PY -m predictor evaluate --data hbs --runs pcg=$R/env-holdout-noise/pcg-s0/best.pt --out "$OUT" --name env-holdout
+  $PY -m predictor evaluate --data dut --runs pcg=$R/env-holdout-noise/pcg-s0/best.pt constant-velocity=$R/dut/cv/best.pt \
+    --out "$OUT" --name env-holdout_dut
+fi
+if want figure; then
+  $PY -m predictor figure --data hbs --runs linear=$R/hbs/linear/best.pt constant-velocity=$R/hbs/cv/best.pt \
+    vanilla-lstm=$R/hbs-noise/vanilla-lstm-s0/best.pt pcg=$R/hbs-noise/pcg-s0/best.pt --out "$OUT/figure.png"
+fi
+if want readme; then
+  # the README's predictor tables (spliced into README.md by python -m studies.driving.tables README.md)
+  $PY -m studies.predictor.readme_tables --results "$OUT" --out "$OUT/readme_tables.md"
+fi
