@@ -1071,7 +1071,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     )
     print(markdown_table(rows))
     diagnostics = [diagnostics_row(row[0], result["table"], protocol["pedestrians"])
-                   for row, result in zip(rows, results.values())]
+                   for row, result in zip(rows, results.values(), strict=True)]
     print(markdown_table(diagnostics, DIAGNOSTIC_COLUMNS))
     for note in (collision_note(result["table"]) for result in results.values()):
         if note:

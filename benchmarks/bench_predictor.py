@@ -27,6 +27,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
+    from agents.machine import cpu_model, package_versions
     from predictor.checkpoint import load_checkpoint
     from predictor.data import build_windows, load_hbs
     from predictor.evaluate import evaluate_checkpoint
@@ -34,8 +35,6 @@ def main(argv=None) -> int:
     from predictor.interaction import window_grids
     from predictor.models import ModelConfig, TrajectoryLSTM
     from predictor.train import Tensors, TrainConfig, load_splits, training_loss
-
-    from agents.machine import cpu_model, package_versions
 
     out = {"cpu_model": cpu_model(), "cpu_count": os.cpu_count(), "packages": package_versions()}
     load0 = os.getloadavg()[0]

@@ -89,9 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import torch
 
-    from .data.errors import user_errors
-
     from .checkpoint import CheckpointError
+    from .data.errors import user_errors
     from .errors import UsageError
 
     torch.set_num_threads(1)

@@ -61,7 +61,7 @@ def constant_velocity(
     pred_len: int,
     dt: float,
     n_samples: int = 0,
-    config: ConstantVelocityConfig = ConstantVelocityConfig(),
+    config: ConstantVelocityConfig | None = None,
     generator: torch.Generator | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Constant-velocity forecasts.
@@ -74,6 +74,8 @@ def constant_velocity(
         (mean (S, B, M, P, 2), cov (S, B, M, P, 2, 2) or zeros, rolled (B, M)). The covariance is
         the linearised spread of the noise around the deterministic path (zero without noise).
     """
+    if config is None:  # the noiseless default
+        config = ConstantVelocityConfig()
     B, O, M = present.shape
     S = max(1, n_samples)
     p0, v0 = positions[:, -1], velocities[:, -1]  # (B, M, 2)

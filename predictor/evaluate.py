@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .data.atomic import atomic_write_text
-from .data.recording import is_vehicle
 from .baselines import ConstantVelocityConfig, constant_velocity, least_squares_map, linear_regression
 from .checkpoint import CheckpointError, build_model, load_checkpoint
+from .data.atomic import atomic_write_text
+from .data.recording import is_vehicle
 from .errors import UsageError
 from .metrics import agent_errors, collision_rates, gaussian_metrics, select, trajectory_metrics
 from .models import MODEL_LABELS, ModelConfig

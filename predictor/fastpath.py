@@ -31,7 +31,10 @@ class NumpyRollout:
         if cfg.social:
             raise ValueError("the numpy rollout does not implement social pooling")
         sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in model.state_dict().items()}
-        T = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+
+        def T(a):
+            return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+
         self.cfg = cfg
         self.use_p, self.use_v = cfg.uses_ped_grid, cfg.uses_veh_grid
         # the three input embeddings as one block-diagonal matmul: [disp | ped grid | veh grid]

@@ -68,7 +68,7 @@ def make_figure(runs: dict[str, str], windows, out: str | Path, *, window: int =
     pres = b["present"][0].numpy()
     cls = b["agent_class"][0].numpy()
     tgn = tg.numpy()
-    for ax, name in zip(axes[0], names):
+    for ax, name in zip(axes[0], names, strict=True):
         ck = load_checkpoint(runs[name])
         from .checkpoint import build_model
 

@@ -122,7 +122,7 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
             lines += [f"Deterministic ADE / FDE (m) on the HBS test split under {title} on every agent's observed positions "
                       f"(from `{rob['_path']}`; constant velocity beside it):", "",
                       "| model | " + " | ".join(f"{float(v) * 100:g} cm" for v in levels) + " |", "|" + "---|" * (1 + len(levels))]
-            for mname, row in rob["models"].items():
+            for row in rob["models"].values():
                 cells = []
                 for lv in levels:
                     c = row["levels"].get(lv, {})
@@ -134,7 +134,7 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
             h = d["header"]
             lines += [f"Zero-shot on DUT ({h['data']}; {h['windows']} test windows; from `{d['_path']}`):", "",
                       "| model | deterministic ADE / FDE | best-of-20 joint ADE / FDE |", "|---|---|---|"]
-            for mname, m in d["models"].items():
+            for m in d["models"].values():
                 met = m["metrics"]
                 lines.append(f"| {m['label']} | {met['deterministic']['ade']['mean']:.3f} / {met['deterministic']['fde']['mean']:.3f} | "
                              f"{met['joint']['ade']['mean']:.3f} / {met['joint']['fde']['mean']:.3f} |")

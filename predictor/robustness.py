@@ -90,8 +90,8 @@ def main_noise_gain(args) -> int:
 
     from .checkpoint import build_model, load_checkpoint
     from .data.atomic import atomic_write_text
-    from .evaluate import parse_runs, resolve_checkpoint_path, run_label
     from .errors import UsageError
+    from .evaluate import parse_runs, resolve_checkpoint_path, run_label
     from .train import load_splits
 
     _, _, val_ws, test_ws, note = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample, download=not args.no_download)
@@ -124,7 +124,7 @@ def main_noise_gain(args) -> int:
         "|" + "---|" * (2 + P),
     ]
     for label, path, med, p90 in rows:
-        cells = [f"{m:.1f}" + (f" [{q:.1f}]" if p90 is not None else "") for m, q in zip(med, p90 if p90 is not None else med)]
+        cells = [f"{m:.1f}" + (f" [{q:.1f}]" if p90 is not None else "") for m, q in zip(med, p90 if p90 is not None else med, strict=True)]
         head.append(f"| {label} | {path} | " + " | ".join(cells) + " |")
     text = "\n".join(head) + "\n"
     print(text)

@@ -985,7 +985,7 @@ class SharedSpaceCore:
         scene = self._scene(None if all_stepped else stepped)
         self._score_decision(scene)
         ended = stepped[(terminated | truncated)[stepped]]
-        final_scores = dict(zip(ended.tolist(), self.forecast_log.scores(ended))) if len(ended) else {}
+        final_scores = dict(zip(ended.tolist(), self.forecast_log.scores(ended), strict=True)) if len(ended) else {}
         request = self.forecaster.request(scene)
         terms_in = {"actions": actions[sel], "reversing": self.kinematics.reversing(self)[sel]}
         info_state = self._info_state(sel)
@@ -1298,14 +1298,14 @@ def info_dicts(info: dict, n: int) -> list[dict]:
                for k in keys]
     rewards = info.get("rewards") or {}
     r_keys = [k for k in REWARD_TERMS if k in rewards]
-    r_rows = list(zip(*[rewards[k].tolist() for k in r_keys])) if r_keys else [()] * n
+    r_rows = list(zip(*[rewards[k].tolist() for k in r_keys], strict=True)) if r_keys else [()] * n
     scores = info.get("forecast_scores")
     out = []
     for i in range(n):
         d = {}
-        for k, col in zip(keys, columns):
+        for k, col in zip(keys, columns, strict=True):
             d[k] = {sub: v[i] for sub, v in col.items()} if isinstance(col, dict) else col[i]
-        d["rewards"] = dict(zip(r_keys, r_rows[i]))
+        d["rewards"] = dict(zip(r_keys, r_rows[i], strict=True))
         if scores is not None and scores[i] is not None:
             d["forecast_scores"] = scores[i]
         out.append(d)

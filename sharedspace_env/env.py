@@ -694,7 +694,7 @@ class SharedSpaceEnv(AbstractEnv):
         S = self._substeps
         vel = self.crowd_velocities[self.start_frame + self._tick // S]
         pos = self._crowd_pos
-        for i, (obj, j) in enumerate(zip(objs, idx)):
+        for i, (obj, j) in enumerate(zip(objs, idx, strict=True)):
             obj.position = pos[i].copy()
             obj.agent_class = int(self.replay.agent_class[j])
             v = vel[j]

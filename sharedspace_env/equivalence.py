@@ -218,7 +218,7 @@ class Comparison:
         self.outcomes[outcome] = self.outcomes.get(outcome, 0) + 1
         if len(single.obs) != len(core.obs):
             self.mismatches.append((episode, None, "episode length", len(single.obs) - 1, len(core.obs) - 1))
-        for t, (oa, ob) in enumerate(zip(single.obs, core.obs)):
+        for t, (oa, ob) in enumerate(zip(single.obs, core.obs, strict=False)):
             where = (episode, t)
             if isinstance(oa, dict):
                 if oa.keys() != ob.keys():
@@ -230,13 +230,13 @@ class Comparison:
                     self._num(f"obs.{key}", oa[key], ob[key], where)
             else:
                 self._num("obs", oa, ob, where)
-        for t, (ra, rb) in enumerate(zip(single.rewards, core.rewards)):
+        for t, (ra, rb) in enumerate(zip(single.rewards, core.rewards, strict=False)):
             self._num("reward", ra, rb, (episode, t + 1))
         flags = (("terminated", single.terminated, core.terminated), ("truncated", single.truncated, core.truncated))
         for name, xa, xb in flags:
-            for t, (a, b) in enumerate(zip(xa, xb)):
+            for t, (a, b) in enumerate(zip(xa, xb, strict=False)):
                 self._exact(name, a, b, (episode, t + 1))
-        for t, (ia, ib) in enumerate(zip(single.infos, core.infos)):
+        for t, (ia, ib) in enumerate(zip(single.infos, core.infos, strict=False)):
             where = (episode, t)
             if ia.keys() != ib.keys():
                 self.mismatches.append((*where, "info keys", sorted(ia), sorted(ib)))
@@ -304,7 +304,7 @@ def check_group(config: dict, jobs, policy: str, *, tolerance: float = 1e-6, for
     single = run_single(config, jobs, policy, progress=progress, desc=desc or "single env")
     core = run_core(config, jobs, [e.actions for e in single], forecast_cache_dir=forecast_cache_dir, progress=progress)
     comp = Comparison(tolerance=tolerance)
-    for k, (a, b) in enumerate(zip(single, core)):
+    for k, (a, b) in enumerate(zip(single, core, strict=True)):
         comp.add(a, b, k)
     return comp
 
@@ -329,7 +329,7 @@ def check_draws(config: dict, seeds: Sequence[int], resets: int = 5) -> list:
         out = core.reset(seeds=list(seeds) if r == 0 else None)
         for i in range(len(seeds)):
             got[i].append((int(out.info["scenario_id"][i]), int(out.info["start_frame"][i])))
-    return [(s, w, g) for s, w, g in zip(seeds, want, got) if w != g]
+    return [(s, w, g) for s, w, g in zip(seeds, want, got, strict=True) if w != g]
 
 
 def human_tables(split: str = "test", progress: bool = False, dataset="hbs",
@@ -472,7 +472,7 @@ def _same_summary(a: dict, b: dict) -> bool:
             if not _same_summary(x, y):
                 return False
         elif isinstance(x, tuple) or isinstance(x, list):
-            if len(x) != len(y) or not all(_same_value(u, v) for u, v in zip(x, y)):
+            if len(x) != len(y) or not all(_same_value(u, v) for u, v in zip(x, y, strict=True)):
                 return False
         elif not _same_value(x, y):
             return False

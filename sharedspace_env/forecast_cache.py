@@ -130,7 +130,7 @@ class ExactMatmul:
             else:  # one call per scene
                 starts = np.nonzero(call_place[small] == 0)[0]
                 ends = np.append(starts[1:], xs.shape[0])
-                out[small] = np.concatenate([_mm(xs[a:b], self.weight) for a, b in zip(starts, ends)])
+                out[small] = np.concatenate([_mm(xs[a:b], self.weight) for a, b in zip(starts, ends, strict=True)])
         return out
 
     def _large(self, x: np.ndarray, call_rows: np.ndarray, call_place: np.ndarray) -> np.ndarray:

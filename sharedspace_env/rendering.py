@@ -45,7 +45,7 @@ _CLASS_COLORS = {
 
 
 def _blend(color, towards, t: float):
-    return tuple(int(round(c + (b - c) * t)) for c, b in zip(color, towards))
+    return tuple(int(round(c + (b - c) * t)) for c, b in zip(color, towards, strict=True))
 
 
 def _font(size: int):
@@ -107,7 +107,7 @@ class SharedSpaceViewer(EnvViewer):
         box = pygame.Surface((width, height), pygame.SRCALPHA)
         box.fill((0, 0, 0, 150))
         surf.blit(box, (4, top))
-        for i, ((_, color), label) in enumerate(zip(entries, labels)):
+        for i, ((_, color), label) in enumerate(zip(entries, labels, strict=True)):
             y = top + pad + i * row
             pygame.draw.rect(surf, color, (4 + pad, y + (row - swatch) // 2, swatch, swatch))
             surf.blit(label, (4 + 2 * pad + swatch, y))
@@ -176,7 +176,7 @@ class SharedSpaceViewer(EnvViewer):
                 for p in fc[:, k]:
                     pygame.draw.circle(surf, color, surf.vec2pix(p), r)
 
-        for obj, col in zip(objects, present_cols):
+        for obj, col in zip(objects, present_cols, strict=True):
             color = _CLASS_COLORS.get(obj.agent_class, PEDESTRIAN_COLOR)
             if obj.agent_class == int(AgentClass.PEDESTRIAN) and col in observed:
                 color = OBSERVED_PEDESTRIAN_COLOR

@@ -90,7 +90,7 @@ def _add_vector_info(out: dict, n: int, envs: np.ndarray, info: dict) -> dict:
     for key, value in info.items():
         if key in PER_EPISODE_INFO:
             # a dict in the envs whose episode ended only (None elsewhere): as Gymnasium adds each env's
-            for e, v in zip(np.asarray(envs).tolist(), value):
+            for e, v in zip(np.asarray(envs).tolist(), value, strict=True):
                 if v is not None:
                     out = _add_env_info(out, n, e, {key: v})
             continue
@@ -225,7 +225,7 @@ class SharedSpaceVectorEnv(VectorEnv):
             keep = ~np.isin(stepped, done)
             final = np.full(n, None, object)
             pos = np.searchsorted(stepped, done)
-            for e, j in zip(done, pos):  # the few envs whose episode ended: their final observation
+            for e, j in zip(done, pos, strict=True):  # the few envs whose episode ended: their final observation
                 final[e] = self._take(res.obs, j)
             info["final_obs"], info["_final_obs"] = final, np.isin(np.arange(n), done)
             info["final_info"] = _add_vector_info({}, n, done, _take_info(res.info, pos))

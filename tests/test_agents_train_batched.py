@@ -130,7 +130,7 @@ def test_batched_validation_runs_the_single_env_protocol(plaza_csv, tmp_path):
         batched = protocol.run(policy, ids, start_offsets=[5, 7, None])
         assert [(e.scenario_id, e.start_offset, e.outcome, e.steps) for e in batched] == \
             [(e.scenario_id, e.start_offset, e.outcome, e.steps) for e in single]
-        for a, b in zip(single, batched):
+        for a, b in zip(single, batched, strict=True):
             assert b.episode_return == pytest.approx(a.episode_return, abs=1e-4)
             assert b.record.path_length == pytest.approx(a.record.path_length, abs=1e-6)
             assert b.record.intrusion_ratio == pytest.approx(a.record.intrusion_ratio, abs=1e-9)

@@ -24,7 +24,7 @@ def test_round_trip_weights_only(tmp_path):
     assert raw["format"] == "sharedspace-predictor" and raw["training"]["epoch"] == 3
     m2 = build_model(load_checkpoint(p))
     assert not m2.training
-    for (k, a), (_, b) in zip(m.state_dict().items(), m2.state_dict().items()):
+    for (k, a), (_, b) in zip(m.state_dict().items(), m2.state_dict().items(), strict=True):
         assert torch.equal(a, b), k
     assert m2.config == m.config
     assert not list(tmp_path.glob("*.tmp"))  # atomic write leaves no temporary file

@@ -73,7 +73,7 @@ def test_checksum_list_is_package_data_and_matches_the_shared_copy():
     assert len(sums) == 52 and len(dut_clips()) == 26
     assert not set(DUT_MISSING_CLIPS) & set(dut_clips())
     shared = (shared_folder().parent / "SHA256SUMS").read_text().split()
-    assert dict(zip(shared[1::2], shared[::2])) == sums
+    assert dict(zip(shared[1::2], shared[::2], strict=True)) == sums
 
 
 # ------------------------------------------------------------------ the real data

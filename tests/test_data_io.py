@@ -208,8 +208,8 @@ def test_near_uniform_timestamps_are_accepted_with_a_fitted_dt(tmp_path):
     rng = np.random.default_rng(0)
     k = np.arange(40)
     t = 10.0 + 0.5004 * k + rng.uniform(-0.002, 0.002, k.size)  # a 1.998 Hz clock with 4 ms of jitter
-    rows = [f"{i},1,{0.6 * i},0,ped,{float(ti)!r}" for i, ti in zip(k, t)]
-    rows += [f"{i},2,0,{0.3 * i},ped,{float(ti)!r}" for i, ti in zip(k[::3], t[::3])]  # frames in between missing
+    rows = [f"{i},1,{0.6 * i},0,ped,{float(ti)!r}" for i, ti in zip(k, t, strict=True)]
+    rows += [f"{i},2,0,{0.3 * i},ped,{float(ti)!r}" for i, ti in zip(k[::3], t[::3], strict=True)]  # frames in between missing
     rec = load_csv(write(tmp_path, csv_text(rows)))
     slope, intercept = np.polyfit(k, t, 1)  # least squares, as documented
     assert rec.dt == pytest.approx(slope, rel=1e-9) and rec.times[0] == pytest.approx(intercept, abs=1e-9)

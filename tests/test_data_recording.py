@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from predictor.data import AgentClass, Recording, backward_velocities, is_vehicle, velocity_known
-from predictor.data.synthetic import SceneBuilder, car_passing_group, entering_and_leaving, random_plaza, straight_walkers
+from predictor.data.synthetic import (
+    SceneBuilder,
+    car_passing_group,
+    entering_and_leaving,
+    random_plaza,
+    straight_walkers,
+)
 
 
 def test_backward_velocities_convention():

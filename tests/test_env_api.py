@@ -126,10 +126,10 @@ def test_determinism_bit_for_bit():
     cfg = dict(forecaster="constant_velocity", observation={"forecast_covariance": True})
     a = _rollout(make_env(**cfg), seed=11)
     b = _rollout(make_env(**cfg), seed=11)
-    assert len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    assert len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     c = make_env(**cfg)
     _rollout(c, seed=5)
-    assert all(_same(x, y) for x, y in zip(a, _rollout(c, seed=11)))  # reset(seed) restores everything
+    assert all(_same(x, y) for x, y in zip(a, _rollout(c, seed=11), strict=True))  # reset(seed) restores everything
 
 
 def test_observation_layout_on_a_constructed_scene():
@@ -312,7 +312,7 @@ def test_default_env_on_hbs_uses_the_bundled_pcg_and_is_deterministic(hbs):
     a, b = SharedSpaceEnv(config=cfg), SharedSpaceEnv(config=cfg)
     assert isinstance(a.forecaster, PCGForecaster)
     ra, rb = _rollout(a, seed=21, n=25), _rollout(b, seed=21, n=25)
-    assert all(_same(x, y) for x, y in zip(ra, rb))
+    assert all(_same(x, y) for x, y in zip(ra, rb, strict=True))
     obs = [x for x in ra if isinstance(x, dict)]
     assert any(o["pedestrians_mask"].sum() > 0 and o["pedestrians"][:, 16:].any() for o in obs)  # covariances
     assert all(o in a.observation_space for o in obs)

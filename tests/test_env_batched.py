@@ -126,7 +126,7 @@ def test_pcg_cached_table_equals_the_single_env_and_is_cached_on_disk(tmp_path, 
     single = run_single(config, jobs, "random")
     core = run_core(config, jobs, [e.actions for e in single], forecast_cache_dir=tmp_path)
     comp = Comparison()
-    for k, (a, b) in enumerate(zip(single, core)):
+    for k, (a, b) in enumerate(zip(single, core, strict=True)):
         comp.add(a, b, k)
     _assert_equal(comp)
     files = list(tmp_path.glob("pcg_*.npz"))
@@ -176,7 +176,7 @@ def test_core_equals_single_env_on_a_multi_scene_dataset(tmp_path, predictor, fo
     single = run_single(config, jobs, "random")
     core = run_core(config, jobs, [e.actions for e in single], forecast_cache_dir=tmp_path)
     comp = Comparison()
-    for k, (a, b) in enumerate(zip(single, core)):
+    for k, (a, b) in enumerate(zip(single, core, strict=True)):
         comp.add(a, b, k)
     _assert_equal(comp)
     assert {i["scene_id"] for e in core for i in e.infos} == {"north", "south", "east"}
@@ -274,7 +274,7 @@ def _same(a, b, path="") -> None:
             _same(a[k], b[k], f"{path}.{k}")
     elif isinstance(a, np.ndarray) and a.dtype == object:
         assert b.dtype == object and a.shape == b.shape, path
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             _same(x, y, f"{path}[{i}]")
     elif isinstance(a, np.ndarray):
         assert isinstance(b, np.ndarray), path
@@ -307,7 +307,7 @@ def test_vector_env_matches_gymnasium_sync_vector_env(mode):
     for _ in range(120):  # long enough for several episodes to end and be reset
         a = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
         ra, rb = theirs.step(a), ours.step(a)
-        for x, y in zip(ra, rb):
+        for x, y in zip(ra, rb, strict=True):
             _same(x, y)
         ends += int((ra[2] | ra[3]).sum())
         assert rb[0] in ours.observation_space
@@ -351,7 +351,7 @@ def test_vector_env_ids_options_masks_and_seeding():
 
     first = rollout()
     envs.reset(seed=99)
-    for a, b in zip(first, rollout()):
+    for a, b in zip(first, rollout(), strict=True):
         for k in a:
             np.testing.assert_array_equal(a[k], b[k])
     # a reset mask resets only some envs and keeps the others' observations
@@ -431,7 +431,7 @@ def test_sb3_adapter_matches_dummy_vec_env():
     theirs = DummyVecEnv([lambda: gym.make("SharedSpace-v0", config=config) for _ in range(n)])
     theirs.seed(10)
     _same(theirs.reset(), ours.reset())
-    for a, b in zip(theirs.reset_infos, ours.reset_infos):
+    for a, b in zip(theirs.reset_infos, ours.reset_infos, strict=True):
         assert a.keys() == b.keys()
     rng = np.random.default_rng(2)
     dones = 0
@@ -441,14 +441,14 @@ def test_sb3_adapter_matches_dummy_vec_env():
         ob, rb, db, ib = ours.step(a)
         _same(oa, ob)
         assert ra.dtype == rb.dtype == np.float32 and np.allclose(ra, rb, atol=1e-6) and (da == db).all()
-        for x, y in zip(ia, ib):
+        for x, y in zip(ia, ib, strict=True):
             assert x.keys() == y.keys()
             for k in x:
                 if k == "terminal_observation":
                     _same(x[k], y[k])
                 elif k != "rewards":
                     assert x[k] == pytest.approx(y[k], abs=1e-9) if isinstance(x[k], float) else x[k] == y[k], k
-        for x, y in zip(theirs.reset_infos, ours.reset_infos):
+        for x, y in zip(theirs.reset_infos, ours.reset_infos, strict=True):
             assert x["scenario_id"] == y["scenario_id"] and x["start_frame"] == y["start_frame"]
         dones += int(da.sum())
     assert dones >= n

@@ -131,7 +131,7 @@ def test_pcg_cached_is_ego_independent_and_memoised():
     assert len(fake2.calls) == sum(bool((w2.present[r] & w2.is_pedestrian).any()) for r in rows)  # rows with pedestrians
     np.testing.assert_array_equal(fake2.calls[0][0], first[0])
     obs2_b = [env2.step(np.zeros(2, dtype=np.float32))[0] for _ in range(3)]
-    for a, b in zip([obs_a] + obs_b, [obs2_a] + obs2_b):
+    for a, b in zip([obs_a] + obs_b, [obs2_a] + obs2_b, strict=True):
         assert all(np.array_equal(a[k], b[k]) for k in a)
 
 

@@ -12,7 +12,6 @@ import pytest
 
 from sharedspace_env.__main__ import main
 from sharedspace_env.human import HumanDriver, evaluate_human_driver
-
 from sharedspace_env.published import PUBLISHED_HUMAN as PUBLISHED
 
 

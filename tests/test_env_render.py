@@ -193,7 +193,7 @@ def test_record_video_gets_every_simulation_tick_at_the_simulation_rate(tmp_path
             video.step(np.zeros(2, dtype=np.float32))
         frames = list(video.recorded_frames)
         assert len(frames) == 1 + 3 * (hz // 2)  # the reset frame, then every tick of each 0.5 s decision
-        moved = [not np.array_equal(a, b) for a, b in zip(frames, frames[1:])]
+        moved = [not np.array_equal(a, b) for a, b in zip(frames, frames[1:], strict=False)]
         assert sum(moved) > len(moved) / 2  # intermediate frames move (by less than a pixel at times)
         assert video.frames_per_sec == (fps or hz)
         video.close()

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_env_termination import car_scene, make_env, run
 
 from agents import evaluate as ev
 from sharedspace_env.env import PAPER_CONFIG
 from sharedspace_env.safety import DEFAULT_SAFETY_CONFIG, ForecastSafetyFilter, pedestrian_paths, unicycle_paths
-from test_env_termination import car_scene, make_env, run
 
 FULL_SPEED = [1.0, 0.0]  # 15 km/h straight on
 STAND = [0.0, 0.0]

@@ -141,7 +141,7 @@ def test_translation_and_rotation_invariance(rng):
     th = 0.7
     R = torch.tensor([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]], dtype=p.dtype)
     g1 = collision_grids(p @ R.T + torch.tensor([30.0, -12.0], dtype=p.dtype), v @ R.T, pres, cls)
-    for a, b in zip(g0, g1):
+    for a, b in zip(g0, g1, strict=True):
         assert torch.allclose(a, b, atol=1e-9)
 
 
@@ -238,7 +238,7 @@ def test_row_grids_equal_the_scene_grids_of_those_rows():
     b, i = pres.nonzero(as_tuple=True)
     pairs = pres[b] & (torch.arange(M)[None] != i[:, None])
     rows = row_grids(pos[b, i], vel[b, i], pos[b], vel[b], pairs, cls[b])
-    for f, r in zip(full, rows):
+    for f, r in zip(full, rows, strict=True):
         assert torch.equal(f[b, i], r)
     only_v = row_grids(pos[b, i], vel[b, i], pos[b], vel[b], pairs, cls[b], which=(False, True))
     assert only_v[0] is None and torch.equal(only_v[1], rows[1])

@@ -7,7 +7,15 @@ import math
 import pytest
 import torch
 
-from predictor.metrics import SIGMA_MASS, agent_errors, collision_rates, gaussian_metrics, mahalanobis_sq, select, trajectory_metrics
+from predictor.metrics import (
+    SIGMA_MASS,
+    agent_errors,
+    collision_rates,
+    gaussian_metrics,
+    mahalanobis_sq,
+    select,
+    trajectory_metrics,
+)
 
 
 def straight(n=3, speed=1.0, dt=0.5, y=0.0):

@@ -11,7 +11,15 @@ import torch
 from predictor.baselines import ConstantVelocityConfig, constant_velocity, linear_regression
 from predictor.data import build_windows
 from predictor.data.synthetic import random_plaza, straight_walkers
-from predictor.models import LEARNED_MODELS, ModelConfig, TrajectoryLSTM, bivariate_nll, gaussian_cov, position_nll, sample_gaussian
+from predictor.models import (
+    LEARNED_MODELS,
+    ModelConfig,
+    TrajectoryLSTM,
+    bivariate_nll,
+    gaussian_cov,
+    position_nll,
+    sample_gaussian,
+)
 from predictor.train import Tensors, training_loss
 
 

@@ -82,9 +82,9 @@ def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
     assert "by interaction-grid occupancy" in md
     assert sum(m["joint"][f"n_{g}"]["mean"] for g in ("pgrid", "vgrid", "nogrid") if f"n_{g}" in m["joint"]) >= 1
     # the model card reads the bundled checkpoints' metadata and their own results files
-    from predictor.modelcard import render
-
     import shutil
+
+    from predictor.modelcard import render
 
     for name in ("pv-cg", "pv-cg-env-holdout"):
         shutil.copy(tmp_path / "tables.json", tmp_path / f"bundled_{name}.json")
@@ -143,7 +143,7 @@ def test_calibrate_cli_round_trip(tiny_runs, tmp_path, monkeypatch, capsys):
     import torch
 
     import predictor.train as T
-    from predictor.checkpoint import CheckpointError, build_model, load_checkpoint, save_checkpoint
+    from predictor.checkpoint import build_model, load_checkpoint, save_checkpoint
 
     _, paths, _ = tiny_runs
     ck = load_checkpoint(paths["pcg"])

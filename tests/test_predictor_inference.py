@@ -89,7 +89,11 @@ def test_partial_presence_and_padding(tiny):
     assert np.all(np.isfinite(mean)) and np.all(mean[~tg] == 0)
     # padding slots and garbage at absent entries change nothing
     pos2 = np.where(pres[..., None], pos, 123.0).astype(np.float32)
-    pad = lambda a, v: np.concatenate([a, np.full(a.shape[:-1] + (3,) if a.ndim == 2 else a.shape[:2] + (3,) + a.shape[3:], v, a.dtype)], axis=a.ndim - 1 if a.ndim == 2 else 2)
+
+    def pad(a, v):
+        shape = a.shape[:-1] + (3,) if a.ndim == 2 else a.shape[:2] + (3,) + a.shape[3:]
+        return np.concatenate([a, np.full(shape, v, a.dtype)], axis=a.ndim - 1 if a.ndim == 2 else 2)
+
     mean2, _ = tiny.predict(pad(pos2, 0.0), pad(pres, False), pad(cls, -1), pad(tg, False))
     np.testing.assert_allclose(mean2[:, : mean.shape[1]], mean, atol=1e-5)
 

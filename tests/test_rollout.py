@@ -10,8 +10,8 @@ import torch
 
 from predictor.data import build_windows
 from predictor.data.synthetic import entering_and_leaving, random_plaza
-from predictor.models import ModelConfig, TrajectoryLSTM
 from predictor.history import velocity_known
+from predictor.models import ModelConfig, TrajectoryLSTM
 from predictor.rollout import Protocol, backward_velocities, rollout
 from predictor.train import Tensors, predict_tensors
 

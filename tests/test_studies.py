@@ -12,8 +12,16 @@ import numpy as np
 import pytest
 
 from agents.errors import UserError
-from studies.driving import (collision_sites, fit_pedestrians, pedestrian_gif, pedestrian_tables, ppo_sweep,
-                             readme_tables, recipes, start_headings)
+from studies.driving import (
+    collision_sites,
+    fit_pedestrians,
+    pedestrian_gif,
+    pedestrian_tables,
+    ppo_sweep,
+    readme_tables,
+    recipes,
+    start_headings,
+)
 from studies.driving import tables as study_tables
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -191,7 +191,7 @@ def _floats(path, values: np.ndarray, line_no: np.ndarray, name: str) -> np.ndar
     except ValueError:
         arr = None
     if arr is None:
-        for v, ln in zip(values, line_no):
+        for v, ln in zip(values, line_no, strict=True):
             try:
                 float(v)
             except ValueError:

@@ -132,7 +132,7 @@ def summarize(data: "Dataset | Recording", config: WindowConfig | None = None) -
     percentiles = {}
     for cls in AgentClass:
         sel = [rec.agent_class == cls for rec in ds.scenes]
-        s = np.concatenate([rec.speed()[:, m][rec.velocity_known[:, m]] for rec, m in zip(ds.scenes, sel)])
+        s = np.concatenate([rec.speed()[:, m][rec.velocity_known[:, m]] for rec, m in zip(ds.scenes, sel, strict=True)])
         if s.size:
             percentiles[cls.name.lower()] = tuple(float(v) for v in np.percentile(s, [5, 25, 50, 75, 95]))
     ws = build_windows(ds, cfg)
@@ -263,7 +263,7 @@ def plot_dataset(
         cols = min(4, len(scenes))
         rows = math.ceil(len(scenes) / cols)
         fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.2 * rows + 0.6), dpi=110, squeeze=False)
-        for ax, rec in zip(axes.flat, scenes):
+        for ax, rec in zip(axes.flat, scenes, strict=False):
             _draw_tracks(ax, rec, lw=0.8)
             split = ds.split_of(rec.scene_id) if ds.split_mode == "scene" else "time split"
             title = f"{rec.scene_id} ({split or 'unused'})\n{rec.num_agents} agents, {rec.duration:.0f} s"

@@ -150,7 +150,7 @@ def write_csv(recording: Recording, path, *, with_velocity: bool = True) -> None
         if with_velocity:
             cols += ["vel_x", "vel_y"]
         fh.write(",".join(cols) + "\n")
-        for t, n in zip(t_idx, n_idx):
+        for t, n in zip(t_idx, n_idx, strict=True):
             p = recording.positions[t, n]
             row = [
                 str(recording.frame_ids[t]),

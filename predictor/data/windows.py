@@ -249,11 +249,11 @@ def concatenate_windows(parts: Sequence[WindowSet]) -> WindowSet:
     names = [np.asarray(p.scene_ids, dtype=str) for p in parts]
     flat = np.concatenate(names)
     if len(set(flat.tolist())) < len(flat):
-        names = [np.array([f"{p.source}/{n}" for n in ids], dtype=str) for p, ids in zip(parts, names)]
+        names = [np.array([f"{p.source}/{n}" for n in ids], dtype=str) for p, ids in zip(parts, names, strict=True)]
     offsets = np.cumsum([0] + [len(n) for n in names[:-1]])
     cfg = WindowConfig(obs_len=first.obs_len, pred_len=first.pred_len)
     joined = _concatenate(parts, np.concatenate(names), "+".join(dict.fromkeys(p.source for p in parts)), first.dt, cfg)
-    return dataclasses.replace(joined, scene_index=np.concatenate([p.scene_index + o for p, o in zip(parts, offsets)]))
+    return dataclasses.replace(joined, scene_index=np.concatenate([p.scene_index + o for p, o in zip(parts, offsets, strict=True)]))
 
 
 def _concatenate(parts: list[WindowSet], scene_ids: np.ndarray, source: str, dt: float, cfg: WindowConfig) -> WindowSet:
@@ -467,7 +467,7 @@ def split_windows(
     parts = [np.nonzero(of_window == k)[0] for k in range(3)]
     scenes = {
         name: tuple(ids[i] for i in np.unique(windows.scene_index[idx]))
-        for name, idx in zip(("train", "val", "test"), parts)
+        for name, idx in zip(("train", "val", "test"), parts, strict=True)
     }
     return Splits(
         train=parts[0], val=parts[1], test=parts[2],
@@ -485,7 +485,7 @@ def _split_by_time(windows: WindowSet, num_frames: list[int], ids: list[str], na
     parts: dict[str, list[np.ndarray]] = {"train": [], "val": [], "test": []}
     scene_frames: dict[str, dict[str, tuple[int, int]]] = {}
     need = time_split_min_frames(cfg)
-    for s, (T, sid) in enumerate(zip(num_frames, ids)):
+    for s, (T, sid) in enumerate(zip(num_frames, ids, strict=True)):
         idx = np.nonzero(windows.scene_index == s)[0] if len(ids) > 1 else np.arange(len(windows))
         train, val, test, frames = _time_split(windows.start[idx], L, O, T, cfg)
         for key, sel in (("train", train), ("val", val), ("test", test)):

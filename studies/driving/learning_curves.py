@@ -48,9 +48,9 @@ def plot(paths: list[Path], out: Path, title: str) -> None:
         groups.setdefault(re.sub(r"_s\d+$", "", name), []).append((name, curve))
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
     for k, (group, runs) in enumerate(sorted(groups.items())):
-        for j, (name, curve) in enumerate(sorted(runs)):
+        for j, (_name, curve) in enumerate(sorted(runs)):
             if curve:
-                steps, success = zip(*curve)
+                steps, success = zip(*curve, strict=True)
                 ax.plot([s / 1e6 for s in steps], success, color=f"C{k}", alpha=0.8, lw=1.2,
                         label=f"{group} ({len(runs)} seed{'s' if len(runs) > 1 else ''})" if j == 0 else None)
     ax.axhline(0.97, color="grey", ls="--", lw=1, label="target success 0.97")
