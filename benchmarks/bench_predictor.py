@@ -18,7 +18,8 @@ import time
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--checkpoint", help="learned checkpoint for the evaluation and inference timings (default: bundled pv-cg)")
+    ap.add_argument("--checkpoint",
+                    help="learned checkpoint for the evaluation and inference timings (default: bundled pv-cg)")
     ap.add_argument("--model", default="pcg", help="model whose training epoch is timed")
     ap.add_argument("--json", help="also write the numbers here")
     args = ap.parse_args(argv)
@@ -38,14 +39,16 @@ def main(argv=None) -> int:
 
     out = {"cpu_model": cpu_model(), "cpu_count": os.cpu_count(), "packages": package_versions()}
     load0 = os.getloadavg()[0]
-    print(f"machine: {out['cpu_model']}, {os.cpu_count()} cores, 1 torch thread; 1-min load average {load0:.2f} at start (other jobs share the machine, e.g. RL training on the other core)")
+    print(f"machine: {out['cpu_model']}, {os.cpu_count()} cores, 1 torch thread; 1-min load average {load0:.2f} "
+          "at start (other jobs share the machine, e.g. RL training on the other core)")
     out["load_average_start"] = load0
     rec = load_hbs()
     ws = build_windows(rec)
     t = time.perf_counter()
     window_grids(ws)
     out["features_all_windows_s"] = time.perf_counter() - t
-    print(f"features (both grids, every frame of all {len(ws)} HBS windows): {out['features_all_windows_s']:.2f} s   [target < 30 s]")
+    print(f"features (both grids, every frame of all {len(ws)} HBS windows): {out['features_all_windows_s']:.2f} s   "
+          "[target < 30 s]")
 
     _, train_ws, _, test_ws, _ = load_splits()
     tr = Tensors(train_ws)
@@ -62,8 +65,10 @@ def main(argv=None) -> int:
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         opt.step()
     out["epoch_s"] = time.perf_counter() - t
-    print(f"one training epoch ({args.model}, {len(tr)} windows, batch {cfg.batch_size}, {cfg.loss} loss): {out['epoch_s']:.2f} s   [target < 5 s; paper code ~480 s]")
-    print(f"  -> 200 epochs extrapolated (without validation): {out['epoch_s'] * 200 / 60:.1f} min   [target < 20 min; paper code ~26 h]")
+    print(f"one training epoch ({args.model}, {len(tr)} windows, batch {cfg.batch_size}, {cfg.loss} loss): "
+          f"{out['epoch_s']:.2f} s   [target < 5 s; paper code ~480 s]")
+    print(f"  -> 200 epochs extrapolated (without validation): {out['epoch_s'] * 200 / 60:.1f} min   "
+          "[target < 20 min; paper code ~26 h]")
 
     path = args.checkpoint or str(bundled_checkpoint("pv-cg"))
     ck = load_checkpoint(path)
@@ -71,13 +76,15 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     evaluate_checkpoint(ck, te, n_samples=20, seed=0)
     out["best_of_20_eval_s"] = time.perf_counter() - t
-    print(f"best-of-20 + deterministic evaluation of {path} on {len(test_ws)} test windows: {out['best_of_20_eval_s']:.1f} s   [target < 60 s; paper code ~30 min]")
+    print(f"best-of-20 + deterministic evaluation of {path} on {len(test_ws)} test windows: "
+          f"{out['best_of_20_eval_s']:.1f} s   [target < 60 s; paper code ~30 min]")
 
     pred = Predictor.load(path)
     rng = np.random.default_rng(0)
 
     def scene(B, M, peds):
-        pos = rng.uniform(0, 40, (B, 1, M, 2)) + np.arange(6)[None, :, None, None] * rng.uniform(-0.6, 0.6, (B, 1, M, 2))
+        pos = (rng.uniform(0, 40, (B, 1, M, 2))
+               + np.arange(6)[None, :, None, None] * rng.uniform(-0.6, 0.6, (B, 1, M, 2)))
         pres = np.ones((B, 6, M), bool)
         cls = np.where(np.arange(M) < peds, 0, 1)[None].repeat(B, 0)
         return pos.astype(np.float32), pres, cls, cls == 0
@@ -90,7 +97,8 @@ def main(argv=None) -> int:
     for _ in range(n):
         pred.predict(*x)
     out["predict_B1_M40_ms"] = (time.perf_counter() - t) / n * 1e3
-    print(f"Predictor.predict B=1, M=40 (30 pedestrians): {out['predict_B1_M40_ms']:.2f} ms per call = {30 / out['predict_B1_M40_ms'] * 1e3:,.0f} forecasts/s   [env wants well under 2 ms]")
+    print(f"Predictor.predict B=1, M=40 (30 pedestrians): {out['predict_B1_M40_ms']:.2f} ms per call = "
+          f"{30 / out['predict_B1_M40_ms'] * 1e3:,.0f} forecasts/s   [env wants well under 2 ms]")
     x = scene(256, 40, 30)
     pred.predict(*x)
     t = time.perf_counter()
@@ -98,7 +106,8 @@ def main(argv=None) -> int:
         pred.predict(*x)
     dt = (time.perf_counter() - t) / 5
     out["batched_forecasts_per_s"] = 256 * 30 / dt
-    print(f"batched Predictor.predict B=256, M=40: {out['batched_forecasts_per_s']:,.0f} pedestrian forecasts/s   [target >= 10,000]")
+    print(f"batched Predictor.predict B=256, M=40: {out['batched_forecasts_per_s']:,.0f} pedestrian forecasts/s   "
+          "[target >= 10,000]")
     out["load_average_end"] = os.getloadavg()[0]
     print(f"1-min load average {out['load_average_end']:.2f} at the end")
     if args.json:

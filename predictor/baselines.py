@@ -99,7 +99,8 @@ def constant_velocity(
     n = torch.stack([-u[..., 1], u[..., 0]], -1)
     var_a = (config.speed_std * L) ** 2 + 1e-6
     var_c = (config.heading_std * L) ** 2 + 1e-6
-    cov = var_a[..., None, None] * u.unsqueeze(-1) * u.unsqueeze(-2) + var_c[..., None, None] * n.unsqueeze(-1) * n.unsqueeze(-2)
+    cov = (var_a[..., None, None] * u.unsqueeze(-1) * u.unsqueeze(-2)
+           + var_c[..., None, None] * n.unsqueeze(-1) * n.unsqueeze(-2))
     cov = torch.where(rolled.view(1, B, M, 1, 1, 1), cov, torch.zeros_like(cov)).expand(S, B, M, pred_len, 2, 2)
     return mean, cov, rolled
 
@@ -144,7 +145,8 @@ def least_squares_map(
     return mean.unsqueeze(0), rolled
 
 
-def fit_least_squares_map(features: torch.Tensor, targets: torch.Tensor, ridge: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
+def fit_least_squares_map(features: torch.Tensor, targets: torch.Tensor,
+                          ridge: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
     """Ordinary least squares with an intercept (a tiny ridge term only for numerical safety).
 
     Args:

@@ -68,11 +68,15 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # truncated, tampered, pickled code, not a torch file...
-        raise CheckpointError(f"checkpoint {path} cannot be read safely (corrupt or not a weights-only file): {exc}") from exc
+        raise CheckpointError(
+            f"checkpoint {path} cannot be read safely (corrupt or not a weights-only file): {exc}"
+        ) from exc
     if not isinstance(obj, dict) or obj.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a {FORMAT} checkpoint (missing or wrong 'format' field)")
     if obj.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"{path} has format_version {obj.get('format_version')!r}, this code reads {FORMAT_VERSION}")
+        raise CheckpointError(
+            f"{path} has format_version {obj.get('format_version')!r}, this code reads {FORMAT_VERSION}"
+        )
     if obj.get("kind") not in KINDS:
         raise CheckpointError(f"{path} has unknown kind {obj.get('kind')!r}; expected one of {KINDS}")
     for key, typ in (("config", dict), ("state_dict", dict), ("meta", dict)):
@@ -110,7 +114,8 @@ def build_model(ckpt: dict):
         if extra:
             detail.append(f"unexpected {extra}")
         if bad:
-            detail.append("shape mismatch " + ", ".join(f"{k}: file {tuple(got[k].shape)} vs model {tuple(want[k].shape)}" for k in bad))
+            detail.append("shape mismatch "
+                          + ", ".join(f"{k}: file {tuple(got[k].shape)} vs model {tuple(want[k].shape)}" for k in bad))
         raise CheckpointError(f"{where}: weights do not match the {config.model!r} config: " + "; ".join(detail))
     model.load_state_dict(got)
     model.eval()

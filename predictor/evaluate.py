@@ -56,17 +56,22 @@ PAPER = {
 
 
 SAMPLING_LABEL = {
-    "coherent": "coherent: one standard normal per sampled rollout and agent scales the Cholesky factor of the model's accumulated position covariance (smooth paths), sample fed back; "
-    "the noise is scaled by the checkpoint's sample_scale, fitted on the validation split for best-of-20 joint ADE (as the constant-velocity noise); the covariances (NLL, calibration) are not scaled",
-    "independent": "independent: each step's displacement drawn from its own predicted Gaussian and fed back (the paper's; not scaled by sample_scale)",
+    "coherent": "coherent: one standard normal per sampled rollout and agent scales the Cholesky factor of the model's "
+    "accumulated position covariance (smooth paths), sample fed back; "
+    "the noise is scaled by the checkpoint's sample_scale, fitted on the validation split for best-of-20 joint ADE "
+    "(as the constant-velocity noise); the covariances (NLL, calibration) are not scaled",
+    "independent": "independent: each step's displacement drawn from its own predicted Gaussian and fed back "
+    "(the paper's; not scaled by sample_scale)",
 }
 
 
-def forecast(ckpt: dict, data: Tensors, idx: torch.Tensor, n_samples: int, generator: torch.Generator, protocol: Protocol, model=None, sampling: str = "coherent"):
+def forecast(ckpt: dict, data: Tensors, idx: torch.Tensor, n_samples: int, generator: torch.Generator,
+             protocol: Protocol, model=None, sampling: str = "coherent"):
     """(S, B, M, P, 2) forecasts, (S, B, M, P, 2, 2) covariances (or None) and the batch."""
     kind = ckpt["kind"]
     if kind == "learned":
-        return predict_tensors(model, data, idx, n_samples=n_samples, generator=generator, protocol=protocol, sampling=sampling)
+        return predict_tensors(model, data, idx, n_samples=n_samples, generator=generator, protocol=protocol,
+                               sampling=sampling)
     b = data.batch(idx)
     O = data.obs_len
     obs = (b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O], b["agent_class"])
@@ -77,13 +82,16 @@ def forecast(ckpt: dict, data: Tensors, idx: torch.Tensor, n_samples: int, gener
         sd = ckpt["state_dict"]
         mean, _ = least_squares_map(*obs, sd["weights"], sd["bias"], pred_len=data.pred_len, dt=data.dt)
         return mean, None, b
-    cfg = ConstantVelocityConfig(float(ckpt["config"].get("heading_std", 0.0)), float(ckpt["config"].get("speed_std", 0.0)))
-    mean, cov, _ = constant_velocity(*obs, pred_len=data.pred_len, dt=data.dt, n_samples=n_samples, config=cfg, generator=generator)
+    cfg = ConstantVelocityConfig(float(ckpt["config"].get("heading_std", 0.0)),
+                                 float(ckpt["config"].get("speed_std", 0.0)))
+    mean, cov, _ = constant_velocity(*obs, pred_len=data.pred_len, dt=data.dt, n_samples=n_samples, config=cfg,
+                                     generator=generator)
     return mean, (cov if n_samples == 0 and (cfg.heading_std > 0 or cfg.speed_std > 0) else None), b
 
 
 def evaluate_checkpoint(
-    ckpt: dict, data: Tensors, *, n_samples: int = 20, seed: int = 0, protocol: Protocol = Protocol(), batch_size: int = 64, sampling: str = "coherent"
+    ckpt: dict, data: Tensors, *, n_samples: int = 20, seed: int = 0, protocol: Protocol = Protocol(),
+    batch_size: int = 64, sampling: str = "coherent"
 ) -> dict[str, dict[str, float]]:
     """Metrics of one checkpoint under every selection rule: {rule: {metric: value}}."""
     model = build_model(ckpt) if ckpt["kind"] == "learned" else None
@@ -176,17 +184,28 @@ def render_markdown(results: dict) -> str:
         f"- data: {h['data']}",
         f"- windows: {h['windows']} ({h['split']} split), targets: {h['targets']}",
         f"- rollout protocol: {h['protocol']}",
-        f"- selection rules: deterministic = mean rollout; best-of-{h['samples']} joint = the sampled rollout with the lowest window-level ADE (the paper's rule); best-of-{h['samples']} per agent = each target's lowest-ADE sample",
+        f"- selection rules: deterministic = mean rollout; best-of-{h['samples']} joint = the sampled rollout with the "
+        f"lowest window-level ADE (the paper's rule); best-of-{h['samples']} per agent = each target's "
+        "lowest-ADE sample",
         f"- sampled rollouts of learned models: {h.get('sampling', '')}",
-        f"- sampling seed: {h['sampling_seed']}; 'seeds' = number of training seeds averaged (mean ± population std; the seed values and checkpoints are in the JSON)",
+        f"- sampling seed: {h['sampling_seed']}; 'seeds' = number of training seeds averaged "
+        "(mean ± population std; the seed values and checkpoints are in the JSON)",
         f"- command: `{h['command']}`",
-        "- MHD = the paper's definition (largest distance between any predicted and any true point); MHD-std = modified Hausdorff distance (Dubuisson & Jain)",
-        "- cal k = fraction of true positions inside the k-sigma ellipse minus 0.393 / 0.865 / 0.989 (negative = over-confident); NLL in nats per position; from the deterministic rollout's Gaussians",
-        f"- interaction features: at the forecast frame {h['grid_occupancy']['ped']:.1%} of the targets have a non-empty pedestrian grid and {h['grid_occupancy']['veh']:.1%} a non-empty vehicle grid",
-        "- col pp / pv = fraction of targets whose forecast comes within 0.7 m of another target's forecast / 1 m of a (true) vehicle position"
-        + (f"; the true futures give {h['true_future_collision_rates']['col_pp']:.3f} / {h['true_future_collision_rates']['col_pv']:.3f}" if h.get("true_future_collision_rates") else ""),
-        f"- Social LSTM: {_SOCIAL.social_cells} x {_SOCIAL.social_cells} = {_SOCIAL.social_cells ** 2} cells over a {_SOCIAL.social_size:g} m square around the agent (world-axis-aligned), summed hidden states of the pedestrians in each cell; "
-        f"+ TTC filter: only neighbours with 0 <= TTC < {_SOCIAL.ped_ttc_threshold:g} s (d_min {_SOCIAL.ped_d_min:g} m) are pooled",
+        "- MHD = the paper's definition (largest distance between any predicted and any true point); "
+        "MHD-std = modified Hausdorff distance (Dubuisson & Jain)",
+        "- cal k = fraction of true positions inside the k-sigma ellipse minus 0.393 / 0.865 / 0.989 "
+        "(negative = over-confident); NLL in nats per position; from the deterministic rollout's Gaussians",
+        f"- interaction features: at the forecast frame {h['grid_occupancy']['ped']:.1%} of the targets have a "
+        f"non-empty pedestrian grid and {h['grid_occupancy']['veh']:.1%} a non-empty vehicle grid",
+        "- col pp / pv = fraction of targets whose forecast comes within 0.7 m of another target's forecast "
+        "/ 1 m of a (true) vehicle position"
+        + (f"; the true futures give {h['true_future_collision_rates']['col_pp']:.3f} / "
+           f"{h['true_future_collision_rates']['col_pv']:.3f}" if h.get("true_future_collision_rates") else ""),
+        f"- Social LSTM: {_SOCIAL.social_cells} x {_SOCIAL.social_cells} = {_SOCIAL.social_cells ** 2} cells over a "
+        f"{_SOCIAL.social_size:g} m square around the agent (world-axis-aligned), summed hidden states of the "
+        "pedestrians in each cell; "
+        f"+ TTC filter: only neighbours with 0 <= TTC < {_SOCIAL.ped_ttc_threshold:g} s "
+        f"(d_min {_SOCIAL.ped_d_min:g} m) are pooled",
         "",
     ]
     models = results["models"]
@@ -197,7 +216,8 @@ def render_markdown(results: dict) -> str:
             return
         lines.append(f"## {title}")
         lines.append("")
-        cols = ["model", "seeds", "ADE", "FDE", "MHD", "MHD-std", "SE", "HE", "NLL", "cal 1σ", "cal 2σ", "cal 3σ", "col pp", "col pv"]
+        cols = ["model", "seeds", "ADE", "FDE", "MHD", "MHD-std", "SE", "HE", "NLL", "cal 1σ", "cal 2σ", "cal 3σ",
+                "col pp", "col pv"]
         if with_paper:
             cols += ["paper ADE/FDE/MHD/SE/HE"]
         lines.append("| " + " | ".join(cols) + " |")
@@ -227,20 +247,25 @@ def render_markdown(results: dict) -> str:
         def cnt(g: str) -> int:
             return int(j0[f"n_{g}"]["mean"]) if f"n_{g}" in j0 else 0
 
-        lines.append(f"## ADE / FDE by interaction-grid occupancy at the forecast frame (best-of-{n} joint | deterministic)")
+        lines.append(
+            f"## ADE / FDE by interaction-grid occupancy at the forecast frame (best-of-{n} joint | deterministic)"
+        )
         lines.append("")
         lines.append(
             "Per-target means (not per window) over the targets whose pedestrian grid is non-empty ("
-            + f"{cnt('pgrid')} targets), whose vehicle grid is non-empty ({cnt('vgrid')}), and whose two grids are empty ({cnt('nogrid')})."
+            + f"{cnt('pgrid')} targets), whose vehicle grid is non-empty ({cnt('vgrid')}), "
+            f"and whose two grids are empty ({cnt('nogrid')})."
         )
         lines.append("")
-        lines.append("| model | seeds | " + " | ".join(f"{GRID_GROUPS[g]}: joint ADE / FDE ‖ det. ADE / FDE" for g in GRID_GROUPS) + " |")
+        lines.append("| model | seeds | "
+                     + " | ".join(f"{GRID_GROUPS[g]}: joint ADE / FDE ‖ det. ADE / FDE" for g in GRID_GROUPS) + " |")
         lines.append("|" + "---|" * (2 + len(GRID_GROUPS)))
         for m in grouped:
             mm = models[m]["metrics"]
             cells = [models[m]["label"], str(len(models[m]["checkpoints"]))]
             for g in GRID_GROUPS:
-                cells.append(" | ".join(f"{_fmt(mm[r].get('ade_' + g))} / {_fmt(mm[r].get('fde_' + g))}" for r in ("joint", "deterministic")).replace(" | ", " ‖ "))
+                cells.append(" | ".join(f"{_fmt(mm[r].get('ade_' + g))} / {_fmt(mm[r].get('fde_' + g))}"
+                                        for r in ("joint", "deterministic")).replace(" | ", " ‖ "))
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     scale_txt = [
@@ -249,22 +274,27 @@ def render_markdown(results: dict) -> str:
         if any(v is not None for v in models[m].get("sample_scale", []))
     ]
     if scale_txt:
-        lines.append("sample_scale of the learned checkpoints (one per training seed; noise factor of the coherent sampled rollouts, fitted on validation): " + "; ".join(scale_txt) + ".")
+        lines.append("sample_scale of the learned checkpoints (one per training seed; noise factor of the coherent "
+                     "sampled rollouts, fitted on validation): " + "; ".join(scale_txt) + ".")
         lines.append("")
-    lines.append("Linear regression is deterministic: its three rows are the same forecast. Constant velocity: deterministic = no noise; best-of-N samples heading/speed noise fitted on validation.")
-    lines.append("The paper's numbers come from its reference code's rollout (see the protocol note in predictor/rollout.py), not from this leak-free protocol.")
+    lines.append("Linear regression is deterministic: its three rows are the same forecast. Constant velocity: "
+                 "deterministic = no noise; best-of-N samples heading/speed noise fitted on validation.")
+    lines.append("The paper's numbers come from its reference code's rollout (see the protocol note in "
+                 "predictor/rollout.py), not from this leak-free protocol.")
     return "\n".join(lines) + "\n"
 
 
 def render_csv(results: dict) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["model", "rule", "metric", "mean", "std", "seeds", "split", "windows", "protocol", "samples", "sampling_seed"])
+    w.writerow(["model", "rule", "metric", "mean", "std", "seeds", "split", "windows", "protocol", "samples",
+                "sampling_seed"])
     h = results["header"]
     for m, d in results["models"].items():
         for rule, ms in d["metrics"].items():
             for k, c in ms.items():
-                w.writerow([m, rule, k, f"{c['mean']:.6f}", f"{c['std']:.6f}", c["n"], h["split"], h["windows"], h["protocol"], h["samples"], h["sampling_seed"]])
+                w.writerow([m, rule, k, f"{c['mean']:.6f}", f"{c['std']:.6f}", c["n"], h["split"], h["windows"],
+                            h["protocol"], h["samples"], h["sampling_seed"]])
     return buf.getvalue()
 
 
@@ -300,13 +330,15 @@ def parse_runs(specs: list[str]) -> dict[str, list[str]]:
     out: dict[str, list[str]] = {}
     for s in specs:
         if "=" not in s:
-            raise UsageError(f"--runs entry {s!r} must look like MODEL=CKPT[,CKPT...] (a checkpoint file or a bundled name: pv-cg, pv-cg-env-holdout)")
+            raise UsageError(f"--runs entry {s!r} must look like MODEL=CKPT[,CKPT...] "
+                             "(a checkpoint file or a bundled name: pv-cg, pv-cg-env-holdout)")
         name, paths = s.split("=", 1)
         out.setdefault(name.strip(), []).extend(p for p in paths.split(",") if p)
     return out
 
 
-def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str, samples: int = 20, seed: int = 0, protocol: Protocol = Protocol(), command: str = "", log=print, sampling: str = "coherent") -> dict:
+def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str, samples: int = 20, seed: int = 0,
+                   protocol: Protocol = Protocol(), command: str = "", log=print, sampling: str = "coherent") -> dict:
     """Evaluate every checkpoint; returns the results dict (header, models)."""
     data = Tensors(windows)
     O = data.obs_len
@@ -342,11 +374,13 @@ def run_evaluation(runs: dict[str, list[str]], windows, *, note: str, split: str
             if ck["meta"].get("model", base_model(name)) != base_model(name):
                 raise CheckpointError(f"{p} holds model {ck['meta'].get('model')!r}, listed under {name!r} in --runs")
             t0 = time.perf_counter()
-            per_seed.append(evaluate_checkpoint(ck, data, n_samples=samples, seed=seed, protocol=protocol, sampling=sampling))
+            per_seed.append(evaluate_checkpoint(ck, data, n_samples=samples, seed=seed, protocol=protocol,
+                                                sampling=sampling))
             secs.append(time.perf_counter() - t0)
             seeds.append(ck["meta"].get("seed"))
             scales.append(sample_scale_of(ck))
-            log(f"{name} {p}: det ADE {per_seed[-1]['deterministic']['ade']:.4f}, best-of-{samples} joint ADE {per_seed[-1]['joint']['ade']:.4f} ({secs[-1]:.1f} s)")
+            log(f"{name} {p}: det ADE {per_seed[-1]['deterministic']['ade']:.4f}, "
+                f"best-of-{samples} joint ADE {per_seed[-1]['joint']['ade']:.4f} ({secs[-1]:.1f} s)")
         results["models"][name] = {
             "label": run_label(name),
             "checkpoints": paths,
@@ -373,7 +407,9 @@ def parse_noise_levels(text: str) -> list[float]:
     try:
         levels = [float(t) for t in str(text).split(",") if t.strip()]
     except ValueError:
-        raise UsageError(f"--noise: expected comma-separated noise levels in metres, e.g. 0,0.01,0.02, got {text!r}") from None
+        raise UsageError(
+            f"--noise: expected comma-separated noise levels in metres, e.g. 0,0.01,0.02, got {text!r}"
+        ) from None
     if not levels or any(not math.isfinite(v) or v < 0 for v in levels):
         raise UsageError(f"--noise: noise levels must be finite numbers >= 0 (metres), got {text!r}")
     return levels
@@ -397,18 +433,22 @@ def robustness_table(results_by_level: dict[float, dict], noise_model: str) -> d
 def render_robustness(rob: dict, header: dict) -> str:
     levels = [f"{lv:g}" for lv in rob["levels"]]
     cv = rob["models"].get("constant-velocity")
+    agents = {"all": "every agent (targets and neighbours)", "targets": "the targets only",
+              "neighbours": "the neighbours only"}[header["noise"]["agents"]]
     lines = [
         f"# Robustness to tracking noise: {header['split']} split",
         "",
         f"- data: {header['data']}",
         f"- windows: {header['windows']}; noise: {rob['noise_model']} on the observed positions of "
-        f"{ {'all': 'every agent (targets and neighbours)', 'targets': 'the targets only', 'neighbours': 'the neighbours only'}[header['noise']['agents']] }, "
-        f"levels {', '.join(f'{float(v) * 100:g} cm' for v in levels)}; velocities re-derived from the noisy positions; the future (scored) is as "
+        f"{agents}, "
+        f"levels {', '.join(f'{float(v) * 100:g} cm' for v in levels)}; velocities re-derived from the noisy "
+        "positions; the future (scored) is as "
         f"recorded; noise seed {header.get('noise_seed', 0)} (the same noisy tracks for every model)",
         f"- rollout protocol: {header['protocol']}; best-of-{header['samples']} joint = the paper's rule",
         f"- command: `{header['command']}`",
         "",
-        "## Deterministic ADE / FDE (m) by noise level" + (" (in brackets: ADE relative to constant velocity at the same level)" if cv else ""),
+        "## Deterministic ADE / FDE (m) by noise level"
+        + (" (in brackets: ADE relative to constant velocity at the same level)" if cv else ""),
         "",
         "| model | seeds | " + " | ".join(f"{float(v) * 100:g} cm" for v in levels) + " |",
         "|" + "---|" * (2 + len(levels)),
@@ -427,12 +467,15 @@ def render_robustness(rob: dict, header: dict) -> str:
     order += [m for m in rob["models"] if m not in order]
     for m in order:
         row = rob["models"][m]
-        lines.append(f"| {row['label']} | {row['seeds']} | " + " | ".join(cell(row, lv, "det_ade", "det_fde", rel=True) for lv in levels) + " |")
+        lines.append(f"| {row['label']} | {row['seeds']} | "
+                     + " | ".join(cell(row, lv, "det_ade", "det_fde", rel=True) for lv in levels) + " |")
     lines += ["", f"## Best-of-{header['samples']} joint ADE / FDE (m) by noise level", "",
-              "| model | seeds | " + " | ".join(f"{float(v) * 100:g} cm" for v in levels) + " |", "|" + "---|" * (2 + len(levels))]
+              "| model | seeds | " + " | ".join(f"{float(v) * 100:g} cm" for v in levels) + " |",
+              "|" + "---|" * (2 + len(levels))]
     for m in order:
         row = rob["models"][m]
-        lines.append(f"| {row['label']} | {row['seeds']} | " + " | ".join(cell(row, lv, "joint_ade", "joint_fde") for lv in levels) + " |")
+        lines.append(f"| {row['label']} | {row['seeds']} | "
+                     + " | ".join(cell(row, lv, "joint_ade", "joint_fde") for lv in levels) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -453,17 +496,21 @@ def main_evaluate(args) -> int:
     runs = {name: [resolve_checkpoint_path(p) for p in paths] for name, paths in parse_runs(args.runs).items()}
     protocol = Protocol.parse(args.protocol)
     levels = parse_noise_levels(args.noise)
-    _, _, val_ws, test_ws, note = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample, download=not args.no_download)
+    _, _, val_ws, test_ws, note = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample,
+                                              download=not args.no_download)
     ws = test_ws if args.split == "test" else val_ws
     if args.max_windows:
         ws = ws.subset(np.arange(min(args.max_windows, len(ws))))
-    command = "python -m predictor " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("__main__.py") else "python -m predictor evaluate " + " ".join(f"--runs {r}" for r in args.runs)
+    command = ("python -m predictor " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("__main__.py")
+               else "python -m predictor evaluate " + " ".join(f"--runs {r}" for r in args.runs))
     by_level = {}
     for lv in levels:
         noisy = noisy_windows(ws, lv, model=args.noise_model, seed=args.noise_seed, agents=args.noise_agents)
-        res = run_evaluation(runs, noisy, note=note, split=args.split, samples=args.samples, seed=args.seed, protocol=protocol, command=command,
-                             log=lambda s: print(s, file=sys.stderr), sampling=args.sampling)
-        res["header"]["noise"] = {"sigma_m": lv, "model": args.noise_model, "seed": args.noise_seed, "agents": args.noise_agents}
+        res = run_evaluation(runs, noisy, note=note, split=args.split, samples=args.samples, seed=args.seed,
+                             protocol=protocol, command=command, log=lambda s: print(s, file=sys.stderr),
+                             sampling=args.sampling)
+        res["header"]["noise"] = {"sigma_m": lv, "model": args.noise_model, "seed": args.noise_seed,
+                                  "agents": args.noise_agents}
         tag = "" if args.noise_agents == "all" else f"_{args.noise_agents}"
         name = args.name if lv == 0 else f"{args.name}_{args.noise_model}{lv * 100:g}cm{tag}"
         paths = write_results(res, args.out, name)
@@ -476,7 +523,8 @@ def main_evaluate(args) -> int:
         header = {**by_level[levels[0]]["header"], "noise_seed": args.noise_seed}
         rob["header"] = header
         text = render_robustness(rob, header)
-        stem = Path(args.out) / (f"{args.name}_robustness_{args.noise_model}" + ("" if args.noise_agents == "all" else f"_{args.noise_agents}"))
+        stem = Path(args.out) / (f"{args.name}_robustness_{args.noise_model}"
+                                 + ("" if args.noise_agents == "all" else f"_{args.noise_agents}"))
         _atomic_write(stem.with_suffix(".md"), text)
         _atomic_write(stem.with_suffix(".json"), json.dumps(rob, indent=1))
         print(text)

@@ -85,7 +85,8 @@ class NumpyRollout:
         lead = Dx.shape[:-1]
         rows = int(np.prod(lead))
         vals, valids = [], []
-        for thr, dmin, nb in ((cfg.ped_ttc_threshold, cfg.ped_d_min, is_ped_j), (cfg.veh_ttc_threshold, cfg.veh_d_min, is_veh_j)):
+        for thr, dmin, nb in ((cfg.ped_ttc_threshold, cfg.ped_d_min, is_ped_j),
+                              (cfg.veh_ttc_threshold, cfg.veh_d_min, is_veh_j)):
             c = dd - dmin * dmin
             disc = b * b - 4.0 * a * c
             t1 = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a_safe)
@@ -156,7 +157,8 @@ class NumpyRollout:
         if need:
             pair = present[bi] & present[bi, :, mi][..., None] & not_self[:, None, :]  # (R, O, M)
             gp_r, gv_r = self.grids(
-                positions[bi, :, mi], velocities[bi, :, mi], positions[bi], velocities[bi], pair, is_ped[bi][:, None], is_veh[bi][:, None]
+                positions[bi, :, mi], velocities[bi, :, mi], positions[bi], velocities[bi], pair, is_ped[bi][:, None],
+                is_veh[bi][:, None]
             )  # (R, O, n)
         else:
             gp_r = gv_r = None
@@ -192,7 +194,8 @@ class NumpyRollout:
             pos[bi, mi] = cur
             vel[bi, mi] = d / dt
             if need:
-                gpk, gvk = self.grids(cur, d / dt, pos[bi], vel[bi], pres_k[bi] & not_self, is_ped[bi], is_veh[bi])  # (R, n)
+                # (R, n)
+                gpk, gvk = self.grids(cur, d / dt, pos[bi], vel[bi], pres_k[bi] & not_self, is_ped[bi], is_veh[bi])
             else:
                 gpk = gvk = None
             h, c = self._cell(self._embed(d, gpk, gvk), h, c)

@@ -38,7 +38,8 @@ def draw_grid(ax, center, heading, ped_cells, veh_cells, ped_thr=9.0, veh_thr=8.
             ax.add_patch(Wedge(center, ro, a0, a1, width=ro - ri, facecolor=color, edgecolor="0.5", lw=0.4, zorder=5))
 
 
-def make_figure(runs: dict[str, str], windows, out: str | Path, *, window: int = -1, agent: int = -1, samples: int = 20, seed: int = 0) -> Path:
+def make_figure(runs: dict[str, str], windows, out: str | Path, *, window: int = -1, agent: int = -1, samples: int = 20,
+                seed: int = 0) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -75,7 +76,8 @@ def make_figure(runs: dict[str, str], windows, out: str | Path, *, window: int =
         model = build_model(ck) if ck["kind"] == "learned" else None
         with torch.inference_mode():
             det, _, _ = forecast(ck, data, torch.tensor([w]), 0, torch.Generator().manual_seed(seed), Protocol(), model)
-            smp, _, _ = forecast(ck, data, torch.tensor([w]), samples, torch.Generator().manual_seed(seed), Protocol(), model)
+            smp, _, _ = forecast(ck, data, torch.tensor([w]), samples, torch.Generator().manual_seed(seed), Protocol(),
+                                 model)
         det, smp = det[:, 0].numpy(), smp[:, 0].numpy()
         for m in range(pos.shape[1]):
             obs = pres[:O, m]
@@ -89,10 +91,12 @@ def make_figure(runs: dict[str, str], windows, out: str | Path, *, window: int =
                 ax.plot(pos[:O, m, 0][obs], pos[:O, m, 1][obs], "-", color="0.7", lw=1)
                 continue
             for s in range(smp.shape[0]):
-                ax.plot(np.r_[pos[O - 1, m, 0], smp[s, m, :, 0]], np.r_[pos[O - 1, m, 1], smp[s, m, :, 1]], "-", color="tab:orange", lw=0.6, alpha=0.35)
+                ax.plot(np.r_[pos[O - 1, m, 0], smp[s, m, :, 0]], np.r_[pos[O - 1, m, 1], smp[s, m, :, 1]], "-",
+                        color="tab:orange", lw=0.6, alpha=0.35)
             ax.plot(pos[:O, m, 0], pos[:O, m, 1], "-o", color="tab:blue", lw=1.5, ms=2)
             ax.plot(pos[O - 1 :, m, 0], pos[O - 1 :, m, 1], "--", color="tab:green", lw=1.5)
-            ax.plot(np.r_[pos[O - 1, m, 0], det[0, m, :, 0]], np.r_[pos[O - 1, m, 1], det[0, m, :, 1]], "-", color="tab:purple", lw=1.8)
+            ax.plot(np.r_[pos[O - 1, m, 0], det[0, m, :, 0]], np.r_[pos[O - 1, m, 1], det[0, m, :, 1]], "-",
+                    color="tab:purple", lw=1.8)
         v = b["velocities"][0, O - 1, agent].numpy()
         draw_grid(ax, pos[O - 1, agent], math.atan2(v[1], v[0]), gp[agent].numpy(), gv[agent].numpy())
         pts = pos[:, tgn].reshape(-1, 2)
@@ -117,7 +121,8 @@ def make_figure(runs: dict[str, str], windows, out: str | Path, *, window: int =
         Line2D([], [], color="0.7", label="other pedestrians"),
     ]
     fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=9)
-    fig.suptitle(f"HBS test window {w} (frames {int(windows.start[w])}-{int(windows.start[w]) + windows.seq_len - 1}); polar grids of target slot {agent} (inner: pedestrians, outer: vehicles)", fontsize=10)
+    fig.suptitle(f"HBS test window {w} (frames {int(windows.start[w])}-{int(windows.start[w]) + windows.seq_len - 1}); "
+                 f"polar grids of target slot {agent} (inner: pedestrians, outer: vehicles)", fontsize=10)
     fig.tight_layout(rect=(0, 0.06, 1, 0.95))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -133,7 +138,9 @@ def main_figure(args) -> int:
     from .train import load_splits
 
     runs = {k: v[0] for k, v in parse_runs(args.runs).items()}
-    _, _, _, test_ws, _ = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample, download=not args.no_download)
-    path = make_figure(runs, test_ws, args.out, window=args.window, agent=args.agent, samples=args.samples, seed=args.seed)
+    _, _, _, test_ws, _ = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample,
+                                      download=not args.no_download)
+    path = make_figure(runs, test_ws, args.out, window=args.window, agent=args.agent, samples=args.samples,
+                       seed=args.seed)
     print(f"wrote {path}", file=sys.stderr)
     return 0

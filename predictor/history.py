@@ -150,11 +150,14 @@ class NoiseAugmentation:
     def __init__(self, max_sigma: float = 0.0, zero_fraction: float = 0.0, distribution: str = "uniform",
                  min_sigma: float = 0.0, model: str = "gaussian"):
         if distribution not in NOISE_DISTRIBUTIONS:
-            raise ValueError(f"unknown noise distribution {distribution!r}; expected one of {', '.join(NOISE_DISTRIBUTIONS)}")
+            raise ValueError(f"unknown noise distribution {distribution!r}; "
+                             f"expected one of {', '.join(NOISE_DISTRIBUTIONS)}")
         if model not in NOISE_MODELS:
             raise ValueError(f"unknown noise model {model!r}; expected one of {', '.join(NOISE_MODELS)}")
         if not (0.0 <= min_sigma <= max_sigma) or not np.isfinite(max_sigma):
-            raise ValueError(f"noise levels must satisfy 0 <= min_sigma <= max_sigma (metres), got {min_sigma}, {max_sigma}")
+            raise ValueError(
+                f"noise levels must satisfy 0 <= min_sigma <= max_sigma (metres), got {min_sigma}, {max_sigma}"
+            )
         if not 0.0 <= zero_fraction <= 1.0:
             raise ValueError(f"zero_fraction must be in [0, 1], got {zero_fraction}")
         if distribution == "log-uniform" and max_sigma > 0 and min_sigma <= 0:

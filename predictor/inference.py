@@ -43,7 +43,8 @@ def _check_inputs(positions, present, agent_class, targets, obs_len: int):
     B, O, M, _ = positions.shape
     if O != obs_len:
         raise ValueError(f"positions has {O} observed frames, this predictor needs obs_len={obs_len}")
-    for name, arr, want in (("present", present, (B, O, M)), ("agent_class", agent_class, (B, M)), ("targets", targets, (B, M))):
+    for name, arr, want in (("present", present, (B, O, M)), ("agent_class", agent_class, (B, M)),
+                            ("targets", targets, (B, M))):
         if arr.shape != want:
             raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     if not np.all(np.isfinite(positions[present])):
@@ -79,7 +80,8 @@ class _Base:
 class Predictor(_Base):
     """A trained learned model (deterministic mean rollout, leak-free protocol)."""
 
-    def __init__(self, model, *, obs_len: int = 6, pred_len: int = 6, dt: float = 0.5, name: str = "", fast: bool = True):
+    def __init__(self, model, *, obs_len: int = 6, pred_len: int = 6, dt: float = 0.5, name: str = "",
+                 fast: bool = True):
         from .fastpath import NumpyRollout
 
         self.model = model.eval()
@@ -96,7 +98,8 @@ class Predictor(_Base):
         ck = load_checkpoint(p)
         model = build_model(ck)
         meta = ck["meta"]
-        return cls(model, obs_len=int(meta.get("obs_len", 6)), pred_len=int(meta.get("pred_len", 6)), dt=float(meta.get("dt", 0.5)), name=str(p))
+        return cls(model, obs_len=int(meta.get("obs_len", 6)), pred_len=int(meta.get("pred_len", 6)),
+                   dt=float(meta.get("dt", 0.5)), name=str(p))
 
     def predict(self, positions, present, agent_class, targets) -> tuple[np.ndarray, np.ndarray]:
         """Forecast the target pedestrians.
@@ -113,7 +116,8 @@ class Predictor(_Base):
             observed frame are rolled out jointly (they are each other's neighbours).
         """
         if self._fast is not None:
-            positions, present, agent_class, targets = _check_inputs(positions, present, agent_class, targets, self.obs_len)
+            positions, present, agent_class, targets = _check_inputs(positions, present, agent_class, targets,
+                                                                     self.obs_len)
             pos = np.where(present[..., None], positions, 0.0).astype(np.float32)
             vel = history_velocities(pos, present, self.dt)  # (B, O, M, 2), the one history definition
             mean, cov, _ = self._fast(pos, vel, present, agent_class.astype(np.int64), self.pred_len, self.dt)
@@ -133,7 +137,8 @@ class ConstantVelocityPredictor(_Base):
     speed-factor noise ``speed_std``; the defaults are the values ``python -m predictor train
     --model constant-velocity`` fits on the HBS validation split (best-of-20 joint ADE)."""
 
-    def __init__(self, *, obs_len: int = 6, pred_len: int = 6, dt: float = 0.5, heading_std: float = 0.1, speed_std: float = 0.05):
+    def __init__(self, *, obs_len: int = 6, pred_len: int = 6, dt: float = 0.5, heading_std: float = 0.1,
+                 speed_std: float = 0.05):
         self.obs_len, self.pred_len, self.dt = obs_len, pred_len, dt
         self.config = ConstantVelocityConfig(heading_std, speed_std)
 
@@ -141,5 +146,6 @@ class ConstantVelocityPredictor(_Base):
         """Same arguments and returns as :meth:`Predictor.predict`."""
         pos, vel, pres, cls, tg = self._prepare(positions, present, agent_class, targets)
         with torch.inference_mode():
-            mean, cov, _ = constant_velocity(pos, vel, pres, cls, pred_len=self.pred_len, dt=self.dt, config=self.config)
+            mean, cov, _ = constant_velocity(pos, vel, pres, cls, pred_len=self.pred_len, dt=self.dt,
+                                             config=self.config)
         return self._finish(mean[0], cov[0], tg)

@@ -195,7 +195,8 @@ def _grid(geo: _PairGeometry, pairs: torch.Tensor, neighbour_mask: torch.Tensor,
 
 
 def _class_grids(
-    geo: _PairGeometry, pairs: torch.Tensor, agent_class_j: torch.Tensor, ped_spec: GridSpec, veh_spec: GridSpec, which: tuple[bool, bool]
+    geo: _PairGeometry, pairs: torch.Tensor, agent_class_j: torch.Tensor, ped_spec: GridSpec, veh_spec: GridSpec,
+    which: tuple[bool, bool],
 ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
     """(ped_grid, veh_grid) by the neighbours' classes ``agent_class_j`` (broadcastable to ``pairs``):
     pedestrians for PPCG, vehicles and cyclists for VPCG; a grid not asked for in ``which`` is None."""

@@ -23,7 +23,8 @@ def _row(res: dict, model: str, rule: str) -> str:
         c = d[k]
         return f"{c['mean']:.{digits}f}" + (f" ± {c['std']:.{digits}f}" if c["n"] > 1 else "")
 
-    return " | ".join([f(m, "ade"), f(m, "fde"), f(m, "mhd"), f(m, "se"), f(m, "he", 1), f(g, "nll"), f(g, "cal1"), f(g, "cal2"), f(g, "cal3")])
+    return " | ".join([f(m, "ade"), f(m, "fde"), f(m, "mhd"), f(m, "se"), f(m, "he", 1),
+                       f(g, "nll"), f(g, "cal1"), f(g, "cal2"), f(g, "cal3")])
 
 
 def _bundle_results(results_dir: Path, name: str) -> dict[str, dict]:
@@ -68,50 +69,63 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
         flags = ""
         if tc.get("noise_max"):
             flags += (f" --noise-max {tc['noise_max']:g} --noise-min {tc.get('noise_min', 0):g} --noise-zero-fraction "
-                      f"{tc.get('noise_zero_fraction', 0):g} --noise-distribution {tc.get('noise_distribution', 'uniform')}")
+                      f"{tc.get('noise_zero_fraction', 0):g} "
+                      f"--noise-distribution {tc.get('noise_distribution', 'uniform')}")
         lines += [f"## `{name}` ({fname})", ""]
         lines += [
             f"- data: {meta.get('data', 'hbs')}; {meta.get('split', '')}",
-            f"- rate and windows: dt {float(meta.get('dt', 0.5)):g} s, {meta.get('obs_len')} observed + {meta.get('pred_len')} predicted "
+            f"- rate and windows: dt {float(meta.get('dt', 0.5)):g} s, {meta.get('obs_len')} observed + "
+            f"{meta.get('pred_len')} predicted "
             "frames (a recording at another rate is refused; resample it with `--resample`)",
             f"- training windows: {meta.get('train_windows')}, validation windows: {meta.get('val_windows')}",
             f"- command: `python -m predictor train --model pcg --seed {meta.get('seed')} --epochs {tc.get('epochs')}"
             + (" --holdout env-test" if meta.get("holdout") == "env-test" else "") + flags
             + "`"
-            + (f" (code: commit {commit[:10]})" if (commit := (code_commit.get(name, "") if isinstance(code_commit, dict) else code_commit)) else ""),
-            f"- settings: RMSprop lr {tc.get('lr')}, batch {tc.get('batch_size')} windows, gradient-norm clip {tc.get('grad_clip')}, "
-            f"{tc.get('epochs')} epochs" + (" (the paper's 200 did not fit the compute budget)" if int(tc.get("epochs") or 0) < 200 else " (the paper's)")
+            + (f" (code: commit {commit[:10]})"
+               if (commit := (code_commit.get(name, "") if isinstance(code_commit, dict) else code_commit)) else ""),
+            f"- settings: RMSprop lr {tc.get('lr')}, batch {tc.get('batch_size')} windows, "
+            f"gradient-norm clip {tc.get('grad_clip')}, "
+            f"{tc.get('epochs')} epochs"
+            + (" (the paper's 200 did not fit the compute budget)" if int(tc.get("epochs") or 0) < 200
+               else " (the paper's)")
             + f", seed {meta.get('seed')}",
             f"- augmentation: {meta.get('augmentation', 'none')}",
-            f"- loss: `{tc.get('loss')}`: NLL of the true future positions under the model's own leak-free mean rollout "
-            "(accumulated step covariances) plus the teacher-forced next-displacement NLL of the observed frames. "
+            f"- loss: `{tc.get('loss')}`: NLL of the true future positions under the model's own leak-free mean "
+            "rollout (accumulated step covariances) plus the teacher-forced next-displacement NLL of the observed "
+            "frames. "
             "Pure teacher forcing (the paper's) gave a model with 0.03 m one-step error whose rollout diverged "
             "(validation ADE 0.6-0.8 m, worse than constant velocity).",
             "- model selection: the epoch with the lowest "
-            + ("mean validation ADE of the deterministic rollout over Gaussian noise of 0, 1, 2 and 5 cm" if tc.get("noise_max") else
-               "validation ADE of the deterministic leak-free rollout")
-            + f": epoch {meta.get('epoch')} (clean validation ADE {meta.get('val_ade', float('nan')):.3f} m, FDE {meta.get('val_fde', float('nan')):.3f} m"
+            + ("mean validation ADE of the deterministic rollout over Gaussian noise of 0, 1, 2 and 5 cm"
+               if tc.get("noise_max") else "validation ADE of the deterministic leak-free rollout")
+            + f": epoch {meta.get('epoch')} (clean validation ADE {meta.get('val_ade', float('nan')):.3f} m, "
+            f"FDE {meta.get('val_fde', float('nan')):.3f} m"
             + (f"; selection value {meta['val_selection']:.3f} m" if "val_selection" in meta else "") + ")",
-            f"- calibration: per-horizon-step factors on the predicted position covariance fitted on the (clean) validation split "
+            "- calibration: per-horizon-step factors on the predicted position covariance fitted on the (clean) "
+            "validation split "
             f"only: {', '.join(f'{s:.2f}' for s in ck['config']['variance_scale'])}",
-            f"- best-of-N sampling: coherent sampled rollouts with the noise scaled by sample_scale = {float(ck['config'].get('sample_scale', 1.0)):g}, "
-            + (f"fitted on the {meta['sample_scale_fitted_on']} (as the constant-velocity noise)" if "sample_scale_fitted_on" in meta else "not fitted")
+            "- best-of-N sampling: coherent sampled rollouts with the noise scaled by "
+            f"sample_scale = {float(ck['config'].get('sample_scale', 1.0)):g}, "
+            + (f"fitted on the {meta['sample_scale_fitted_on']} (as the constant-velocity noise)"
+               if "sample_scale_fitted_on" in meta else "not fitted")
             + "; it leaves the deterministic forecast and the covariance unchanged",
-            f"- training wall time: {meta.get('train_wall_s')} s for {meta.get('epochs_trained')} epochs on a shared 2-core machine (1 thread)",
+            f"- training wall time: {meta.get('train_wall_s')} s for {meta.get('epochs_trained')} epochs "
+            "on a shared 2-core machine (1 thread)",
             "",
         ]
         res = _bundle_results(results_dir, name)
         if "hbs" in res:
             h = res["hbs"]["header"]
             lines += [
-                f"Test metrics ({h['data']}; {h['split']} split, {h['windows']} windows, {h['protocol']}; sampling seed "
-                f"{h['sampling_seed']}; from `{res['hbs']['_path']}`):",
+                f"Test metrics ({h['data']}; {h['split']} split, {h['windows']} windows, {h['protocol']}; "
+                f"sampling seed {h['sampling_seed']}; from `{res['hbs']['_path']}`):",
                 "",
                 "| selection | ADE | FDE | MHD | SE | HE | NLL | cal 1σ | cal 2σ | cal 3σ |",
                 "|---|---|---|---|---|---|---|---|---|---|",
             ]
             model = next(iter(res["hbs"]["models"]))
-            for rule, label in (("deterministic", "deterministic"), ("joint", f"best-of-{h['samples']} joint"), ("per-agent", f"best-of-{h['samples']} per agent")):
+            for rule, label in (("deterministic", "deterministic"), ("joint", f"best-of-{h['samples']} joint"),
+                                ("per-agent", f"best-of-{h['samples']} per agent")):
                 lines.append(f"| {label} | {_row(res['hbs'], model, rule)} |")
             lines.append("")
         for key, title in (("noise", "Gaussian tracking noise"), ("random-walk", "random-walk tracking noise")):
@@ -119,14 +133,16 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
                 continue
             rob = res[key]
             levels = [f"{float(v):g}" for v in rob["levels"]]
-            lines += [f"Deterministic ADE / FDE (m) on the HBS test split under {title} on every agent's observed positions "
-                      f"(from `{rob['_path']}`; constant velocity beside it):", "",
-                      "| model | " + " | ".join(f"{float(v) * 100:g} cm" for v in levels) + " |", "|" + "---|" * (1 + len(levels))]
+            lines += [f"Deterministic ADE / FDE (m) on the HBS test split under {title} on every agent's observed "
+                      f"positions (from `{rob['_path']}`; constant velocity beside it):", "",
+                      "| model | " + " | ".join(f"{float(v) * 100:g} cm" for v in levels) + " |",
+                      "|" + "---|" * (1 + len(levels))]
             for row in rob["models"].values():
                 cells = []
                 for lv in levels:
                     c = row["levels"].get(lv, {})
-                    cells.append("n/a" if not c.get("det_ade") else f"{c['det_ade']['mean']:.3f} / {c['det_fde']['mean']:.3f}")
+                    cells.append("n/a" if not c.get("det_ade")
+                                 else f"{c['det_ade']['mean']:.3f} / {c['det_fde']['mean']:.3f}")
                 lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
             lines.append("")
         if "dut" in res:
@@ -136,7 +152,8 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
                       "| model | deterministic ADE / FDE | best-of-20 joint ADE / FDE |", "|---|---|---|"]
             for m in d["models"].values():
                 met = m["metrics"]
-                lines.append(f"| {m['label']} | {met['deterministic']['ade']['mean']:.3f} / {met['deterministic']['fde']['mean']:.3f} | "
+                lines.append(f"| {m['label']} | {met['deterministic']['ade']['mean']:.3f} / "
+                             f"{met['deterministic']['fde']['mean']:.3f} | "
                              f"{met['joint']['ade']['mean']:.3f} / {met['joint']['fde']['mean']:.3f} |")
             lines.append("")
     return "\n".join(lines) + "\n"
@@ -147,7 +164,8 @@ def main(argv=None) -> int:
     ap.add_argument("--results", default="results/predictor")
     ap.add_argument("--out", default=str(Path(__file__).parent / "checkpoints" / "README.md"))
     ap.add_argument("--code-commit", action="append", default=[], metavar="[NAME=]COMMIT",
-                    help="commit of the code a bundled checkpoint was trained with (NAME=COMMIT for one, COMMIT for all; repeatable)")
+                    help="commit of the code a bundled checkpoint was trained with "
+                    "(NAME=COMMIT for one, COMMIT for all; repeatable)")
     args = ap.parse_args(argv)
     from .evaluate import _atomic_write
     from .inference import BUNDLED

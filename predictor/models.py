@@ -133,7 +133,8 @@ class TrajectoryLSTM(nn.Module):
         return z, z.clone()
 
     def social_tensor(
-        self, h: torch.Tensor, positions: torch.Tensor, velocities: torch.Tensor, neighbours: torch.Tensor, rows: torch.Tensor | None = None
+        self, h: torch.Tensor, positions: torch.Tensor, velocities: torch.Tensor, neighbours: torch.Tensor,
+        rows: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Social pooling of neighbours' hidden states on a square grid around each agent.
 
@@ -219,7 +220,8 @@ class TrajectoryLSTM(nn.Module):
             g = veh_grid if grids_per_active else veh_grid.reshape(B * M, -1)[idx]
             parts.append(torch.relu(self.veh_embed(g / cfg.veh_ttc_threshold)))
         if cfg.social:
-            soc = self.social_tensor(h, positions, velocities, neighbours & active, rows=active)  # (n_active, cells * H)
+            # (n_active, cells * H)
+            soc = self.social_tensor(h, positions, velocities, neighbours & active, rows=active)
             parts.append(torch.relu(self.social_embed(soc)))
         x = torch.cat(parts, -1)
         hf, cf = h.reshape(B * M, H), c.reshape(B * M, H)
@@ -295,7 +297,8 @@ def bivariate_nll(raw: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 def sample_gaussian(raw: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
     """One sample (..., 2) from raw parameters (..., 5)."""
     mx, my, sx, sy, rho = gaussian_params(raw)
-    e1 = torch.randn(mx.shape, generator=generator, dtype=mx.dtype).to(mx.device)  # drawn on the CPU: device-independent
+    # drawn on the CPU: device-independent
+    e1 = torch.randn(mx.shape, generator=generator, dtype=mx.dtype).to(mx.device)
     e2 = torch.randn(mx.shape, generator=generator, dtype=mx.dtype).to(mx.device)
     x = mx + sx * e1
     y = my + sy * (rho * e1 + torch.sqrt(1.0 - rho * rho) * e2)

@@ -56,8 +56,8 @@ def noise_gain(model, windows, *, max_targets: int = 400, seed: int = 0) -> dict
             jac[:, k, c] = g[bi, :, mi].numpy()
     gain = np.sqrt((jac**2).sum(axis=(2, 3, 4)))  # (n, P)
     per_frame = np.sqrt((jac[:, -1] ** 2).sum(axis=(1, 3)))  # (n, O)
-    return {"median": np.median(gain, 0), "p90": np.percentile(gain, 90, 0), "per_frame_median": np.median(per_frame, 0),
-            "targets": int(len(bi))}
+    return {"median": np.median(gain, 0), "p90": np.percentile(gain, 90, 0),
+            "per_frame_median": np.median(per_frame, 0), "targets": int(len(bi))}
 
 
 def constant_velocity_gain(pred_len: int) -> np.ndarray:
@@ -66,7 +66,8 @@ def constant_velocity_gain(pred_len: int) -> np.ndarray:
     return np.sqrt(2.0 * ((k + 1) ** 2 + k**2))
 
 
-def least_squares_gain(weights: torch.Tensor, bias: torch.Tensor, obs_len: int, pred_len: int, dt: float = 0.5) -> np.ndarray:
+def least_squares_gain(weights: torch.Tensor, bias: torch.Tensor, obs_len: int, pred_len: int,
+                       dt: float = 0.5) -> np.ndarray:
     """(P,) the noise gain of a least-squares map (:func:`predictor.baselines.least_squares_map`);
     the map is linear, so its Jacobian is the same for every track."""
     from .baselines import least_squares_map
@@ -74,7 +75,8 @@ def least_squares_gain(weights: torch.Tensor, bias: torch.Tensor, obs_len: int, 
     pos = torch.zeros(1, obs_len, 1, 2, dtype=torch.float64, requires_grad=True)
     pres = torch.ones(1, obs_len, 1, dtype=torch.bool)
     vel = history_velocities(pos, pres, dt)
-    mean, _ = least_squares_map(pos, vel, pres, torch.zeros(1, 1, dtype=torch.long), weights.double(), bias.double(), pred_len=pred_len, dt=dt)
+    mean, _ = least_squares_map(pos, vel, pres, torch.zeros(1, 1, dtype=torch.long), weights.double(), bias.double(),
+                                pred_len=pred_len, dt=dt)
     gains = []
     for k in range(pred_len):
         sq = 0.0
@@ -94,7 +96,8 @@ def main_noise_gain(args) -> int:
     from .evaluate import parse_runs, resolve_checkpoint_path, run_label
     from .train import load_splits
 
-    _, _, val_ws, test_ws, note = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample, download=not args.no_download)
+    _, _, val_ws, test_ws, note = load_splits("none", args.data, scene=args.scene, resample_hz=args.resample,
+                                              download=not args.no_download)
     ws = test_ws if args.split == "test" else val_ws
     P = ws.pred_len
     rows = [("Constant velocity", "-", constant_velocity_gain(P), None)]
@@ -108,23 +111,27 @@ def main_noise_gain(args) -> int:
                       f"{np.round(r['per_frame_median'], 1)} ({r['targets']} targets)", file=sys.stderr)
             elif ck["kind"] == "least-squares":
                 sd = ck["state_dict"]
-                rows.append((run_label(name), path, least_squares_gain(sd["weights"], sd["bias"], ws.obs_len, P, ws.dt), None))
+                rows.append((run_label(name), path, least_squares_gain(sd["weights"], sd["bias"], ws.obs_len, P, ws.dt),
+                             None))
             else:
-                raise UsageError(f"{path}: noise-gain needs a learned or least-squares checkpoint, got kind {ck['kind']!r}")
+                raise UsageError(
+                    f"{path}: noise-gain needs a learned or least-squares checkpoint, got kind {ck['kind']!r}"
+                )
     head = [
         f"# Noise gain of the mean forecast ({args.split} split)",
         "",
         f"- data: {note}",
-        "- gain at step k: Frobenius norm of d(forecast position at step k) / d(the target's own observed positions), median "
-        "[90th percentile] over targets; grids held at their clean values. Small i.i.d. tracking noise of std s moves the forecast by "
-        "about gain x s (root mean square over both coordinates).",
+        "- gain at step k: Frobenius norm of d(forecast position at step k) / d(the target's own observed positions), "
+        "median [90th percentile] over targets; grids held at their clean values. Small i.i.d. tracking noise of std s "
+        "moves the forecast by about gain x s (root mean square over both coordinates).",
         f"- command: `python -m predictor noise-gain --runs {' '.join(args.runs)}`",
         "",
         "| model | checkpoint | " + " | ".join(f"step {k + 1}" for k in range(P)) + " |",
         "|" + "---|" * (2 + P),
     ]
     for label, path, med, p90 in rows:
-        cells = [f"{m:.1f}" + (f" [{q:.1f}]" if p90 is not None else "") for m, q in zip(med, p90 if p90 is not None else med, strict=True)]
+        cells = [f"{m:.1f}" + (f" [{q:.1f}]" if p90 is not None else "")
+                 for m, q in zip(med, p90 if p90 is not None else med, strict=True)]
         head.append(f"| {label} | {path} | " + " | ".join(cells) + " |")
     text = "\n".join(head) + "\n"
     print(text)

@@ -42,9 +42,11 @@ class Protocol:
         return self.anchor_first_future or self.true_vehicle_future
 
     def label(self) -> str:
-        on = [n for n, f in (("a", self.anchor_first_future), ("c", self.ignore_overlapping), ("d", self.true_vehicle_future)) if f]
+        on = [n for n, f in (("a", self.anchor_first_future), ("c", self.ignore_overlapping),
+                             ("d", self.true_vehicle_future)) if f]
         if not on:
-            return "leak-free (own outputs fed back; future grids from predicted pedestrians and constant-velocity vehicles)"
+            return ("leak-free (own outputs fed back; future grids from predicted pedestrians and "
+                    "constant-velocity vehicles)")
         return "reference-code protocol (" + ", ".join(on) + ")"
 
     @classmethod
@@ -136,7 +138,8 @@ def rollout(
     veh_spec = cfg.veh_spec(protocol.ignore_overlapping)
     need_grids = cfg.uses_ped_grid or cfg.uses_veh_grid
     if need_grids and obs_grids is None:
-        obs_grids = collision_grids(positions, velocities, present, cls.unsqueeze(1), ped_spec, veh_spec, which=(cfg.uses_ped_grid, cfg.uses_veh_grid))
+        obs_grids = collision_grids(positions, velocities, present, cls.unsqueeze(1), ped_spec, veh_spec,
+                                    which=(cfg.uses_ped_grid, cfg.uses_veh_grid))
     gp = obs_grids[0] if (obs_grids is not None and cfg.uses_ped_grid) else None
     gv = obs_grids[1] if (obs_grids is not None and cfg.uses_veh_grid) else None
 
@@ -193,7 +196,8 @@ def rollout(
     which = (cfg.uses_ped_grid, cfg.uses_veh_grid)
     if n_samples and sampling == "coherent":
         sample_scale = float(cfg.sample_scale)
-        z = torch.randn((S * B, M, 2), generator=generator, dtype=positions.dtype).to(dev)  # drawn on the CPU: device-independent
+        # drawn on the CPU: device-independent
+        z = torch.randn((S * B, M, 2), generator=generator, dtype=positions.dtype).to(dev)
         L_prev = torch.zeros(S * B, M, 2, 2, dtype=positions.dtype, device=dev)
     for k in range(pred_len):
         mean_d, cov_d = gaussian_cov(raw)
@@ -231,7 +235,8 @@ def rollout(
                 pd.reshape(-1, 2)[roll_idx], vd.reshape(-1, 2)[roll_idx], pd[roll_b], vd[roll_b],
                 (roll | vpres)[roll_b] & not_self, cls_r[roll_b], ped_spec, veh_spec, which=which,
             )
-        raw, (h, c) = model.step((h, c), disp, g_p, g_v, pos, vel, roll, roll, active_index=roll_idx, grids_per_active=need_grids)
+        raw, (h, c) = model.step((h, c), disp, g_p, g_v, pos, vel, roll, roll, active_index=roll_idx,
+                                 grids_per_active=need_grids)
     mean = torch.stack(out_pos, 2).reshape(S, B, M, pred_len, 2)
     cov = torch.stack(out_cov, 2).reshape(S, B, M, pred_len, 2, 2)
     return mean, cov, rolled

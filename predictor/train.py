@@ -125,7 +125,8 @@ class Tensors:
             out = {k: v.to(self.device) for k, v in out.items()}
         return out
 
-    def noisy_batch(self, idx: torch.Tensor, sigma: np.ndarray, rng: np.random.Generator, model: str = "gaussian") -> dict[str, torch.Tensor]:
+    def noisy_batch(self, idx: torch.Tensor, sigma: np.ndarray, rng: np.random.Generator,
+                    model: str = "gaussian") -> dict[str, torch.Tensor]:
         """:meth:`batch` with observation noise on the observed frames of every agent (training
         augmentation): ``sigma`` (B,) metres per window; velocities and the observed frames' grids are
         re-derived from the noisy positions (the future, i.e. the targets, stays clean)."""
@@ -140,7 +141,8 @@ class Tensors:
         b["positions"], b["velocities"] = torch.from_numpy(pos).to(self.device), torch.from_numpy(vel).to(self.device)
         cfg = self.model_config
         if cfg.uses_ped_grid or cfg.uses_veh_grid:
-            gp, gv = collision_grids(b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O], b["agent_class"].unsqueeze(1),
+            gp, gv = collision_grids(b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O],
+                                     b["agent_class"].unsqueeze(1),
                                      cfg.ped_spec(), cfg.veh_spec(), which=(cfg.uses_ped_grid, cfg.uses_veh_grid))
             # only the observed frames' grids are read by the rollout loss; the future ones are recomputed
             # from the model's own rollout
@@ -177,7 +179,8 @@ def check_windows_match(ckpt: dict, windows) -> None:
         check_rate(float(windows.dt), float(meta["dt"]), what=f"checkpoint {where}", source=windows.source)
     for key, have in (("obs_len", windows.obs_len), ("pred_len", windows.pred_len)):
         if key in meta and int(meta[key]) != int(have):
-            raise UsageError(f"checkpoint {where} was trained with {key}={int(meta[key])} frames, the windows have {key}={int(have)}")
+            raise UsageError(f"checkpoint {where} was trained with {key}={int(meta[key])} frames, "
+                             f"the windows have {key}={int(have)}")
 
 
 def _one_dataset_splits(ds, holdout: str):
@@ -189,7 +192,8 @@ def _one_dataset_splits(ds, holdout: str):
     note = f"{ds.name}: " + sp.describe()
     if holdout == "env-test":
         if ds.name != "hbs" or len(ds.scenes) != 1:
-            raise UsageError(f"--holdout env-test is defined for HBS (the env's published test scenarios), not for {ds.name!r}")
+            raise UsageError("--holdout env-test is defined for HBS (the env's published test scenarios), "
+                             f"not for {ds.name!r}")
         rec = ds.scenes[0]
         drop = env_holdout_windows(rec, ws)
         # every validation window overlaps the env test scenarios (they are late in HBS), so the
@@ -209,7 +213,8 @@ def _one_dataset_splits(ds, holdout: str):
     return ws.subset(train_idx), ws.subset(val_idx), ws.subset(sp.test), note
 
 
-def load_splits(holdout: str = "none", data="hbs", *, scene: str | None = None, resample_hz: float | None = None, download: bool = True):
+def load_splits(holdout: str = "none", data="hbs", *, scene: str | None = None, resample_hz: float | None = None,
+                download: bool = True):
     """The windows of a dataset split into train / validation / test, optionally holding out the env's
     test-scenario frames (HBS only).
 
@@ -225,7 +230,8 @@ def load_splits(holdout: str = "none", data="hbs", *, scene: str | None = None, 
     from .data.windows import concatenate_windows
 
     specs = data.split("+") if isinstance(data, str) and "+" in data and not Path(data).exists() else [data]
-    datasets = [load_dataset("hbs" if spec is None else spec, scene=scene, resample_hz=resample_hz, download=download) for spec in specs]
+    datasets = [load_dataset("hbs" if spec is None else spec, scene=scene, resample_hz=resample_hz, download=download)
+                for spec in specs]
     for ds in datasets[1:]:
         check_rate(ds.dt, datasets[0].dt, what=f"dataset {datasets[0].name!r}", source=ds.name)
     parts = [_one_dataset_splits(ds, holdout) for ds in datasets]
@@ -255,7 +261,8 @@ def teacher_forced_loss(model: TrajectoryLSTM, b: dict[str, torch.Tensor], dt: f
     is_ped = (b["agent_class"] == 0).unsqueeze(1)
     active = pres & is_ped & velocity_known(pres)
     disp = b["velocities"] * dt
-    raw = model(disp[:, :-1], b["ped_grid"][:, :-1], b["veh_grid"][:, :-1], b["positions"][:, :-1], b["velocities"][:, :-1], active[:, :-1])
+    raw = model(disp[:, :-1], b["ped_grid"][:, :-1], b["veh_grid"][:, :-1], b["positions"][:, :-1],
+                b["velocities"][:, :-1], active[:, :-1])
     mask = active[:, :-1] & pres[:, 1:]
     nll = bivariate_nll(raw, disp[:, 1:])
     return (nll * mask).sum() / mask.sum().clamp(min=1)
@@ -298,7 +305,8 @@ def rollout_loss(model: TrajectoryLSTM, b: dict[str, torch.Tensor], dt: float, o
     return nll[b["is_target"]].mean() + tf
 
 
-def training_loss(model: TrajectoryLSTM, b: dict[str, torch.Tensor], dt: float, obs_len: int, loss: str) -> torch.Tensor:
+def training_loss(model: TrajectoryLSTM, b: dict[str, torch.Tensor], dt: float, obs_len: int,
+                  loss: str) -> torch.Tensor:
     """"teacher-forcing": next-displacement NLL over all frames (the paper's); "rollout":
     teacher-forced NLL over the observed frames plus :func:`rollout_loss` over the horizon."""
     social = model.config.social
@@ -310,7 +318,8 @@ def training_loss(model: TrajectoryLSTM, b: dict[str, torch.Tensor], dt: float, 
 
 
 def predict_tensors(
-    model, data: Tensors, idx: torch.Tensor, *, n_samples: int = 0, generator=None, protocol: Protocol = Protocol(), sampling: str = "coherent"
+    model, data: Tensors, idx: torch.Tensor, *, n_samples: int = 0, generator=None, protocol: Protocol = Protocol(),
+    sampling: str = "coherent"
 ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
     """Forecast windows ``idx`` from their observed frames only (the future is passed solely for
     the reference-code switches). Returns (mean (S, B, M, P, 2), cov, batch)."""
@@ -340,8 +349,8 @@ def predict_tensors(
     return mean, cov, b
 
 
-def noisy_validation_sets(val_ws, model_config: ModelConfig, levels=SELECTION_NOISE_LEVELS, seed: int = SELECTION_NOISE_SEED,
-                          device="cpu") -> dict[float, "Tensors"]:
+def noisy_validation_sets(val_ws, model_config: ModelConfig, levels=SELECTION_NOISE_LEVELS,
+                          seed: int = SELECTION_NOISE_SEED, device="cpu") -> dict[float, "Tensors"]:
     """The validation windows at each noise level of the robust selection rule (fixed seed)."""
     from .history import noisy_windows
 
@@ -361,7 +370,8 @@ def validate(model, data: Tensors, batch_size: int = 128) -> dict[str, float]:
             losses.append(float(teacher_forced_loss(model, b, data.dt)) * len(idx))
             mean, _, b = predict_tensors(model, data, idx)
             O = data.obs_len
-            m = trajectory_metrics(mean[0], b["positions"][:, O:].transpose(1, 2), b["is_target"], b["positions"][:, O - 1], data.dt)
+            m = trajectory_metrics(mean[0], b["positions"][:, O:].transpose(1, 2), b["is_target"],
+                                   b["positions"][:, O - 1], data.dt)
             ades.append(m["ade"] * len(idx))
             fdes.append(m["fde"] * len(idx))
             ws.append(len(idx))
@@ -429,7 +439,8 @@ def best_of_n_joint_ade(model, data: Tensors, *, n_samples: int = 20, seed: int 
     return total / count if count else math.nan
 
 
-def fit_sample_scale(model, val_data: Tensors, n_samples: int = 20, seed: int = 0, grid=SAMPLE_SCALE_GRID) -> tuple[float, dict[float, float]]:
+def fit_sample_scale(model, val_data: Tensors, n_samples: int = 20, seed: int = 0,
+                     grid=SAMPLE_SCALE_GRID) -> tuple[float, dict[float, float]]:
     """Grid-search the model's ``sample_scale`` (factor on the coherent sampling noise) on the
     validation split for the lowest best-of-``n_samples`` joint ADE, as the constant-velocity
     noise is fitted (:func:`fit_constant_velocity`).
@@ -455,7 +466,8 @@ def fit_sample_scale(model, val_data: Tensors, n_samples: int = 20, seed: int = 
 SAMPLE_SCALE_NOTE = "validation split, best-of-20 joint ADE"
 
 
-def calibrate_model(model, val_data: Tensors, *, keep_variance_scale: bool = False, seed: int = 0) -> tuple[list[float], float, dict[float, float]]:
+def calibrate_model(model, val_data: Tensors, *, keep_variance_scale: bool = False,
+                    seed: int = 0) -> tuple[list[float], float, dict[float, float]]:
     """Fit ``variance_scale`` (calibration, :func:`fit_variance_scale`) and then ``sample_scale``
     (:func:`fit_sample_scale`) on the validation data and set both in ``model.config``.
 
@@ -467,8 +479,8 @@ def calibrate_model(model, val_data: Tensors, *, keep_variance_scale: bool = Fal
     return list(model.config.variance_scale), scale, scores
 
 
-def calibrate_checkpoint(path: str | Path, *, data: str | None = None, keep_variance_scale: bool = False, log=print, scene: str | None = None,
-                         resample_hz: float | None = None, download: bool = True) -> dict:
+def calibrate_checkpoint(path: str | Path, *, data: str | None = None, keep_variance_scale: bool = False, log=print,
+                         scene: str | None = None, resample_hz: float | None = None, download: bool = True) -> dict:
     """Refit ``variance_scale`` and ``sample_scale`` of a learned checkpoint on the validation split
     of its own holdout setting (``meta["holdout"]``, else the one in ``meta["train_config"]``) and
     rewrite the file atomically; weights, other metadata and any training state are kept.
@@ -483,7 +495,8 @@ def calibrate_checkpoint(path: str | Path, *, data: str | None = None, keep_vari
     path = Path(path)
     ck = load_checkpoint(path)
     if ck["kind"] != "learned":
-        raise CheckpointError(f"{path} holds a {ck['kind']!r} model; only learned checkpoints have variance_scale/sample_scale to calibrate")
+        raise CheckpointError(f"{path} holds a {ck['kind']!r} model; only learned checkpoints have "
+                              "variance_scale/sample_scale to calibrate")
     model = build_model(ck)
     meta = dict(ck["meta"])
     holdout = meta.get("holdout")
@@ -501,18 +514,21 @@ def calibrate_checkpoint(path: str | Path, *, data: str | None = None, keep_vari
     vs, ss, scores = calibrate_model(model, val, keep_variance_scale=keep_variance_scale)
     meta.update(
         {
-            "variance_scale_fitted_on": meta.get("variance_scale_fitted_on", "validation split") if keep_variance_scale else "validation split",
+            "variance_scale_fitted_on": (meta.get("variance_scale_fitted_on", "validation split")
+                                         if keep_variance_scale else "validation split"),
             "sample_scale_fitted_on": SAMPLE_SCALE_NOTE,
             "sample_scale_val_ade": json.dumps({f"{k:g}": round(v, 6) for k, v in scores.items()}),
             "calibrated_on_split": note,
         }
     )
-    save_checkpoint(path, kind="learned", config=model.config.to_dict(), state_dict=model.state_dict(), meta=meta, training=ck.get("training"))
+    save_checkpoint(path, kind="learned", config=model.config.to_dict(), state_dict=model.state_dict(), meta=meta,
+                    training=ck.get("training"))
     log(
         f"{path}: holdout {holdout}, {len(val_ws)} validation windows; variance_scale "
         f"{['%.3g' % v for v in old_vs]} -> {['%.3g' % v for v in vs]}"
         + (" (kept)" if keep_variance_scale else "")
-        + f"; sample_scale {old_ss:g} -> {ss:g} (val best-of-20 joint ADE {scores[ss]:.4f}; at 1.0: {scores.get(1.0, float('nan')):.4f})"
+        + f"; sample_scale {old_ss:g} -> {ss:g} (val best-of-20 joint ADE {scores[ss]:.4f}; "
+        f"at 1.0: {scores.get(1.0, float('nan')):.4f})"
     )
     return model.config.to_dict()
 
@@ -603,7 +619,8 @@ def train_learned(
         improved = v["val_selection"] < best
         if improved:
             best = v["val_selection"]
-            save_checkpoint(best_path, kind="learned", config=mcfg.to_dict(), state_dict=model.state_dict(), meta={**base_meta, "epoch": epoch, **v})
+            save_checkpoint(best_path, kind="learned", config=mcfg.to_dict(), state_dict=model.state_dict(),
+                            meta={**base_meta, "epoch": epoch, **v})
         save_checkpoint(
             last_path,
             kind="learned",
@@ -612,7 +629,8 @@ def train_learned(
             meta={**base_meta, "epoch": epoch},
             training={"optimizer": opt.state_dict(), "epoch": epoch, "best": best, "history": json.dumps(history)},
         )
-        bar.set_postfix(train=f"{rec['train_nll']:.3f}", val_ade=f"{v['val_ade']:.3f}", select=f"{v['val_selection']:.3f}", best=f"{best:.3f}")
+        bar.set_postfix(train=f"{rec['train_nll']:.3f}", val_ade=f"{v['val_ade']:.3f}",
+                        select=f"{v['val_selection']:.3f}", best=f"{best:.3f}")
         log(json.dumps(rec))
     # calibration on validation (on the CPU: small, and its sampling must not depend on the device)
     ck = load_checkpoint(best_path)
@@ -637,7 +655,8 @@ def train_learned(
     )
     atomic_write_text(out / "history.json", json.dumps(history, indent=1))
     log(
-        f"best epoch {ck['meta']['epoch']} val_ade {ck['meta']['val_ade']:.4f}; variance scale {['%.2f' % s for s in scale]}; "
+        f"best epoch {ck['meta']['epoch']} val_ade {ck['meta']['val_ade']:.4f}; "
+        f"variance scale {['%.2f' % s for s in scale]}; "
         f"sample scale {sample_scale:g} (val best-of-20 joint ADE {scores[sample_scale]:.4f})"
     )
     return best_path
@@ -656,8 +675,11 @@ def fit_constant_velocity(val_ws, n_samples: int = 20, seed: int = 0) -> tuple[C
         for ss in (0.05, 0.1, 0.2, 0.3):
             cfg = ConstantVelocityConfig(hs, ss)
             g = torch.Generator().manual_seed(seed)
-            mean, _, _ = constant_velocity(b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O], b["agent_class"], pred_len=data.pred_len, dt=data.dt, n_samples=n_samples, config=cfg, generator=g)
-            ade = trajectory_metrics(select(mean, true, b["is_target"], "joint"), true, b["is_target"], b["positions"][:, O - 1], data.dt)["ade"]
+            mean, _, _ = constant_velocity(b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O],
+                                           b["agent_class"], pred_len=data.pred_len, dt=data.dt, n_samples=n_samples,
+                                           config=cfg, generator=g)
+            ade = trajectory_metrics(select(mean, true, b["is_target"], "joint"), true, b["is_target"],
+                                     b["positions"][:, O - 1], data.dt)["ade"]
             if ade < best[0]:
                 best = (ade, cfg)
     return best[1], best[0]
@@ -697,14 +719,15 @@ def _git_commit() -> str:
 
     try:
         here = Path(__file__).resolve().parent
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5).stdout.strip()
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
+                              timeout=5).stdout.strip()
     except Exception:
         return ""
 
 
-def train(model_name: str, out_dir: str | Path, config: PredictorTrainConfig, *, resume: bool = False, progress: bool = True,
-          data="hbs", scene: str | None = None, resample_hz: float | None = None, download: bool = True, log=print,
-          windows=None) -> Path:
+def train(model_name: str, out_dir: str | Path, config: PredictorTrainConfig, *, resume: bool = False,
+          progress: bool = True, data="hbs", scene: str | None = None, resample_hz: float | None = None,
+          download: bool = True, log=print, windows=None) -> Path:
     """Train ``model_name`` (any of :data:`ALL_MODELS`) on a dataset's training split, selecting on its
     validation split (``data``: see :func:`load_splits`, e.g. "hbs", "dut", "hbs+dut", a CSV path), or
     on ``windows`` = (train WindowSet, validation WindowSet, a note) for your own windows.
@@ -714,7 +737,8 @@ def train(model_name: str, out_dir: str | Path, config: PredictorTrainConfig, *,
     if model_name not in ALL_MODELS:
         raise UsageError(f"unknown model {model_name!r}; expected one of {', '.join(ALL_MODELS)}")
     if windows is None:
-        datasets, train_ws, val_ws, _, note = load_splits(config.holdout, data, scene=scene, resample_hz=resample_hz, download=download)
+        datasets, train_ws, val_ws, _, note = load_splits(config.holdout, data, scene=scene, resample_hz=resample_hz,
+                                                          download=download)
         data_name = "+".join(ds.name for ds in datasets)
     else:
         train_ws, val_ws, note = windows
@@ -722,24 +746,30 @@ def train(model_name: str, out_dir: str | Path, config: PredictorTrainConfig, *,
     log(f"data: {note}")
     if len(train_ws) == 0 or len(val_ws) == 0:
         raise UsageError(f"need training and validation windows, got {len(train_ws)} and {len(val_ws)} ({note})")
-    meta = {"data": data_name, "scene": scene or "", "split": note, "holdout": config.holdout, "code_commit": _git_commit(),
-            "obs_len": train_ws.obs_len, "pred_len": train_ws.pred_len,
-            "dt": float(train_ws.dt), "history": "obs_len frames; causal backward-difference velocities, 0 where unknown (predictor.history)",
+    meta = {"data": data_name, "scene": scene or "", "split": note, "holdout": config.holdout,
+            "code_commit": _git_commit(), "obs_len": train_ws.obs_len, "pred_len": train_ws.pred_len,
+            "dt": float(train_ws.dt),
+            "history": "obs_len frames; causal backward-difference velocities, 0 where unknown (predictor.history)",
             "augmentation": config.augmentation().describe()}
     out = Path(out_dir)
     if model_name == "linear":
-        return save_checkpoint(out / "best.pt", kind="linear", config={"model": "linear"}, meta={**meta, "model": "linear", "seed": config.seed})
+        return save_checkpoint(out / "best.pt", kind="linear", config={"model": "linear"},
+                               meta={**meta, "model": "linear", "seed": config.seed})
     if model_name == "least-squares":
         aug = config.augmentation()
         w, bias = fit_least_squares(train_ws, aug, seed=config.seed)
         log(f"least-squares map fitted on {len(train_ws)} training windows (augmentation: {aug.describe()})")
         return save_checkpoint(out / "best.pt", kind="least-squares", config={"model": "least-squares"},
                                state_dict={"weights": w, "bias": bias},
-                               meta={**meta, "model": "least-squares", "seed": config.seed, "train_config": json.dumps(config.__dict__),
-                                     "augmentation": aug.describe()})
+                               meta={**meta, "model": "least-squares", "seed": config.seed,
+                                     "train_config": json.dumps(config.__dict__), "augmentation": aug.describe()})
     if model_name == "constant-velocity":
         cv, ade = fit_constant_velocity(val_ws, seed=config.seed)
         log(f"constant velocity noise fitted on validation: {cv} (val best-of-20 joint ADE {ade:.4f})")
-        return save_checkpoint(out / "best.pt", kind="constant-velocity", config={"model": "constant-velocity", **cv.to_dict()}, meta={**meta, "model": "constant-velocity", "seed": config.seed, "val_best_of_20_ade": ade})
+        return save_checkpoint(out / "best.pt", kind="constant-velocity",
+                               config={"model": "constant-velocity", **cv.to_dict()},
+                               meta={**meta, "model": "constant-velocity", "seed": config.seed,
+                                     "val_best_of_20_ade": ade})
     mcfg = ModelConfig(model=model_name, variance_scale=[1.0] * train_ws.pred_len)
-    return train_learned(model_name, out, train_ws=train_ws, val_ws=val_ws, config=config, model_config=mcfg, resume=resume, progress=progress, meta=meta, log=log)
+    return train_learned(model_name, out, train_ws=train_ws, val_ws=val_ws, config=config, model_config=mcfg,
+                         resume=resume, progress=progress, meta=meta, log=log)

@@ -121,7 +121,8 @@ class UnicycleAction(ActionType):
         """m/s commanded by ``action[0]`` values in [-1, 1] (array or float): the linear map onto
         :attr:`speed_range`."""
         lo, hi = self.speed_range
-        return lo + (np.asarray(speed_action, dtype=np.float64) + 1.0) * (hi - lo) / 2.0  # highway-env's lmap, same rounding
+        # highway-env's lmap, same rounding
+        return lo + (np.asarray(speed_action, dtype=np.float64) + 1.0) * (hi - lo) / 2.0
 
     def speed_action(self, speed):
         """The ``action[0]`` value that commands ``speed`` m/s (array or float; the inverse of

@@ -368,11 +368,13 @@ class SharedSpaceEnv(AbstractEnv):
             self.crowd_positions, self.crowd_velocities = self.replay.positions, self.replay.velocities
         self._realism = CrowdRealism(self.replay.num_agents, DEVIATED)
 
-        self.road = Road(network=self._network, vehicles=[], road_objects=[], np_random=self.np_random, record_history=cfg["show_trajectories"])
+        self.road = Road(network=self._network, vehicles=[], road_objects=[], np_random=self.np_random,
+                         record_history=cfg["show_trajectories"])
         pos, heading, speed = sc.start_state(self.data_dt, start)
         ego = self.action_type.vehicle_class(self.road, pos, heading, speed)
         self.action_type.prepare_ego(ego, self)
-        ego.LENGTH, ego.WIDTH = (2 * cfg["ego_radius"],) * 2 if cfg["ego_shape"] == "circle" else (cfg["ego_length"], cfg["ego_width"])
+        ego.LENGTH, ego.WIDTH = ((2 * cfg["ego_radius"],) * 2 if cfg["ego_shape"] == "circle"
+                                 else (cfg["ego_length"], cfg["ego_width"]))
         ego.color = EGO_COLOR
         self.road.vehicles.append(ego)
         self.vehicle = ego
@@ -530,7 +532,8 @@ class SharedSpaceEnv(AbstractEnv):
         prev = self._goal_distance
         self._goal_distance = float(np.hypot(*(self.scenario.goal - ego.position)))
         self._progress = prev - self._goal_distance
-        self._success = self._goal_distance <= self.config["goal_radius"] - self.config["goal_margin"] and not (self._collision or self._vehicle_collision)
+        self._success = (self._goal_distance <= self.config["goal_radius"] - self.config["goal_margin"]
+                         and not (self._collision or self._vehicle_collision))
         self._out_of_bounds = not ego.on_road  # the plaza lane's own boundary test
         self._perceive()
 
@@ -596,14 +599,16 @@ class SharedSpaceEnv(AbstractEnv):
             self._forecast_log.add(row, ped_cols, mean[:k], None if cov is None else cov[:k])
 
         def group(sl: slice) -> AgentGroup:
-            return AgentGroup(cols[sl], rel_pos[sl], rel_vel[sl], mean[sl], fc_rel[sl], None if cov_rel is None else cov_rel[sl])
+            return AgentGroup(cols[sl], rel_pos[sl], rel_vel[sl], mean[sl], fc_rel[sl],
+                              None if cov_rel is None else cov_rel[sl])
 
         self.perception = Perception(ego_features, group(slice(0, k)), group(slice(k, None)))
 
     def _reward(self, action) -> float:
         cfg = self.config
         use_forecast = self.forecaster.provides_forecasts
-        hit = forecast_hit_step(self.perception.pedestrians.forecast_world, self.vehicle.position, cfg["reward"]["forecast_collision_distance"]) if use_forecast else 0
+        hit = forecast_hit_step(self.perception.pedestrians.forecast_world, self.vehicle.position,
+                                cfg["reward"]["forecast_collision_distance"]) if use_forecast else 0
         self._last_terms = reward_terms(
             cfg["reward"],
             collision=self._collision,

@@ -229,7 +229,8 @@ def format_table(summary: dict, title: str = "") -> str:
     for name in ("success", "collision", "vehicle_collision", "out_of_bounds", "timeout"):
         s = summary[name]
         lo, hi = s["ci95"]
-        lines.append(f"{name + ' rate':<28}{s['rate']:.2f}  ({s['count']}/{summary['episodes']}, 95% CI {lo:.2f}-{hi:.2f})")
+        lines.append(f"{name + ' rate':<28}{s['rate']:.2f}  "
+                     f"({s['count']}/{summary['episodes']}, 95% CI {lo:.2f}-{hi:.2f})")
     rows = [
         ("nav time (s)", "nav_time"),
         ("path length (m)", "path_length"),
@@ -242,7 +243,9 @@ def format_table(summary: dict, title: str = "") -> str:
         m, s = summary[key]
         lines.append(f"{label:<28}{m:.2f} ± {s:.2f}")
     collisions = summary["collision"]["count"]
-    lines.append(f"{'collisions below ' + str(STANDING_SPEED) + ' m/s':<28}{summary['collisions_standing']}/{collisions}")
+    lines.append(
+        f"{'collisions below ' + str(STANDING_SPEED) + ' m/s':<28}{summary['collisions_standing']}/{collisions}"
+    )
     lines.append(f"{'collisions reversing':<28}{summary['collisions_reversing']}/{collisions}")
     lines.append(f"{'collisions, ped. appeared':<28}{summary['collisions_appeared']}/{collisions}")
     lines.append(f"{'collisions unavoidable':<28}{summary['collisions_unavoidable']}/{collisions} "

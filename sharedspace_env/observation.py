@@ -228,7 +228,9 @@ class SharedSpaceObservation(ObservationType):
                     np.tile(rlo, (self.num_pedestrians, 1)), np.tile(rhi, (self.num_pedestrians, 1)), dtype=np.float32
                 ),
                 "pedestrians_mask": spaces.Box(0.0, 1.0, (self.num_pedestrians,), dtype=np.float32),
-                "vehicles": spaces.Box(np.tile(rlo, (self.num_vehicles, 1)), np.tile(rhi, (self.num_vehicles, 1)), dtype=np.float32),
+                "vehicles": spaces.Box(
+                    np.tile(rlo, (self.num_vehicles, 1)), np.tile(rhi, (self.num_vehicles, 1)), dtype=np.float32
+                ),
                 "vehicles_mask": spaces.Box(0.0, 1.0, (self.num_vehicles,), dtype=np.float32),
             }
         )
@@ -251,7 +253,9 @@ class SharedSpaceObservation(ObservationType):
             rows[:k, 4 : 4 + H2] = group.forecast_rel.reshape(k, H2)
             if self.covariance and group.forecast_cov_rel is not None:
                 c = group.forecast_cov_rel  # (k, H, 2, 2)
-                rows[:k, 4 + H2 : 4 + H2 + 3 * FORECAST_HORIZON] = np.stack([c[..., 0, 0], c[..., 1, 1], c[..., 0, 1]], -1).reshape(k, -1)
+                rows[:k, 4 + H2 : 4 + H2 + 3 * FORECAST_HORIZON] = np.stack(
+                    [c[..., 0, 0], c[..., 1, 1], c[..., 0, 1]], -1
+                ).reshape(k, -1)
             if self.closest_approach:
                 future = group.forecast_rel
                 if not self.env.forecaster.provides_forecasts:  # the agent is taken to stay where it is

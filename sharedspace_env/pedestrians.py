@@ -37,9 +37,9 @@ length to the first conflicting sample, the pedestrian's progress along its path
 ``clip((g - stop_distance) / (reaction_distance - stop_distance), 0, 1)`` and never passes the last
 sample before that conflict, nor steps into the ego's outline now: full speed with no conflict
 within ``reaction_distance``, standing still at the conflict. A pedestrian already in the ego's way
-(where it stands is in conflict) walks on to clear it rather than stop in front of the car. When free, a lagging pedestrian walks
-at ``max(max_speed, recorded speed)`` until it is back on its recorded timing, then replays it
-exactly. It never runs from a car driving at it along its path (that collision is the ego's).
+(where it stands is in conflict) walks on to clear it rather than stop in front of the car. When free,
+a lagging pedestrian walks at ``max(max_speed, recorded speed)`` until it is back on its recorded
+timing, then replays it exactly. It never runs from a car driving at it along its path (that collision is the ego's).
 
 **Social force.** With ``d`` the surface distance (m) from the ego's footprint swept along the ego's
 velocity over ``anticipation`` seconds (a stretched circle or rectangle, the role of the velocity

@@ -99,7 +99,8 @@ def reward_terms(
         "event": float(event),
         "intrusion": float(intrusion),
         "progress": 0.0 if intruding else float(cfg["progress_weight"] * progress),
-        "forecast_collision": float(cfg["forecast_collision"] * cfg["forecast_collision_decay"] ** (-(hit_step - 1))) if hit_step else 0.0,
+        "forecast_collision": (float(cfg["forecast_collision"] * cfg["forecast_collision_decay"] ** (-(hit_step - 1)))
+                               if hit_step else 0.0),
         "steering": float(-cfg["steering_weight"] * steering),
         "reversing": float(-cfg["reverse_penalty"]) if reversing else 0.0,
         "off_path": float(-cfg["off_path_weight"] * max(0.0, off_path - cfg["off_path_tolerance"])),

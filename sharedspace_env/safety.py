@@ -85,7 +85,9 @@ def safety_options(options: dict[str, Any]) -> dict[str, Any]:
     except (TypeError, ValueError):
         factors = np.array([np.nan])
     if factors.ndim != 1 or not np.all((factors >= 0) & (factors <= 1)):
-        raise ValueError(f"safety filter option 'slow_factors' must be a list of fractions in [0, 1], got {cfg['slow_factors']!r}")
+        raise ValueError(
+            f"safety filter option 'slow_factors' must be a list of fractions in [0, 1], got {cfg['slow_factors']!r}"
+        )
     for key in ("evade_speeds", "evade_turns"):
         if not isinstance(cfg[key], int) or isinstance(cfg[key], bool) or cfg[key] < 1:
             raise ValueError(f"safety filter option {key!r} must be an integer >= 1, got {cfg[key]!r}")
@@ -105,7 +107,8 @@ class ForecastSafetyFilter(gym.Wrapper):
         super().__init__(env)
         self.options = safety_options(options)
         cfg = self.options
-        grid = np.stack(np.meshgrid(np.linspace(-1, 1, cfg["evade_speeds"]), np.linspace(-1, 1, cfg["evade_turns"])), -1)
+        grid = np.stack(np.meshgrid(np.linspace(-1, 1, cfg["evade_speeds"]), np.linspace(-1, 1, cfg["evade_turns"])),
+                        -1)
         self._evade_grid = grid.reshape(-1, 2)  # (G, 2) normalised actions
         self._factors = np.asarray(cfg["slow_factors"])
         self._fallback = ConstantVelocityForecaster({})  # for envs whose forecaster gives none
@@ -160,7 +163,8 @@ class ForecastSafetyFilter(gym.Wrapper):
         safe = np.nonzero(clear >= self.options["margin"])[0]
         if len(safe):
             k = int(safe[0])
-            return candidates[k].astype(np.float32), {"mode": "pass" if k == 0 else "slow", "clearance": float(clear[k])}
+            return candidates[k].astype(np.float32), {"mode": "pass" if k == 0 else "slow",
+                                                      "clearance": float(clear[k])}
         grid_clear = self.clearances(self._evade_grid)
         best = grid_clear.max()
         ties = np.nonzero(grid_clear >= best - 1e-9)[0]

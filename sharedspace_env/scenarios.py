@@ -96,7 +96,8 @@ class Scenario:
         return self.last_frame - self.start_frame
 
     def start_state(self, dt: float, start: int | None = None) -> tuple[np.ndarray, float, float]:
-        """(position (2,) m, heading rad, speed m/s) at track index ``start`` (default 5), from the backward difference."""
+        """(position (2,) m, heading rad, speed m/s) at track index ``start`` (default 5), from the backward
+        difference."""
         k = HISTORY_FRAMES - 1 if start is None else start
         d = self.track[k] - self.track[k - 1]
         return self.track[k].copy(), float(np.arctan2(d[1], d[0])), float(np.hypot(d[0], d[1]) / dt)

@@ -14,12 +14,16 @@ from predictor.models import ModelConfig, TrajectoryLSTM
 def _save(tmp_path, name="pcg", **kw):
     torch.manual_seed(0)
     m = TrajectoryLSTM(ModelConfig(model=name, embedding=8, hidden=16))
-    p = save_checkpoint(tmp_path / "m.pt", kind="learned", config=m.config.to_dict(), state_dict=m.state_dict(), meta={"seed": 0}, **kw)
+    p = save_checkpoint(tmp_path / "m.pt", kind="learned", config=m.config.to_dict(), state_dict=m.state_dict(),
+                        meta={"seed": 0}, **kw)
     return m, p
 
 
 def test_round_trip_weights_only(tmp_path):
-    m, p = _save(tmp_path, training={"epoch": 3, "optimizer": torch.optim.RMSprop(TrajectoryLSTM(ModelConfig(embedding=8, hidden=16)).parameters()).state_dict()})
+    m, p = _save(tmp_path, training={
+        "epoch": 3,
+        "optimizer": torch.optim.RMSprop(TrajectoryLSTM(ModelConfig(embedding=8, hidden=16)).parameters()).state_dict(),
+    })
     raw = torch.load(p, weights_only=True)  # no code runs
     assert raw["format"] == "sharedspace-predictor" and raw["training"]["epoch"] == 3
     m2 = build_model(load_checkpoint(p))
@@ -60,7 +64,8 @@ def test_refuses_other_formats(tmp_path):
     torch.save({"weight": torch.zeros(2)}, p)
     with pytest.raises(CheckpointError, match="not a sharedspace-predictor checkpoint"):
         load_checkpoint(p)
-    torch.save({"format": "sharedspace-predictor", "format_version": 99, "kind": "learned", "config": {}, "state_dict": {}, "meta": {}}, p)
+    torch.save({"format": "sharedspace-predictor", "format_version": 99, "kind": "learned", "config": {},
+                "state_dict": {}, "meta": {}}, p)
     with pytest.raises(CheckpointError, match="format_version 99"):
         load_checkpoint(p)
 

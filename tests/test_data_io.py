@@ -70,7 +70,8 @@ def test_velocity_columns_are_checked_but_never_used(tmp_path):
 
 
 def test_gaps_are_kept_as_absence(tmp_path):
-    rows = ["0,1,0,0,ped,0", "1,1,1,0,ped,0.5", "4,1,4,0,ped,2.0", "5,1,5,0,ped,2.5", "2,2,0,0,ped,1.0", "3,2,0,0,ped,1.5"]
+    rows = ["0,1,0,0,ped,0", "1,1,1,0,ped,0.5", "4,1,4,0,ped,2.0", "5,1,5,0,ped,2.5", "2,2,0,0,ped,1.0",
+            "3,2,0,0,ped,1.5"]
     rec = load_csv(write(tmp_path, csv_text(rows)))
     assert rec.present[:, 0].tolist() == [True, True, False, False, True, True]
     # a new presence run starts unknown (0), neither a jump over the gap nor a copy of the next frame
@@ -87,7 +88,8 @@ def test_missing_frames_leave_empty_slots(tmp_path):
 
 
 def test_several_scenes(tmp_path):
-    text = "frame_id,agent_id,pos_x,pos_y,label,timestamp,scene_id\n0,1,0,0,ped,0,a\n1,1,1,0,ped,0.5,a\n0,1,5,5,car,0,b\n1,1,6,5,car,0.5,b\n"
+    text = ("frame_id,agent_id,pos_x,pos_y,label,timestamp,scene_id\n0,1,0,0,ped,0,a\n1,1,1,0,ped,0.5,a\n"
+            "0,1,5,5,car,0,b\n1,1,6,5,car,0.5,b\n")
     p = write(tmp_path, text)
     scenes = read_scenes(p)
     assert [s.scene_id for s in scenes] == ["a", "b"]
@@ -191,7 +193,8 @@ def test_error_agent_with_two_labels(tmp_path):
 
 
 def test_error_unknown_label(tmp_path):
-    expect_error(tmp_path, with_row(3, "0,2,5.0,5.0,tram,0.0"), "unknown label 'tram'.*label_map", line=5, column="label")
+    expect_error(tmp_path, with_row(3, "0,2,5.0,5.0,tram,0.0"), "unknown label 'tram'.*label_map", line=5,
+                 column="label")
 
 
 def test_error_non_uniform_timestamps(tmp_path):
@@ -201,7 +204,8 @@ def test_error_non_uniform_timestamps(tmp_path):
 
 def test_error_one_late_frame_is_named(tmp_path):
     rows = [f"{k},1,{k},0,ped,{0.5 * k + (0.02 if k == 7 else 0.0)}" for k in range(12)]  # 4 % of a frame late
-    expect_error(tmp_path, csv_text(rows), r"timestamp 3.52 at frame 7 is 4% of a frame off the uniform grid.*at most 1%", line=9)
+    expect_error(tmp_path, csv_text(rows),
+                 r"timestamp 3.52 at frame 7 is 4% of a frame off the uniform grid.*at most 1%", line=9)
 
 
 def test_near_uniform_timestamps_are_accepted_with_a_fitted_dt(tmp_path):
@@ -209,7 +213,8 @@ def test_near_uniform_timestamps_are_accepted_with_a_fitted_dt(tmp_path):
     k = np.arange(40)
     t = 10.0 + 0.5004 * k + rng.uniform(-0.002, 0.002, k.size)  # a 1.998 Hz clock with 4 ms of jitter
     rows = [f"{i},1,{0.6 * i},0,ped,{float(ti)!r}" for i, ti in zip(k, t, strict=True)]
-    rows += [f"{i},2,0,{0.3 * i},ped,{float(ti)!r}" for i, ti in zip(k[::3], t[::3], strict=True)]  # frames in between missing
+    # frames in between missing
+    rows += [f"{i},2,0,{0.3 * i},ped,{float(ti)!r}" for i, ti in zip(k[::3], t[::3], strict=True)]
     rec = load_csv(write(tmp_path, csv_text(rows)))
     slope, intercept = np.polyfit(k, t, 1)  # least squares, as documented
     assert rec.dt == pytest.approx(slope, rel=1e-9) and rec.times[0] == pytest.approx(intercept, abs=1e-9)

@@ -15,7 +15,8 @@ def brute_force_windows(rec, cfg):
     out = []
     for s in range(0, rec.num_frames - L + 1, cfg.stride):
         block = rec.present[s : s + L]
-        targets = [n for n in range(rec.num_agents) if block[:, n].all() and rec.agent_class[n] == AgentClass.PEDESTRIAN]
+        targets = [n for n in range(rec.num_agents)
+                   if block[:, n].all() and rec.agent_class[n] == AgentClass.PEDESTRIAN]
         if not targets:
             continue
         others = [n for n in range(rec.num_agents) if block[:, n].any() and n not in targets]
@@ -191,7 +192,8 @@ def test_split_by_time_within_each_scene():
             got = np.intersect1d(getattr(sp, name), mine) - mine[0]
             assert len(got)
             np.testing.assert_array_equal(got, getattr(ref, name))
-        assert sp.scene_frames[rec.scene_id] == {"test": ref.test_frames, "train": ref.train_frames, "val": ref.val_frames}
+        assert sp.scene_frames[rec.scene_id] == {"test": ref.test_frames, "train": ref.train_frames,
+                                                 "val": ref.val_frames}
     assert "by time within each of 3 scenes" in sp.describe()
 
 

@@ -180,7 +180,12 @@ def test_closest_approach_columns_on_a_constructed_scene():
     np.testing.assert_allclose(obs["pedestrians"][1, -2:], [np.sqrt(5.0), 2.0], atol=1e-5)
     # B at (-2 + 0.5 k, 0), ego (k, 0): nearest at k = 1, 2.5 m
     np.testing.assert_allclose(obs["pedestrians"][0, -2:], [2.5, 0.5], atol=1e-5)
-    np.testing.assert_allclose(obs["pedestrians"][1, :16], make_env(b.build(), forecaster="constant_velocity", **PAPER_CONFIG).reset(options={"scenario_id": 0})[0]["pedestrians"][1], atol=1e-6)
+    np.testing.assert_allclose(
+        obs["pedestrians"][1, :16],
+        make_env(b.build(), forecaster="constant_velocity", **PAPER_CONFIG).reset(
+            options={"scenario_id": 0})[0]["pedestrians"][1],
+        atol=1e-6,
+    )
     assert obs in env.observation_space
     # without forecasts the agents stand still: A at (3, 4) is nearest at k = 3 (4 m), B at k = 1 (3 m)
     env = make_env(b.build(), forecaster="none", **PAPER_CONFIG, **cpa)
@@ -322,8 +327,10 @@ def test_merge_options_merges_the_same_type_and_replaces_another():
     from sharedspace_env.env import merge_options
 
     uni = {"type": "Unicycle", "max_speed": 4.0, "allow_reverse": True}
-    assert merge_options(uni, {"allow_reverse": False}) == {"type": "Unicycle", "max_speed": 4.0, "allow_reverse": False}
-    assert merge_options(uni, {"type": "Unicycle", "max_speed": 2.0}) == {"type": "Unicycle", "max_speed": 2.0, "allow_reverse": True}
+    assert merge_options(uni, {"allow_reverse": False}) == {"type": "Unicycle", "max_speed": 4.0,
+                                                            "allow_reverse": False}
+    assert merge_options(uni, {"type": "Unicycle", "max_speed": 2.0}) == {"type": "Unicycle", "max_speed": 2.0,
+                                                                          "allow_reverse": True}
     assert merge_options(uni, {"type": "ContinuousAction"}) == {"type": "ContinuousAction"}
     assert merge_options({"a": 1}, {"b": 2}) == {"a": 1, "b": 2}  # untyped dicts merge, no "type" added
     assert uni == {"type": "Unicycle", "max_speed": 4.0, "allow_reverse": True}  # inputs untouched

@@ -22,7 +22,8 @@ def scene():
 
 
 def make_env(**config):
-    base = {"recording": scene(), "scenario_protocol": "all", "split": "all", **PAPER_CONFIG, "other_vehicles": "observe"}
+    base = {"recording": scene(), "scenario_protocol": "all", "split": "all", **PAPER_CONFIG,
+            "other_vehicles": "observe"}
     return SharedSpaceEnv(config={**base, **config})
 
 
@@ -128,7 +129,8 @@ def test_pcg_cached_is_ego_independent_and_memoised():
     obs2_a, _ = env2.reset(options={"scenario_id": 0})
     w2 = env2.replay
     rows = range(w2.start_row, w2.start_row + env2.scenario.max_steps + 1)
-    assert len(fake2.calls) == sum(bool((w2.present[r] & w2.is_pedestrian).any()) for r in rows)  # rows with pedestrians
+    # rows with pedestrians
+    assert len(fake2.calls) == sum(bool((w2.present[r] & w2.is_pedestrian).any()) for r in rows)
     np.testing.assert_array_equal(fake2.calls[0][0], first[0])
     obs2_b = [env2.step(np.zeros(2, dtype=np.float32))[0] for _ in range(3)]
     for a, b in zip([obs_a] + obs_b, [obs2_a] + obs2_b, strict=True):

@@ -40,7 +40,8 @@ def test_human_driver_needs_replay_mode():
 
     from predictor.data.synthetic import car_passing_group
 
-    env = gym.make("sharedspace_env:SharedSpace-v0", config={"recording": car_passing_group(), "scenario_protocol": "all", "split": "all"})
+    env = gym.make("sharedspace_env:SharedSpace-v0",
+                   config={"recording": car_passing_group(), "scenario_protocol": "all", "split": "all"})
     with pytest.raises(ValueError, match="Replay"):
         HumanDriver(env)
 

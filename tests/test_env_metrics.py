@@ -25,7 +25,8 @@ def test_clopper_pearson_closed_forms_and_known_values():
 
 
 def info(step, d, speed, travelled=0.0, **flags):
-    base = dict(scenario_id=7, step=step, is_success=False, collision=False, vehicle_collision=False, out_of_bounds=False, timeout=False)
+    base = dict(scenario_id=7, step=step, is_success=False, collision=False, vehicle_collision=False,
+                out_of_bounds=False, timeout=False)
     base.update(flags)
     return {**base, "min_distance": d, "intrusion": d < 1.0, "speed": speed, "distance_travelled": travelled}
 

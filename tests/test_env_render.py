@@ -26,7 +26,8 @@ def count(frame, color, tol=3):
 
 def test_rgb_array_frame_has_the_scene():
     env = SharedSpaceEnv(
-        config={"recording": scene(), "scenario_protocol": "all", "split": "all", "forecaster": "constant_velocity", "screen_width": 400, "screen_height": 300},
+        config={"recording": scene(), "scenario_protocol": "all", "split": "all", "forecaster": "constant_velocity",
+                "screen_width": 400, "screen_height": 300},
         render_mode="rgb_array",
     )
     env.reset(options={"scenario_id": 0})
@@ -48,7 +49,8 @@ def test_rgb_array_frame_has_the_scene():
 
 
 def test_recorder_captures_intermediate_frames(tmp_path):
-    env = SharedSpaceEnv(config={"recording": scene(), "scenario_protocol": "all", "split": "all", "screen_width": 200, "screen_height": 150}, render_mode="rgb_array")
+    env = SharedSpaceEnv(config={"recording": scene(), "scenario_protocol": "all", "split": "all", "screen_width": 200,
+                                 "screen_height": 150}, render_mode="rgb_array")
     rec = rendering.FrameRecorder(env)
     env.reset(seed=0, options={"scenario_id": 0})
     rec.capture()
@@ -64,7 +66,8 @@ def test_recorder_captures_intermediate_frames(tmp_path):
 
 
 def test_no_intermediate_rendering_without_a_recorder():
-    plain = SharedSpaceEnv(config={"recording": scene(), "scenario_protocol": "all", "split": "all", "screen_width": 200, "screen_height": 150}, render_mode="rgb_array")
+    plain = SharedSpaceEnv(config={"recording": scene(), "scenario_protocol": "all", "split": "all",
+                                   "screen_width": 200, "screen_height": 150}, render_mode="rgb_array")
     plain.reset(options={"scenario_id": 0})
     plain.render()
     calls = []
@@ -75,7 +78,8 @@ def test_no_intermediate_rendering_without_a_recorder():
 
 def test_rendering_does_not_change_the_episode():
     """The tick-by-tick path used while recording gives bit-identical results to the batched path."""
-    cfg = {"recording": scene(), "scenario_protocol": "all", "split": "all", "screen_width": 120, "screen_height": 90, "forecaster": "constant_velocity"}
+    cfg = {"recording": scene(), "scenario_protocol": "all", "split": "all", "screen_width": 120, "screen_height": 90,
+           "forecaster": "constant_velocity"}
     a = SharedSpaceEnv(config=cfg, render_mode="rgb_array")
     b = SharedSpaceEnv(config=cfg)
     rec = rendering.FrameRecorder(a)

@@ -40,7 +40,8 @@ def test_pedestrian_paths_interpolate_the_forecast_linearly():
 
 
 def test_unicycle_paths_turn_then_drive_straight():
-    pos, heading = unicycle_paths(np.array([1.0, 1.0]), 0.0, np.array([2.0, 0.0]), np.array([np.pi / 2, 0.0]), np.array([0.5, 1.0]))
+    pos, heading = unicycle_paths(np.array([1.0, 1.0]), 0.0, np.array([2.0, 0.0]), np.array([np.pi / 2, 0.0]),
+                                  np.array([0.5, 1.0]))
     np.testing.assert_allclose(pos[0], [[1, 2], [1, 3]], atol=1e-12)
     np.testing.assert_allclose(pos[1], [[1, 1], [1, 1]])
     np.testing.assert_allclose(heading, [np.pi / 2, 0.0])

@@ -16,7 +16,8 @@ def make_env(rec, **config) -> SharedSpaceEnv:
 
 
 def car_scene(frames: int = 21, speed: float = 2.0, extra=()) -> "SceneBuilder":
-    """The ego car drives along +x from (0, 0) at ``speed`` m/s for ``frames`` frames; far walkers fix the plaza size."""
+    """The ego car drives along +x from (0, 0) at ``speed`` m/s for ``frames`` frames; far walkers fix the plaza
+    size."""
     b = SceneBuilder(frames)
     b.add((0.0, 0.0), (speed, 0.0), cls=AgentClass.VEHICLE)
     b.add((-5.0, -3.0), (0.0, 0.0))
@@ -225,7 +226,8 @@ def test_unicycle_reverse_speed_limit(options, lowest):
 def test_constant_speed_baseline_holds_the_start_speed_under_any_reverse_limit(options):
     from agents.evaluate import ConstantSpeedPolicy
 
-    env = make_env(car_scene().build(), **{**PAPER_CONFIG, "action": {"type": "Unicycle", **options}, "forecaster": "none"})
+    env = make_env(car_scene().build(),
+                   **{**PAPER_CONFIG, "action": {"type": "Unicycle", **options}, "forecaster": "none"})
     obs, info = env.reset(seed=0, options={"scenario_id": 0})
     policy = ConstantSpeedPolicy()
     policy.reset(env, obs, info)
@@ -237,7 +239,8 @@ def test_constant_speed_baseline_holds_the_start_speed_under_any_reverse_limit(o
 def test_constant_speed_baseline_steers_on_the_bicycles_steering_range(steering):
     from agents.evaluate import ConstantSpeedPolicy
 
-    config = {"forecaster": "none"} if steering is None else {"forecaster": "none", "action": {"steering_range": steering}}
+    config = ({"forecaster": "none"} if steering is None
+              else {"forecaster": "none", "action": {"steering_range": steering}})
     env = make_env(car_scene().build(), **config)
     obs, info = env.reset(seed=0, options={"scenario_id": 0})
     policy = ConstantSpeedPolicy()

@@ -150,7 +150,8 @@ def test_window_grids_shapes_and_batching():
     from predictor.data.synthetic import SceneBuilder
 
     # a car and a pedestrian heading for the same point at the same time
-    ws = build_windows(SceneBuilder(20).add((18.0, 0.0), (0.0, 1.1)).add((0.0, 5.0), (4.0, 0.0), cls="vehicle").add((10.0, 10.0), (0.0, -1.0)).build())
+    ws = build_windows(SceneBuilder(20).add((18.0, 0.0), (0.0, 1.1)).add((0.0, 5.0), (4.0, 0.0), cls="vehicle")
+                       .add((10.0, 10.0), (0.0, -1.0)).build())
     gp, gv = window_grids(ws, chunk=3)
     W, L, M = ws.present.shape
     assert gp.shape == (W, L, M, 8) and gv.shape == (W, L, M, 8)

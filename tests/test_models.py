@@ -47,8 +47,11 @@ def test_loss_falls(plaza, name, loss):
 
 
 def test_model_inputs_match_variant():
-    assert set(n for n, _ in TrajectoryLSTM(ModelConfig("vanilla-lstm")).named_children()) == {"disp_embed", "cell", "head"}
-    assert hasattr(TrajectoryLSTM(ModelConfig("pcg")), "veh_embed") and hasattr(TrajectoryLSTM(ModelConfig("pcg")), "ped_embed")
+    assert set(n for n, _ in TrajectoryLSTM(ModelConfig("vanilla-lstm")).named_children()) == {
+        "disp_embed", "cell", "head"
+    }
+    assert (hasattr(TrajectoryLSTM(ModelConfig("pcg")), "veh_embed")
+            and hasattr(TrajectoryLSTM(ModelConfig("pcg")), "ped_embed"))
     assert not hasattr(TrajectoryLSTM(ModelConfig("p-cg")), "veh_embed")
     assert not hasattr(TrajectoryLSTM(ModelConfig("v-cg")), "ped_embed")
     m = TrajectoryLSTM(ModelConfig("social-lstm"))
@@ -106,13 +109,14 @@ def _obs(rec_fn=straight_walkers):
 
 def test_constant_velocity_on_straight_walkers():
     b, O, ws = _obs()
-    mean, cov, rolled = constant_velocity(b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O], b["agent_class"], pred_len=ws.pred_len, dt=ws.dt)
+    mean, cov, rolled = constant_velocity(b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O],
+                                          b["agent_class"], pred_len=ws.pred_len, dt=ws.dt)
     true = b["positions"][:, O:].transpose(1, 2)
     assert torch.allclose(mean[0][rolled], true[rolled], atol=1e-4)
     assert float(cov.abs().max()) < 1e-5  # no noise -> (numerically) zero covariance
     noisy, _, _ = constant_velocity(
-        b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O], b["agent_class"], pred_len=ws.pred_len, dt=ws.dt,
-        n_samples=5, config=ConstantVelocityConfig(0.2, 0.1), generator=torch.Generator().manual_seed(0),
+        b["positions"][:, :O], b["velocities"][:, :O], b["present"][:, :O], b["agent_class"], pred_len=ws.pred_len,
+        dt=ws.dt, n_samples=5, config=ConstantVelocityConfig(0.2, 0.1), generator=torch.Generator().manual_seed(0),
     )
     assert noisy.shape[0] == 5 and not torch.allclose(noisy[0], noisy[1])
     # the noise turns and scales the velocity, the start point is the last observation

@@ -16,7 +16,8 @@ from predictor.train import PredictorTrainConfig, train
 def _synthetic_splits():
     ws = build_windows(random_plaza(80, pedestrians=14, seed=2))
     n = len(ws)
-    return ws.subset(np.arange(0, int(0.7 * n))), ws.subset(np.arange(int(0.7 * n), n)), "synthetic plaza, first 70 % / last 30 % of windows"
+    return (ws.subset(np.arange(0, int(0.7 * n))), ws.subset(np.arange(int(0.7 * n), n)),
+            "synthetic plaza, first 70 % / last 30 % of windows")
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +27,8 @@ def tiny_runs(tmp_path_factory):
     logs: list[str] = []
     paths = {}
     for name in ("pcg", "linear", "constant-velocity"):
-        paths[name] = train(name, d / name, PredictorTrainConfig(epochs=2, batch_size=8), progress=False, windows=windows, log=logs.append)
+        paths[name] = train(name, d / name, PredictorTrainConfig(epochs=2, batch_size=8), progress=False,
+                            windows=windows, log=logs.append)
     return d, paths, logs
 
 
@@ -38,7 +40,8 @@ def test_train_writes_checkpoints_history_and_resumes(tiny_runs):
     assert [h["epoch"] for h in hist] == [0, 1] and all("val_ade" in h for h in hist)
     # resume to 3 epochs: continues at epoch 2, does not restart
     out: list[str] = []
-    train("pcg", run, PredictorTrainConfig(epochs=3, batch_size=8), resume=True, progress=False, windows=_synthetic_splits(), log=out.append)
+    train("pcg", run, PredictorTrainConfig(epochs=3, batch_size=8), resume=True, progress=False,
+          windows=_synthetic_splits(), log=out.append)
     assert any("resumed" in s and "epoch 2" in s for s in out)
     assert [h["epoch"] for h in json.loads((run / "history.json").read_text())] == [0, 1, 2]
 
@@ -48,9 +51,12 @@ def test_a_resumed_run_is_the_same_as_an_uninterrupted_one(tmp_path):
     from predictor.checkpoint import load_checkpoint
 
     windows = _synthetic_splits()
-    train("vanilla-lstm", tmp_path / "straight", PredictorTrainConfig(epochs=3, batch_size=8), progress=False, windows=windows, log=lambda _: None)
-    train("vanilla-lstm", tmp_path / "resumed", PredictorTrainConfig(epochs=2, batch_size=8), progress=False, windows=windows, log=lambda _: None)
-    train("vanilla-lstm", tmp_path / "resumed", PredictorTrainConfig(epochs=3, batch_size=8), resume=True, progress=False, windows=windows, log=lambda _: None)
+    train("vanilla-lstm", tmp_path / "straight", PredictorTrainConfig(epochs=3, batch_size=8), progress=False,
+          windows=windows, log=lambda _: None)
+    train("vanilla-lstm", tmp_path / "resumed", PredictorTrainConfig(epochs=2, batch_size=8), progress=False,
+          windows=windows, log=lambda _: None)
+    train("vanilla-lstm", tmp_path / "resumed", PredictorTrainConfig(epochs=3, batch_size=8), resume=True,
+          progress=False, windows=windows, log=lambda _: None)
     a = load_checkpoint(tmp_path / "straight" / "last.pt")["state_dict"]
     b = load_checkpoint(tmp_path / "resumed" / "last.pt")["state_dict"]
     assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)
@@ -58,7 +64,8 @@ def test_a_resumed_run_is_the_same_as_an_uninterrupted_one(tmp_path):
 
 def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
     _, paths, _ = tiny_runs
-    rc = main(["evaluate", "--runs", f"pcg={paths['pcg']}", f"linear={paths['linear']}", f"constant-velocity={paths['constant-velocity']}",
+    rc = main(["evaluate", "--runs", f"pcg={paths['pcg']}", f"linear={paths['linear']}",
+               f"constant-velocity={paths['constant-velocity']}",
                "--out", str(tmp_path), "--max-windows", "12", "--samples", "3"])
     assert rc == 0
     md = (tmp_path / "tables.md").read_text()
@@ -88,8 +95,8 @@ def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
 
     for name in ("pv-cg", "pv-cg-env-holdout"):
         shutil.copy(tmp_path / "tables.json", tmp_path / f"bundled_{name}.json")
-    assert main(["evaluate", "--runs", f"pcg={paths['pcg']}", "--out", str(tmp_path), "--max-windows", "12", "--samples", "3",
-                 "--noise", "0,0.01", "--name", "bundled_pv-cg"]) == 0
+    assert main(["evaluate", "--runs", f"pcg={paths['pcg']}", "--out", str(tmp_path), "--max-windows", "12",
+                 "--samples", "3", "--noise", "0,0.01", "--name", "bundled_pv-cg"]) == 0
     card = render(tmp_path, "abc123")
     assert "Gaussian tracking noise" in card and "| PV-CollisionGrid |" in card
     assert "## `pv-cg` (pv-cg.pt)" in card and "## `pv-cg-env-holdout`" in card
@@ -115,7 +122,8 @@ def test_evaluate_rejects_bad_runs(tiny_runs, hbs, tmp_path):
 def test_figure_cli(tiny_runs, hbs, tmp_path):
     _, paths, _ = tiny_runs
     out = tmp_path / "fig.png"
-    assert main(["figure", "--runs", f"pcg={paths['pcg']}", f"constant-velocity={paths['constant-velocity']}", "--out", str(out), "--samples", "3"]) == 0
+    assert main(["figure", "--runs", f"pcg={paths['pcg']}", f"constant-velocity={paths['constant-velocity']}",
+                 "--out", str(out), "--samples", "3"]) == 0
     assert out.stat().st_size > 10_000
 
 
@@ -151,7 +159,8 @@ def test_calibrate_cli_round_trip(tiny_runs, tmp_path, monkeypatch, capsys):
     cfg = {k: v for k, v in ck["config"].items() if k != "sample_scale"}
     cfg["variance_scale"] = [1.0] * 6
     meta = {k: v for k, v in ck["meta"].items() if k != "holdout"}
-    old = save_checkpoint(tmp_path / "old.pt", kind="learned", config=cfg, state_dict=ck["state_dict"], meta=meta, training={"epoch": 1})
+    old = save_checkpoint(tmp_path / "old.pt", kind="learned", config=cfg, state_dict=ck["state_dict"], meta=meta,
+                          training={"epoch": 1})
     train_ws, val_ws, note = _synthetic_splits()
     asked = []
 
@@ -191,12 +200,13 @@ def test_every_predictor_command_takes_dut(tiny_runs, dut, tmp_path):
     _, paths, _ = tiny_runs
     cv = tmp_path / "cv"
     assert main(["train", "--model", "constant-velocity", "--data", "dut", "--out", str(cv)]) == 0
-    assert main(["evaluate", "--runs", f"constant-velocity={cv / 'best.pt'}", f"pcg={paths['pcg']}", "--data", "dut", "--scene", clip,
-                 "--out", str(tmp_path), "--name", "dut", "--samples", "3"]) == 0
+    assert main(["evaluate", "--runs", f"constant-velocity={cv / 'best.pt'}", f"pcg={paths['pcg']}", "--data", "dut",
+                 "--scene", clip, "--out", str(tmp_path), "--name", "dut", "--samples", "3"]) == 0
     header = json.loads((tmp_path / "dut.json").read_text())["header"]
     assert "dut" in header["data"] and header["windows"] > 0
     assert main(["calibrate", "--data", "dut", "--keep-variance-scale", str(paths["pcg"])]) == 0
-    assert main(["figure", "--runs", f"pcg={paths['pcg']}", "--data", "dut", "--scene", clip, "--out", str(tmp_path / "f.png"), "--samples", "2"]) == 0
+    assert main(["figure", "--runs", f"pcg={paths['pcg']}", "--data", "dut", "--scene", clip,
+                 "--out", str(tmp_path / "f.png"), "--samples", "2"]) == 0
     assert main(["noise-gain", "--runs", f"pcg={paths['pcg']}", "--data", "dut", "--max-targets", "10"]) == 0
 
 
@@ -204,4 +214,5 @@ def test_every_predictor_command_takes_dut(tiny_runs, dut, tmp_path):
 def test_a_recording_at_another_rate_is_refused_with_how_to_resample(tiny_runs, dut, tmp_path):
     _, paths, _ = tiny_runs
     with pytest.raises(SystemExit, match=r"error: .*4 Hz.*2 Hz.*resample"):
-        main(["evaluate", "--runs", f"pcg={paths['pcg']}", "--data", "dut", "--resample", "4", "--out", str(tmp_path), "--samples", "2"])
+        main(["evaluate", "--runs", f"pcg={paths['pcg']}", "--data", "dut", "--resample", "4", "--out", str(tmp_path),
+              "--samples", "2"])

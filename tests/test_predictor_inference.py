@@ -18,7 +18,8 @@ from predictor.train import Tensors, predict_tensors
 def tiny(tmp_path_factory):
     torch.manual_seed(0)
     m = TrajectoryLSTM(ModelConfig(model="pcg", embedding=8, hidden=16))
-    p = save_checkpoint(tmp_path_factory.mktemp("ck") / "tiny.pt", kind="learned", config=m.config.to_dict(), state_dict=m.state_dict(), meta={"obs_len": 6, "pred_len": 6, "dt": 0.5})
+    p = save_checkpoint(tmp_path_factory.mktemp("ck") / "tiny.pt", kind="learned", config=m.config.to_dict(),
+                        state_dict=m.state_dict(), meta={"obs_len": 6, "pred_len": 6, "dt": 0.5})
     return Predictor.load(str(p))
 
 

@@ -24,7 +24,9 @@ def test_noisy_windows_perturb_only_the_observed_frames_reproducibly():
     assert np.array_equal(a.positions, b.positions)
     assert np.array_equal(a.positions[:, O:], ws.positions[:, O:])  # the scored future is as recorded
     d = (a.positions[:, :O] - ws.positions[:, :O])[ws.present[:, :O]]
-    assert 0.015 < d.std() < 0.025 and np.all(a.positions[:, :O][~ws.present[:, :O]] == ws.positions[:, :O][~ws.present[:, :O]])
+    assert 0.015 < d.std() < 0.025 and np.all(
+        a.positions[:, :O][~ws.present[:, :O]] == ws.positions[:, :O][~ws.present[:, :O]]
+    )
     assert noisy_windows(ws, 0.0) is ws
     t = noisy_windows(ws, 0.02, seed=5, agents="targets")
     n = noisy_windows(ws, 0.02, seed=5, agents="neighbours")
@@ -52,8 +54,8 @@ def test_noise_augmentation_levels():
     s = aug.sample(20000, rng)
     assert abs((s == 0).mean() - 0.25) < 0.02 and s.max() <= 0.06 and s[s > 0].min() >= 0.002
     assert not NoiseAugmentation().active and np.all(NoiseAugmentation().sample(5, rng) == 0)
-    for bad in ({"max_sigma": -1.0}, {"max_sigma": 0.05, "zero_fraction": 2.0}, {"max_sigma": 0.05, "distribution": "normal"},
-                {"max_sigma": 0.05, "distribution": "log-uniform"}):
+    for bad in ({"max_sigma": -1.0}, {"max_sigma": 0.05, "zero_fraction": 2.0},
+                {"max_sigma": 0.05, "distribution": "normal"}, {"max_sigma": 0.05, "distribution": "log-uniform"}):
         with pytest.raises(ValueError):
             NoiseAugmentation(**bad)
 
@@ -65,7 +67,8 @@ def test_least_squares_map_is_exact_on_constant_velocity_tracks():
     pos = torch.from_numpy(ws.positions[:, :O])
     pres = torch.from_numpy(ws.present[:, :O])
     vel = history_velocities(pos, pres, ws.dt)
-    mean, rolled = least_squares_map(pos, vel, pres, torch.from_numpy(ws.agent_class.astype(np.int64)), w, b, pred_len=ws.pred_len, dt=ws.dt)
+    mean, rolled = least_squares_map(pos, vel, pres, torch.from_numpy(ws.agent_class.astype(np.int64)), w, b,
+                                     pred_len=ws.pred_len, dt=ws.dt)
     true = np.transpose(ws.positions[:, O:], (0, 2, 1, 3))
     tg = ws.is_target
     np.testing.assert_allclose(mean[0].numpy()[tg], true[tg], atol=1e-3)

@@ -80,7 +80,8 @@ def test_switches_need_future_and_parse():
     model = TrajectoryLSTM(ModelConfig(model="pcg", embedding=8, hidden=16)).eval()
     x = torch.zeros(1, 6, 2, 2)
     with pytest.raises(ValueError, match="true future"):
-        rollout(model, x, x, torch.ones(1, 6, 2, dtype=torch.bool), torch.zeros(1, 2), pred_len=6, dt=0.5, protocol=Protocol(true_vehicle_future=True))
+        rollout(model, x, x, torch.ones(1, 6, 2, dtype=torch.bool), torch.zeros(1, 2), pred_len=6, dt=0.5,
+                protocol=Protocol(true_vehicle_future=True))
     assert Protocol.parse("leak-free") == Protocol()
     assert Protocol.parse("acd") == Protocol(True, True, True)
     assert Protocol.parse("c").label() == "reference-code protocol (c)"
@@ -142,7 +143,8 @@ def test_sample_scale_scales_only_the_coherent_noise(scene):
     def run(scale, sampling="coherent", n=4):
         model.config.sample_scale = scale
         with torch.inference_mode():
-            return predict_tensors(model, t, idx, n_samples=n, generator=torch.Generator().manual_seed(3), sampling=sampling)
+            return predict_tensors(model, t, idx, n_samples=n, generator=torch.Generator().manual_seed(3),
+                                   sampling=sampling)
 
     det_mean, det_cov, _ = run(1.0, n=0)
     zero_mean, zero_cov, _ = run(0.0)

@@ -136,7 +136,8 @@ def download_file(
         try:
             with urllib.request.urlopen(url, timeout=timeout) as resp, open(tmp, "wb") as out:
                 total = int(resp.headers.get("Content-Length") or 0) or None
-                with tqdm(total=total, unit="B", unit_scale=True, desc=f"downloading {dest.name}", disable=not progress) as bar:
+                with tqdm(total=total, unit="B", unit_scale=True, desc=f"downloading {dest.name}",
+                          disable=not progress) as bar:
                     for chunk in iter(lambda: resp.read(1 << 16), b""):
                         out.write(chunk)
                         h.update(chunk)

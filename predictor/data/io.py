@@ -84,7 +84,8 @@ def read_scenes(
         while header is not None and not any(h.strip() for h in header):
             header = next(reader, None)
         if header is None:
-            raise DataError(path, "the file is empty; expected a header line with columns " + ", ".join(REQUIRED_COLUMNS))
+            raise DataError(path,
+                            "the file is empty; expected a header line with columns " + ", ".join(REQUIRED_COLUMNS))
         header_line = reader.line_num
         names = [h.strip().lower() for h in header]
         cols = {n: i for i, n in enumerate(names)}
@@ -199,7 +200,8 @@ def _floats(path, values: np.ndarray, line_no: np.ndarray, name: str) -> np.ndar
     bad = ~np.isfinite(arr)
     if bad.any():
         i = int(np.argmax(bad))
-        raise DataError(path, f"expected a finite number, found {str(values[i]).strip()!r}", line=int(line_no[i]), column=name)
+        raise DataError(path, f"expected a finite number, found {str(values[i]).strip()!r}", line=int(line_no[i]),
+                        column=name)
     return arr
 
 
@@ -208,7 +210,8 @@ def _integers(path, values: np.ndarray, line_no: np.ndarray, name: str) -> np.nd
     frac = arr != np.round(arr)
     if frac.any():
         i = int(np.argmax(frac))
-        raise DataError(path, f"expected an integer, found {str(values[i]).strip()!r}", line=int(line_no[i]), column=name)
+        raise DataError(path, f"expected an integer, found {str(values[i]).strip()!r}", line=int(line_no[i]),
+                        column=name)
     return arr.astype(np.int64)
 
 
@@ -221,7 +224,8 @@ def _build(path, name, scene, frame, agent, px, py, ts, labels, line_no, mapping
         i, j = order[dup[0]], order[dup[0] + 1]
         first, second = sorted((int(line_no[i]), int(line_no[j])))
         raise DataError(
-            path, f"duplicate row for frame {frame[i]}, agent {agent[i]} (first at line {first})", line=second, column="agent_id"
+            path, f"duplicate row for frame {frame[i]}, agent {agent[i]} (first at line {first})", line=second,
+            column="agent_id"
         )
 
     # one label per agent
@@ -262,7 +266,8 @@ def _build(path, name, scene, frame, agent, px, py, ts, labels, line_no, mapping
             row = frame_first[k + 1]
             raise DataError(
                 path,
-                f"timestamp {frame_t[k + 1]:g} at frame {frames[k + 1]} is not after {frame_t[k]:g} at frame {frames[k]} "
+                f"timestamp {frame_t[k + 1]:g} at frame {frames[k + 1]} is not after {frame_t[k]:g} "
+                f"at frame {frames[k]} "
                 f"(dt must be positive; rows must have timestamps increasing with frame_id)",
                 line=int(line_no[row]),
                 column="timestamp",
@@ -272,7 +277,8 @@ def _build(path, name, scene, frame, agent, px, py, ts, labels, line_no, mapping
             k = grid.worst(frame_t)
             raise DataError(
                 path,
-                f"timestamp {frame_t[k]:g} at frame {frames[k]} is {grid.deviation[k]:.0%} of a frame off the uniform grid "
+                f"timestamp {frame_t[k]:g} at frame {frames[k]} is {grid.deviation[k]:.0%} of a frame off the "
+                "uniform grid "
                 f"{grid.t0:g} + k * {grid.dt:.6g} s fitted to the file (at most {RATE_TOLERANCE:.0%} allowed); "
                 "resample the recording onto a uniform clock",
                 line=int(line_no[frame_first[k]]),

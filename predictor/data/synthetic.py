@@ -46,7 +46,8 @@ class SceneBuilder:
         last = self.num_frames - 1 if last is None else last
         if not 0 <= first <= last < self.num_frames:
             raise ValueError(f"need 0 <= first <= last < {self.num_frames}, got first={first}, last={last}")
-        self.tracks.append(_Track(np.asarray(start, float), np.asarray(velocity, float), first, last, AgentClass.parse(cls), noise))
+        self.tracks.append(_Track(np.asarray(start, float), np.asarray(velocity, float), first, last,
+                                  AgentClass.parse(cls), noise))
         return self
 
     def build(self, source: str = "synthetic") -> Recording:
@@ -122,7 +123,8 @@ def random_plaza(
     """A busy plaza: agents entering and leaving at random times on random straight paths."""
     rng = np.random.default_rng(seed)
     b = SceneBuilder(num_frames, seed=seed)
-    specs = [(AgentClass.PEDESTRIAN, 1.3, pedestrians), (AgentClass.VEHICLE, 4.0, vehicles), (AgentClass.CYCLIST, 3.0, cyclists)]
+    specs = [(AgentClass.PEDESTRIAN, 1.3, pedestrians), (AgentClass.VEHICLE, 4.0, vehicles),
+             (AgentClass.CYCLIST, 3.0, cyclists)]
     for cls, speed, count in specs:
         for _ in range(count):
             first = int(rng.integers(0, num_frames // 3))

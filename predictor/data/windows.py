@@ -185,7 +185,8 @@ class WindowSet:
             scene_ids=self.scene_ids,
         )
 
-    def batches(self, batch_size: int, *, shuffle: bool = False, rng: np.random.Generator | None = None) -> Iterator["WindowSet"]:
+    def batches(self, batch_size: int, *, shuffle: bool = False,
+                rng: np.random.Generator | None = None) -> Iterator["WindowSet"]:
         """Iterate over sub-sets of ``batch_size`` windows (the last may be smaller)."""
         order = np.arange(len(self))
         if shuffle:
@@ -243,8 +244,10 @@ def concatenate_windows(parts: Sequence[WindowSet]) -> WindowSet:
         raise ValueError("concatenate_windows needs at least one WindowSet")
     first = parts[0]
     for p in parts[1:]:
-        if (p.obs_len, p.pred_len) != (first.obs_len, first.pred_len) or abs(p.dt - first.dt) > 1e-9 * max(1.0, first.dt):
-            raise ValueError(f"cannot join windows of {p.source!r} ({p.obs_len}+{p.pred_len} frames, dt {p.dt:g} s) with "
+        if ((p.obs_len, p.pred_len) != (first.obs_len, first.pred_len)
+                or abs(p.dt - first.dt) > 1e-9 * max(1.0, first.dt)):
+            raise ValueError(f"cannot join windows of {p.source!r} ({p.obs_len}+{p.pred_len} frames, "
+                             f"dt {p.dt:g} s) with "
                              f"{first.source!r} ({first.obs_len}+{first.pred_len}, dt {first.dt:g} s)")
     names = [np.asarray(p.scene_ids, dtype=str) for p in parts]
     flat = np.concatenate(names)
@@ -253,7 +256,9 @@ def concatenate_windows(parts: Sequence[WindowSet]) -> WindowSet:
     offsets = np.cumsum([0] + [len(n) for n in names[:-1]])
     cfg = WindowConfig(obs_len=first.obs_len, pred_len=first.pred_len)
     joined = _concatenate(parts, np.concatenate(names), "+".join(dict.fromkeys(p.source for p in parts)), first.dt, cfg)
-    return dataclasses.replace(joined, scene_index=np.concatenate([p.scene_index + o for p, o in zip(parts, offsets, strict=True)]))
+    return dataclasses.replace(
+        joined, scene_index=np.concatenate([p.scene_index + o for p, o in zip(parts, offsets, strict=True)])
+    )
 
 
 def _concatenate(parts: list[WindowSet], scene_ids: np.ndarray, source: str, dt: float, cfg: WindowConfig) -> WindowSet:
@@ -525,7 +530,8 @@ def _split_by_time(windows: WindowSet, num_frames: list[int], ids: list[str], na
 def recording_fingerprint(recording: Recording) -> str:
     """A sha256 over the recording's arrays: the cache key's data part."""
     h = hashlib.sha256()
-    for arr in (recording.times, recording.agent_ids, recording.agent_class, recording.positions, recording.velocities, recording.present):
+    for arr in (recording.times, recording.agent_ids, recording.agent_class, recording.positions, recording.velocities,
+                recording.present):
         a = np.ascontiguousarray(arr)
         h.update(str(a.dtype).encode() + str(a.shape).encode())
         h.update(a.tobytes())

@@ -19,7 +19,8 @@ MODELS = ("constant-velocity", "linear", "vanilla-lstm", "pcg")
 TRAININGS = ("hbs", "hbs-noise", "dut", "dut-noise", "hbs+dut", "hbs+dut-noise")
 TRAINING_LABEL = {
     "hbs": ("HBS", "clean"), "hbs-noise": ("HBS", "noise-augmented"), "dut": ("DUT", "clean"),
-    "dut-noise": ("DUT", "noise-augmented"), "hbs+dut": ("HBS + DUT", "clean"), "hbs+dut-noise": ("HBS + DUT", "noise-augmented"),
+    "dut-noise": ("DUT", "noise-augmented"), "hbs+dut": ("HBS + DUT", "clean"),
+    "hbs+dut-noise": ("HBS + DUT", "noise-augmented"),
 }
 
 
@@ -42,15 +43,17 @@ def render(results: dict[str, dict]) -> str:
         "",
     ]
     for k, h in heads.items():
-        lines.append(f"- {k.upper()} test: {h['data']}; {h['windows']} windows, {h['targets']} target slots; `{h['command']}`")
+        lines.append(f"- {k.upper()} test: {h['data']}; {h['windows']} windows, {h['targets']} target slots; "
+                     f"`{h['command']}`")
     lines += [
-        "- deterministic = the mean rollout; best-of-20 joint = the paper's rule (the sampled rollout with the lowest window ADE).",
-        "- constant velocity and linear regression have no weights: their 'training' data only fits the constant-velocity "
-        "sampling noise on that data's validation split (the deterministic forecast is the same).",
+        "- deterministic = the mean rollout; best-of-20 joint = the paper's rule "
+        "(the sampled rollout with the lowest window ADE).",
+        "- constant velocity and linear regression have no weights: their 'training' data only fits the "
+        "constant-velocity sampling noise on that data's validation split (the deterministic forecast is the same).",
         "- mean ± population std over training seeds; ADE / FDE in metres.",
         "",
-        "| model | trained on | training | seeds | HBS test: deterministic | HBS test: best-of-20 joint | DUT test: deterministic "
-        "| DUT test: best-of-20 joint | DUT deterministic ADE vs constant velocity |",
+        "| model | trained on | training | seeds | HBS test: deterministic | HBS test: best-of-20 joint "
+        "| DUT test: deterministic | DUT test: best-of-20 joint | DUT deterministic ADE vs constant velocity |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     cv_dut = None
@@ -91,7 +94,9 @@ def main(argv=None) -> int:
         if p.is_file():
             results[k] = json.loads(p.read_text())
     if not results:
-        raise SystemExit(f"error: no cross_hbs.json or cross_dut.json in {args.results} (run studies/predictor/tables.sh)")
+        raise SystemExit(
+            f"error: no cross_hbs.json or cross_dut.json in {args.results} (run studies/predictor/tables.sh)"
+        )
     text = render(results)
     if args.out:
         atomic_write_text(args.out, text)
