@@ -61,7 +61,7 @@ def constant_velocity(
     pred_len: int,
     dt: float,
     n_samples: int = 0,
-    config: ConstantVelocityConfig = ConstantVelocityConfig(),
+    config: ConstantVelocityConfig | None = None,
     generator: torch.Generator | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Constant-velocity forecasts.
@@ -74,6 +74,8 @@ def constant_velocity(
         (mean (S, B, M, P, 2), cov (S, B, M, P, 2, 2) or zeros, rolled (B, M)). The covariance is
         the linearised spread of the noise around the deterministic path (zero without noise).
     """
+    if config is None:  # the noiseless default
+        config = ConstantVelocityConfig()
     B, O, M = present.shape
     S = max(1, n_samples)
     p0, v0 = positions[:, -1], velocities[:, -1]  # (B, M, 2)
@@ -97,7 +99,8 @@ def constant_velocity(
     n = torch.stack([-u[..., 1], u[..., 0]], -1)
     var_a = (config.speed_std * L) ** 2 + 1e-6
     var_c = (config.heading_std * L) ** 2 + 1e-6
-    cov = var_a[..., None, None] * u.unsqueeze(-1) * u.unsqueeze(-2) + var_c[..., None, None] * n.unsqueeze(-1) * n.unsqueeze(-2)
+    cov = (var_a[..., None, None] * u.unsqueeze(-1) * u.unsqueeze(-2)
+           + var_c[..., None, None] * n.unsqueeze(-1) * n.unsqueeze(-2))
     cov = torch.where(rolled.view(1, B, M, 1, 1, 1), cov, torch.zeros_like(cov)).expand(S, B, M, pred_len, 2, 2)
     return mean, cov, rolled
 
@@ -142,7 +145,8 @@ def least_squares_map(
     return mean.unsqueeze(0), rolled
 
 
-def fit_least_squares_map(features: torch.Tensor, targets: torch.Tensor, ridge: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
+def fit_least_squares_map(features: torch.Tensor, targets: torch.Tensor,
+                          ridge: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
     """Ordinary least squares with an intercept (a tiny ridge term only for numerical safety).
 
     Args:
