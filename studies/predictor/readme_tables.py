@@ -41,7 +41,9 @@ def _read(results: Path, name: str) -> dict | None:
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise UserError(f"{path}: not JSON ({error.msg}, line {error.lineno}); rerun studies/predictor/tables.sh") from None
+        raise UserError(
+            f"{path}: not JSON ({error.msg}, line {error.lineno}); rerun studies/predictor/tables.sh"
+        ) from None
 
 
 def _stat(c: dict | None, digits: int = 3) -> str:
@@ -69,15 +71,16 @@ def _runs(models: dict):
 def clean_table(result: dict) -> list[str]:
     models = result["models"]
     lines = [f"`{_command(result)}` ({result['header']['windows']} windows):", "",
-             "| model, HBS test (ADE / FDE m) | training | seeds | deterministic | best-of-20 joint | paper, best-of-20 |",
+             "| model, HBS test (ADE / FDE m) | training | seeds | deterministic | best-of-20 joint "
+             "| paper, best-of-20 |",
              "|---|---|---|---|---|---|"]
     for name, model, suffix in _runs(models):
         d = models[name]
         learned = len(d.get("training_seeds") or []) > 0 and model not in ("linear", "constant-velocity")
         paper = f"{PAPER[model][0]:.3f} / {PAPER[model][1]:.3f}" if model in PAPER and not suffix else ""
         lines.append(f"| {MODEL_LABELS[model]} | {TRAINING[suffix] if learned or suffix else '-'} | "
-                     f"{len(d['checkpoints'])} | {_pair(d['metrics'], 'deterministic')} | {_pair(d['metrics'], 'joint')} "
-                     f"| {paper} |")
+                     f"{len(d['checkpoints'])} | {_pair(d['metrics'], 'deterministic')} | "
+                     f"{_pair(d['metrics'], 'joint')} | {paper} |")
     return lines
 
 
@@ -116,9 +119,11 @@ def robustness_table(gaussian: dict, walk: dict | None) -> list[str]:
 def cross_table(cross: dict[str, dict]) -> list[str]:
     cmds = " and ".join(f"`{r['header']['command']}`" for r in cross.values())
     lines = [cmds + ":", "",
-             "| model, deterministic ADE / FDE m | trained on | seeds | HBS test | DUT test clips | DUT vs constant velocity |",
+             "| model, deterministic ADE / FDE m | trained on | seeds | HBS test | DUT test clips "
+             "| DUT vs constant velocity |",
              "|---|---|---|---|---|---|"]
-    cv = next((d for n, d in cross.get("dut", {}).get("models", {}).items() if n.startswith("constant-velocity@")), None)
+    dut_models = cross.get("dut", {}).get("models", {})
+    cv = next((d for n, d in dut_models.items() if n.startswith("constant-velocity@")), None)
     for model in ("constant-velocity", "linear", "vanilla-lstm", "pcg"):
         for training, label in CROSS_TRAINING.items():
             name = f"{model}@{training}"
@@ -130,8 +135,10 @@ def cross_table(cross: dict[str, dict]) -> list[str]:
             seeds = max(len(d["checkpoints"]) for d in got.values() if d)
             cells = [_pair(got[k]["metrics"], "deterministic") if got.get(k) else "n/a" for k in ("hbs", "dut")]
             d = got.get("dut")
-            rel = (f"{d['metrics']['deterministic']['ade']['mean'] / cv['metrics']['deterministic']['ade']['mean'] - 1:+.0%}"
-                   if d and cv and model != "constant-velocity" else "")
+            rel = ""
+            if d and cv and model != "constant-velocity":
+                ratio = d["metrics"]["deterministic"]["ade"]["mean"] / cv["metrics"]["deterministic"]["ade"]["mean"]
+                rel = f"{ratio - 1:+.0%}"
             where = label if model not in ("constant-velocity", "linear") else "-"
             lines.append(f"| {MODEL_LABELS[model]} | {where} | {seeds} | {cells[0]} | {cells[1]} | {rel} |")
     return lines
@@ -141,7 +148,9 @@ def render(results: Path) -> str:
     main = _read(results, "tables")
     gaussian = _read(results, "tables_robustness_gaussian")
     if main is None or gaussian is None:
-        raise UserError(f"{results}: no tables.json or tables_robustness_gaussian.json (run studies/predictor/tables.sh)")
+        raise UserError(
+            f"{results}: no tables.json or tables_robustness_gaussian.json (run studies/predictor/tables.sh)"
+        )
     parts = ["# The README's predictor tables", "", "## Clean HBS", ""] + clean_table(main)
     parts += ["", "## Tracking noise", ""] + robustness_table(gaussian, _read(results, "tables_robustness_random-walk"))
     cross = {k: r for k in ("hbs", "dut") if (r := _read(results, f"cross_{k}")) is not None}
