@@ -66,6 +66,11 @@ class MaskedSetPool(nn.Module):
         # Work on the real rows only, packed: padded rows are never read (so their contents, even
         # NaN, cannot matter) and the cost scales with the agents present, not with N (60).
         b_idx, n_idx = th.nonzero(mask > 0.5, as_tuple=True)  # (R,), (R,)
+        if not len(b_idx) and not th.is_grad_enabled():
+            # No real row in the whole batch (e.g. no vehicle in a recording): the output below is
+            # exactly zero, so skip its ~20 ops in the rollout. With gradients the ops run, so that the
+            # parameters get their zero gradients (the optimiser's steps stay the same).
+            return th.zeros(batch, self.out_dim, dtype=self.query.weight.dtype, device=rows.device)
         packed = rows[b_idx, n_idx]  # (R, F)
         h = self.row_encoder(th.cat([packed, context[b_idx]], dim=-1))  # (R, E)
         n_real = h.shape[0]

@@ -109,11 +109,14 @@ def check_vec_env(cfg: TrainConfig) -> str | None:
     return name
 
 
-def make_vec_env(cfg: TrainConfig):
+def make_vec_env(cfg: TrainConfig, step_infos: bool = False):
     """The run's training envs behind :class:`agents.normalize.MaskedVecNormalize`: ``"batched"`` (the
     batched core, :class:`sharedspace_env.vector.SharedSpaceVecEnv`, all envs stepped together in this
     process, with SB3's ``VecMonitor``), ``"dummy"`` (one single env after the other in this process) or
-    ``"subproc"`` (one worker process per env). All three give the same episodes for the same seed."""
+    ``"subproc"`` (one worker process per env). All three give the same episodes for the same seed.
+
+    ``step_infos``: the batched envs build the info dicts of the envs whose episode ended at a step only
+    (all that PPO, the monitor and the normalisation read; the others' are empty) unless True."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     from agents.normalize import MaskedVecNormalize
@@ -122,8 +125,8 @@ def make_vec_env(cfg: TrainConfig):
     if cfg.vec_env == "batched":
         from sharedspace_env.vector import SharedSpaceVecEnv
 
-        venv = VecMonitor(SharedSpaceVecEnv(config, cfg.n_envs, env=check_vec_env(cfg), progress=True),
-                          info_keywords=("is_success",))
+        venv = VecMonitor(SharedSpaceVecEnv(config, cfg.n_envs, env=check_vec_env(cfg), progress=True,
+                                            step_infos=step_infos), info_keywords=("is_success",))
     elif cfg.vec_env == "subproc":
         venv = SubprocVecEnv([make_env(cfg.env_id, config) for _ in range(cfg.n_envs)], start_method="forkserver")
     else:
@@ -461,11 +464,14 @@ def load_checkpoint(run_dir: Path, venv, device: str = "cpu") -> tuple[Any, dict
 
 
 def train(
-    cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (), stop_at: int | None = None
+    cfg: TrainConfig, resume: bool = False, callbacks: Sequence[Any] = (), stop_at: int | None = None,
+    step_infos: bool = False,
 ) -> dict[str, Any]:
     """Train according to ``cfg``; with ``resume`` continue from ``cfg.run_dir``'s latest checkpoint.
 
-    ``callbacks``: more SB3 callbacks, run after the run's own (progress, validation, checkpoints).
+    ``callbacks``: more SB3 callbacks, run after the run's own (progress, validation, checkpoints). With
+    the batched envs their ``locals["infos"]`` hold the info dicts of the envs whose episode ended at the
+    step only (the others are empty; see :func:`make_vec_env`), unless ``step_infos``.
     ``stop_at``: end this session once the run reaches this many env steps, with a checkpoint and no
     ``final/``; the learning-rate schedule still runs to ``cfg.total_timesteps``, so a later ``resume``
     continues the same run (a short-budget sweep whose runs can be finished later). The rollout in
@@ -481,7 +487,7 @@ def train(
     run_dir = Path(cfg.run_dir)
     check_vec_env(cfg)
     check_env_config(cfg)
-    venv = make_vec_env(cfg)
+    venv = make_vec_env(cfg, step_infos=step_infos)
     try:
         if resume:
             model, state = load_checkpoint(run_dir, venv, device)

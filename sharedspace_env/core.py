@@ -1294,19 +1294,32 @@ def info_dicts(info: dict, n: int) -> list[dict]:
     """The info arrays of a batch (leading axis ``n``) as ``n`` single-env info dicts, with the
     single env's Python types (int, float, bool, str); ``forecast_scores`` only where an episode ended."""
     keys = [k for k in INFO_KEYS if k not in ("rewards", "forecast_scores") and k in info]
-    columns = [{sub: v.tolist() for sub, v in info[k].items()} if isinstance(info[k], dict) else info[k].tolist()
-               for k in keys]
     rewards = info.get("rewards") or {}
-    r_keys = [k for k in REWARD_TERMS if k in rewards]
-    r_rows = list(zip(*[rewards[k].tolist() for k in r_keys], strict=True)) if r_keys else [()] * n
+    columns = [_dict_column(info[k], n) if isinstance(info[k], dict) else info[k].tolist() for k in keys]
+    columns.append(_dict_column({k: rewards[k] for k in REWARD_TERMS if k in rewards}, n))
+    keys.append("rewards")
+    out = _dicts(keys, columns, n)
     scores = info.get("forecast_scores")
-    out = []
-    for i in range(n):
-        d = {}
-        for k, col in zip(keys, columns, strict=True):
-            d[k] = {sub: v[i] for sub, v in col.items()} if isinstance(col, dict) else col[i]
-        d["rewards"] = dict(zip(r_keys, r_rows[i], strict=True))
-        if scores is not None and scores[i] is not None:
-            d["forecast_scores"] = scores[i]
-        out.append(d)
+    if scores is not None:
+        for i, s in enumerate(list(scores)):
+            if s is not None:
+                out[i]["forecast_scores"] = s
+    return out
+
+
+def _dict_column(arrays: dict[str, np.ndarray], n: int) -> list[dict]:
+    """``n`` dicts, dict ``i`` mapping each key of ``arrays`` (each (n,)) to element ``i`` as a Python value."""
+    return _dicts(list(arrays), [v.tolist() for v in arrays.values()], n)
+
+
+def _dicts(keys: list[str], columns: list[list], n: int) -> list[dict]:
+    """``n`` dicts with ``keys`` in order, dict ``i`` mapping ``keys[j]`` to ``columns[j][i]``.
+
+    This runs for every env at every step: copies of a dict that already holds the keys (no resizing
+    while filling) filled column by column are ~2x faster than ``dict(zip(keys, row))`` per env."""
+    copy = dict.fromkeys(keys).copy
+    out = [copy() for _ in range(n)]
+    for key, column in zip(keys, columns, strict=True):
+        for d, value in zip(out, column, strict=True):
+            d[key] = value
     return out

@@ -182,43 +182,53 @@ class BatchForecastLog:
     def observe(self, envs: np.ndarray, decisions: np.ndarray, positions: np.ndarray, present: np.ndarray) -> None:
         """Decision ``decisions (n,)`` of ``envs (n,)`` reached: the agents' actual ``positions (n, M + 1, 2)``
         and presence ``(n, M + 1)`` by window column; every forecast step of that frame is scored."""
-        h = decisions[:, None] - self.decision[envs]  # (n, H) the step each ring slot's forecast is at
-        live = (self.decision[envs] >= 0) & (h >= 1) & (h <= self.H)
-        i, b, p = np.nonzero(live[:, :, None] & (self.col[envs] >= 0))
+        held = self.decision[envs]  # (n, H)
+        h = decisions[:, None] - held  # (n, H) the step each ring slot's forecast is at
+        live = (held >= 0) & (h >= 1) & (h <= self.H)
+        col = self.col[envs]  # (n, H, P)
+        i, b, p = np.nonzero(live[:, :, None] & (col >= 0))
         if not len(i):
             return
-        e, c = envs[i], self.col[envs[i], b, p]
+        c = col[i, b, p]
         there = present[i, c]
-        i, b, p, e, c = i[there], b[there], p[there], e[there], c[there]
+        i, b, p, c = i[there], b[there], p[there], c[there]
+        e = envs[i]
         step = h[i, b] - 1
         actual = positions[i, c]
-        d = self.mean[e, b, p, step] - actual
+        # flat indices into the (N, H, P) slot arrays and their (H,) forecast steps: one cheap gather each
+        slot = (e * self.H + b) * self.P + p  # (R,) distinct: envs are, and nonzero gives each (i, b, p) once
+        at = slot * self.H + step
+        d = self.mean.reshape(-1, 2)[at] - actual
         err = np.hypot(d[:, 0], d[:, 1])
-        np.add.at(self.err, (e, b, p), err)
-        np.add.at(self.count, (e, b, p), 1)
-        np.add.at(self.points, e, 1)
+        # distinct slots, so fancy-index += adds each once, as np.add.at would; integer counts by bincount
+        self.err.reshape(-1)[slot] += err
+        self.count.reshape(-1)[slot] += 1
+        self.points += np.bincount(e, minlength=self.N)
         last = step == self.H - 1
-        np.add.at(self.fde, e[last], err[last])
-        np.add.at(self.fde_forecasts, e[last], 1)
+        np.add.at(self.fde, e[last], err[last])  # float sums of several rows per env: np.add.at's order kept
+        self.fde_forecasts += np.bincount(e[last], minlength=self.N)
         if self.cov is not None:
-            cv = self.cov[e, b, p, step]
+            cv = self.cov.reshape(-1, 2, 2)[at]
             a, bb, cc = cv[:, 0, 0], cv[:, 0, 1], cv[:, 1, 1]
             det = np.maximum(a * cc - bb * bb, 1e-12)
             x, y = -d[:, 0], -d[:, 1]
             m2 = (cc * x ** 2 - 2 * bb * x * y + a * y ** 2) / det
             np.add.at(self.nll, e, 0.5 * m2 + 0.5 * np.log(det) + math.log(2 * math.pi))
             for j, k in enumerate(SIGMA_MASS):
-                np.add.at(self.inside[:, j], e, m2 <= k * k)
+                self.inside[:, j] += np.bincount(e[m2 <= k * k], minlength=self.N)
 
     def scores(self, envs: np.ndarray) -> list[dict]:
         """Every env's scores (:meth:`ForecastLog.scores`'s dict), its forecasts all closed; call at the
         episode's end (the env is reset afterwards)."""
+        # every ring slot still held closed at once; each env's ADE sum grows slot by slot as before
+        held = self.decision[envs] >= 0  # (n, H)
+        counted = self.count[envs]  # (n, H, P)
+        some = counted > 0
+        mean_err = np.where(some, self.err[envs] / np.maximum(counted, 1), 0.0).sum(2)  # (n, H)
         for b in range(self.H):
-            slots = np.full(len(envs), b)
-            held = self.decision[envs, slots] >= 0
-            if held.any():
-                self._finalise(envs[held], slots[held])
-            self.decision[envs[held], b] = -1
+            self.ade[envs] += np.where(held[:, b], mean_err[:, b], 0.0)  # + 0.0 leaves a sum unchanged
+        self.forecasts[envs] += (some & held[:, :, None]).sum((1, 2))
+        self.decision[envs] = -1
         out = []
         for e in np.asarray(envs).tolist():  # the ended episodes' dicts
             s = empty_scores()

@@ -294,6 +294,10 @@ class SharedSpaceVecEnv(_VecEnv):
     :param forecast_cache_dir: see :class:`SharedSpaceVectorEnv`.
     :param env: the single env whose defaults the config updates: ``"SharedSpace-v0"`` (default) or
         ``"SharedSpacePaper-v0"``.
+    :param step_infos: True (default): every env's info dict at every step. False: only the envs whose
+        episode ended at the step get theirs (complete, as with True); the others get an empty dict.
+        SB3's PPO, ``VecMonitor`` and ``VecNormalize`` read the ended envs' infos only, and building
+        128 dicts of ~30 entries costs about as much per step as a tenth of the batched core.
 
     ``step_wait()`` returns ``(obs dict of (n_envs, ...) float32, rewards (n_envs,) float32, dones
     (n_envs,) bool, infos list of n_envs dicts)``; an env whose episode ends is reset at once, its
@@ -302,7 +306,7 @@ class SharedSpaceVecEnv(_VecEnv):
     """
 
     def __init__(self, config: dict | None = None, n_envs: int = 1, seed: int | None = None, *, forecast_cache_dir=None,
-                 progress: bool = False, env: str = "SharedSpace-v0") -> None:
+                 progress: bool = False, env: str = "SharedSpace-v0", step_infos: bool = True) -> None:
         if _VecEnv is object:  # pragma: no cover
             raise ImportError("SharedSpaceVecEnv needs stable-baselines3 (pip install stable-baselines3)")
         self.core = SharedSpaceCore(CoreSpec.from_env_config(config, env=env), n_envs,
@@ -312,6 +316,7 @@ class SharedSpaceVecEnv(_VecEnv):
         super().__init__(self.core.num_envs, spec.observation_space, spec.action_space)
         self._keys = None if spec.flatten else list(spec.observation_space.spaces)
         self._actions = None
+        self.step_infos = bool(step_infos)
         if seed is not None:
             self.seed(seed)
 
@@ -341,10 +346,17 @@ class SharedSpaceVecEnv(_VecEnv):
         n = self.num_envs
         res = self.core.step(self._actions, autoreset="same_step")
         dones = res.terminated | res.truncated
-        infos = info_dicts(res.info, n)
         timeout = (res.truncated & ~res.terminated).tolist()
-        for i in range(n):
-            infos[i]["TimeLimit.truncated"] = timeout[i]
+        if self.step_infos:
+            infos = info_dicts(res.info, n)
+            for i in range(n):
+                infos[i]["TimeLimit.truncated"] = timeout[i]
+        else:  # the ended envs' infos only (the same dicts), empty ones for the others
+            infos = [{} for _ in range(n)]
+            ended = np.flatnonzero(dones)
+            for e, info in zip(ended.tolist(), info_dicts(_take_info(res.info, ended), len(ended)), strict=True):
+                info["TimeLimit.truncated"] = timeout[e]
+                infos[e] = info
         obs = res.obs
         if res.reset is not None:
             done = res.reset.envs

@@ -100,3 +100,25 @@ def test_flat_or_foreign_observations_are_rejected():
     bad.spaces.pop("vehicles_mask")
     with pytest.raises(ValueError, match="vehicles_mask"):
         SharedSpaceExtractor(bad)
+
+
+@pytest.mark.parametrize("inference", ["no_grad", "inference_mode"])
+def test_a_set_empty_in_the_whole_batch_gives_without_gradients_the_features_computed_with_them(
+        extractor, rng, inference):
+    # the rollout skips the pool of a set with no real row anywhere in the batch (its output is exactly
+    # zero); the features must be bitwise those of the full computation, which the update runs
+    obs = _obs(rng, nv_real=(0, 0, 0, 0, 0))
+    tensors = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in obs.items()}
+    with_grad = extractor(tensors)
+    assert with_grad.requires_grad
+    with getattr(torch, inference)():
+        skipped = extractor(tensors)
+    assert torch.equal(skipped, with_grad.detach())
+    pool = extractor.pools["vehicles"]
+    ego = extractor.ego_encoder(tensors["ego"])
+    computed = pool(tensors["vehicles"], tensors["vehicles_mask"], ego)
+    with torch.no_grad():
+        zero = pool(tensors["vehicles"], tensors["vehicles_mask"], ego)
+    assert torch.equal(zero, computed.detach()) and not zero.any() and zero.dtype == computed.dtype
+    computed.sum().backward()  # with gradients the pool's parameters get (zero) gradients, as before
+    assert all(p.grad is not None for p in pool.parameters())

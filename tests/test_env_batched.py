@@ -456,6 +456,64 @@ def test_sb3_adapter_matches_dummy_vec_env():
     assert ours.get_attr("data_dt") == [0.5] * n
 
 
+def test_sb3_adapter_without_step_infos_gives_the_same_steps_episodes_and_ended_infos():
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    config = {**SYNTH, **PAPER_CONFIG, "forecaster": "constant_velocity", "random_start_frames": 4,
+              "timeout_margin": 0.0}
+    n = 6
+    full = VecMonitor(SharedSpaceVecEnv(config, n_envs=n, seed=4), info_keywords=("is_success",))
+    lean = VecMonitor(SharedSpaceVecEnv(config, n_envs=n, seed=4, step_infos=False), info_keywords=("is_success",))
+    _same(full.reset(), lean.reset())
+    rng = np.random.default_rng(5)
+    ended = timeouts = 0
+    for _ in range(80):
+        a = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+        oa, ra, da, ia = full.step(a)
+        ob, rb, db, ib = lean.step(a)
+        _same(oa, ob)
+        assert (ra == rb).all() and (da == db).all()
+        for i in range(n):
+            if not da[i]:
+                assert ib[i] == {}
+                continue
+            x, y = dict(ia[i]), dict(ib[i])
+            _same(x.pop("terminal_observation"), y.pop("terminal_observation"))
+            x["episode"], y["episode"] = dict(x["episode"]), dict(y["episode"])
+            x["episode"].pop("t"), y["episode"].pop("t")  # the monitor's wall time
+            assert list(x) == list(y) and x == y  # the same entries in the same order
+            ended += 1
+            timeouts += y["TimeLimit.truncated"]
+        for x, y in zip(full.venv.reset_infos, lean.venv.reset_infos, strict=True):
+            assert x == y
+    assert ended >= n and timeouts >= 1  # episodes ended, some by the time limit
+
+
+def test_info_dicts_are_the_per_env_dicts_of_the_info_arrays():
+    from sharedspace_env.core import INFO_KEYS, REWARD_TERMS, info_dicts
+
+    core = SharedSpaceCore(CoreSpec.from_env_config({**SYNTH, "forecaster": "constant_velocity"}), 5)
+    core.reset(None, seeds=list(range(5)))
+    rng = np.random.default_rng(1)
+    scored = 0
+    for _ in range(60):
+        res = core.step(rng.uniform(-1, 1, (5, 2)), autoreset="same_step")
+        info = res.info
+        for i, d in enumerate(info_dicts(info, 5)):
+            want = {}
+            for k in INFO_KEYS:  # the single env's order, the reward terms and forecast scores last
+                if k in info and k not in ("rewards", "forecast_scores"):
+                    v = info[k]
+                    want[k] = {s: a.tolist()[i] for s, a in v.items()} if isinstance(v, dict) else v.tolist()[i]
+            want["rewards"] = {k: info["rewards"][k].tolist()[i] for k in REWARD_TERMS if k in info["rewards"]}
+            if info.get("forecast_scores") is not None and info["forecast_scores"][i] is not None:
+                want["forecast_scores"] = info["forecast_scores"][i]
+                scored += 1
+            assert list(d) == list(want) and d == want
+            assert [type(v) for v in d.values()] == [type(v) for v in want.values()]
+    assert scored >= 1
+
+
 def test_ppo_trains_saves_reloads_and_evaluates_on_the_sb3_adapter(tmp_path):
     import torch
     from stable_baselines3 import PPO

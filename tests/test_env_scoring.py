@@ -232,3 +232,77 @@ def test_a_collision_with_a_pedestrian_forecast_where_it_was_is_not_missed():
     # without a forecaster nothing was forecast, and nothing counts as missed
     last = run(make_env(car_scene([(((10.0, 0.0), (0.0, 0.0)), {})]).build(), COLLIDE), [0, 0])[-1]
     assert last["collision_forecast"] == {"observed": 0, "error": math.inf, "missed": False}
+
+
+def _reference_observe(log, envs, decisions, positions, present) -> None:
+    """BatchForecastLog.observe as first written, every sum by np.add.at (the exact reference)."""
+    h = decisions[:, None] - log.decision[envs]
+    live = (log.decision[envs] >= 0) & (h >= 1) & (h <= log.H)
+    i, b, p = np.nonzero(live[:, :, None] & (log.col[envs] >= 0))
+    if not len(i):
+        return
+    e, c = envs[i], log.col[envs[i], b, p]
+    there = present[i, c]
+    i, b, p, e, c = i[there], b[there], p[there], e[there], c[there]
+    step = h[i, b] - 1
+    d = log.mean[e, b, p, step] - positions[i, c]
+    err = np.hypot(d[:, 0], d[:, 1])
+    np.add.at(log.err, (e, b, p), err)
+    np.add.at(log.count, (e, b, p), 1)
+    np.add.at(log.points, e, 1)
+    last = step == log.H - 1
+    np.add.at(log.fde, e[last], err[last])
+    np.add.at(log.fde_forecasts, e[last], 1)
+    if log.cov is not None:
+        cv = log.cov[e, b, p, step]
+        a, bb, cc = cv[:, 0, 0], cv[:, 0, 1], cv[:, 1, 1]
+        det = np.maximum(a * cc - bb * bb, 1e-12)
+        x, y = -d[:, 0], -d[:, 1]
+        m2 = (cc * x ** 2 - 2 * bb * x * y + a * y ** 2) / det
+        np.add.at(log.nll, e, 0.5 * m2 + 0.5 * np.log(det) + math.log(2 * math.pi))
+        for j, k in enumerate(SIGMA_MASS):
+            np.add.at(log.inside[:, j], e, m2 <= k * k)
+
+
+@pytest.mark.parametrize("covariance", [False, True])
+def test_batch_forecast_log_sums_are_bitwise_those_of_np_add_at_and_slot_by_slot_closing(covariance):
+    import copy
+
+    from sharedspace_env.scoring import BatchForecastLog
+
+    rng = np.random.default_rng(3)
+    N, H, P, M = 5, 4, 6, 9
+    log = BatchForecastLog(N, H, P, M, covariance)
+    ref = copy.deepcopy(log)
+    for t in range(40):
+        envs = np.sort(rng.choice(N, int(rng.integers(1, N + 1)), replace=False))  # the envs at a decision
+        decisions = np.full(len(envs), t)
+        positions = rng.normal(size=(len(envs), M + 1, 2)) * 3
+        present = rng.random((len(envs), M + 1)) < 0.7
+        log.observe(envs, decisions, positions, present)
+        _reference_observe(ref, envs, decisions, positions, present)
+        for name in ("err", "count", "points", "fde", "fde_forecasts", "nll", "inside"):
+            assert np.array_equal(getattr(log, name), getattr(ref, name)), (t, name)
+        rows = [(j, r) for j in range(len(envs)) for r in range(P) if rng.random() < 0.6]
+        row_env = np.array([j for j, _ in rows], np.int64)
+        row_out = np.array([r for _, r in rows], np.int64)
+        cols = rng.integers(0, M, len(rows))
+        mean = rng.normal(size=(len(rows), H, 2)) * 3
+        a = rng.random((len(rows), H, 2, 2))
+        cov = a @ np.swapaxes(a, -1, -2) + 0.1 * np.eye(2)
+        start = rng.normal(size=(len(rows), 2))
+        for target in (log, ref):
+            target.add(envs, decisions, row_env, row_out, cols, mean, cov, start)
+        if t % 9 == 8:  # episodes end: their forecasts closed, as the first version did slot by slot
+            ended = np.sort(rng.choice(N, 2, replace=False))
+            log.scores(ended)
+            for b in range(H):
+                held = ref.decision[ended, b] >= 0
+                if held.any():
+                    ref._finalise(ended[held], np.full(int(held.sum()), b))
+                ref.decision[ended[held], b] = -1
+            for name in ("ade", "forecasts", "decision"):
+                assert np.array_equal(getattr(log, name), getattr(ref, name)), (t, name)
+            log.reset(ended)
+            ref.reset(ended)
+    assert log.points.sum() > 50 and log.fde_forecasts.sum() > 5 and log.forecasts.sum() > 5
