@@ -131,6 +131,7 @@ class BatchForecastLog:
         self.mean = np.zeros((N, H, P, H, 2))
         self.cov = np.zeros((N, H, P, H, 2, 2)) if covariance else None
         self.col = np.full((N, H, P), -1, np.int64)
+        self.rows_used = 0  # high-water mark of the rows forecasts were put in: col[..., rows_used:] is all -1
         self.start = np.zeros((N, H, P, 2))  # each forecast pedestrian's position at its decision
         self.decision = np.full((N, H), -1, np.int64)  # the decision (step index) each ring slot holds
         self.err = np.zeros((N, H, P))
@@ -173,6 +174,8 @@ class BatchForecastLog:
         self.count[envs, slots] = 0
         self.decision[envs, slots] = decisions
         e, s = envs[row_env], slots[row_env]
+        if len(row_out):
+            self.rows_used = max(self.rows_used, int(row_out.max()) + 1)
         self.col[e, s, row_out] = cols
         self.mean[e, s, row_out] = mean
         self.start[e, s, row_out] = start
@@ -185,7 +188,8 @@ class BatchForecastLog:
         held = self.decision[envs]  # (n, H)
         h = decisions[:, None] - held  # (n, H) the step each ring slot's forecast is at
         live = (held >= 0) & (h >= 1) & (h <= self.H)
-        col = self.col[envs]  # (n, H, P)
+        # the rows ever used only (about a third of the observation's P rows): the same (i, b, p), in order
+        col = self.col[envs, :, : self.rows_used]  # (n, H, rows_used)
         i, b, p = np.nonzero(live[:, :, None] & (col >= 0))
         if not len(i):
             return

@@ -283,7 +283,7 @@ def test_batch_forecast_log_sums_are_bitwise_those_of_np_add_at_and_slot_by_slot
         _reference_observe(ref, envs, decisions, positions, present)
         for name in ("err", "count", "points", "fde", "fde_forecasts", "nll", "inside"):
             assert np.array_equal(getattr(log, name), getattr(ref, name)), (t, name)
-        rows = [(j, r) for j in range(len(envs)) for r in range(P) if rng.random() < 0.6]
+        rows = [(j, r) for j in range(len(envs)) for r in range(min(P, 1 + t // 8)) if rng.random() < 0.6]  # more later
         row_env = np.array([j for j, _ in rows], np.int64)
         row_out = np.array([r for _, r in rows], np.int64)
         cols = rng.integers(0, M, len(rows))
