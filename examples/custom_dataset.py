@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> None:
     path = args.csv
     if path is None:  # a stand-in for your file: a busy synthetic plaza with cars driving through
         path = str(Path(tempfile.mkdtemp()) / "plaza.csv")
-        write_csv(random_plaza(num_frames=160, pedestrians=40, vehicles=4, seed=7), path)
+        write_csv(random_plaza(num_frames=200, pedestrians=40, vehicles=4, seed=7), path)
     label_map = dict(item.split("=", 1) for item in args.label)
 
     # 1. the recording: errors name the file, line and column

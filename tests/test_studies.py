@@ -190,7 +190,7 @@ def test_readme_tables_relabel_generated_rows(tmp_path):
         rt.larger_table(tmp_path / "nowhere", [])
 
 
-@pytest.mark.parametrize("document", ["README.md", "docs/driving_study.md"])
+@pytest.mark.parametrize("document", ["README.md", "docs/driving_study.md", "docs/predictor_study.md"])
 def test_committed_documents_carry_the_generated_tables(document):
     # a table edited by hand, or results regenerated without `python -m studies.driving.tables`, fails here
     from agents.analysis.tables import splice

@@ -1,6 +1,6 @@
 """The generated tables of the README and the driving report, and where each comes from.
 
-    python -m studies.driving.tables README.md docs/driving_study.md     # after driving_tables.sh
+    python -m studies.driving.tables README.md docs/driving_study.md docs/predictor_study.md # after the table scripts
 
 Every table in those documents whose header row starts like a key of :data:`SOURCES` is replaced by
 the source's table (:func:`agents.analysis.tables.splice`); a test checks that the committed documents

@@ -83,6 +83,7 @@ if want figure; then
     vanilla-lstm=$R/hbs-noise/vanilla-lstm-s0/best.pt pcg=$R/hbs-noise/pcg-s0/best.pt --out "$OUT/figure.png"
 fi
 if want readme; then
-  # the README's predictor tables (spliced into README.md by python -m studies.driving.tables README.md)
+  # the README's and the report's predictor tables, spliced into both
   $PY -m studies.predictor.readme_tables --results "$OUT" --out "$OUT/readme_tables.md"
+  $PY -m studies.driving.tables README.md docs/predictor_study.md
 fi
