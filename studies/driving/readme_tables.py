@@ -193,6 +193,8 @@ README = [
         "seeds",
         f"{CURRENT}, {PATH}: {PCG} behind the safety filter",
     ),
+    ("ours: `headline` recipe (10 M env steps on the batched env), PCG forecasts, seed 0 only", "result",
+     "ppo10m_pcg_cached_s0_eval-pcg_test.json"),
     ("ours: `ppo_paper_pcg` (bundled, the demo's), online PCG, previous env and forecaster", "result",
      "ppo_paper_pcg_previous-env_test.json"),
     ("ours: `ppo_paper_pcg`, re-evaluated: causal velocities, noise-robust PCG forecaster", "result",

@@ -27,11 +27,12 @@ for m in vanilla-lstm social-lstm social-lstm-ttc p-cg v-cg pcg; do
   add $m hbs/$m
   add $m@noise hbs-noise/$m
 done
-if want main; then $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables; fi
+# (a noise run also writes its clean level as tables.*: the clean run goes last, so tables.* are its own)
 if want robustness; then
   $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables --noise 0,0.01,0.02,0.05
   $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables --noise 0,0.01,0.02 --noise-model random-walk
 fi
+if want main; then $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT" --name tables; fi
 if want protocol; then
   # the reference-code protocol switches (does the ordering depend on the protocol?) and the paper's independent sampling
   for p in a c d acd; do
@@ -45,7 +46,7 @@ if want attribution; then
   # whose noise breaks a clean-trained model: the target's own track or its neighbours'
   for who in neighbours targets; do
     $PY -m predictor evaluate --data hbs --runs pcg=$(seeds hbs/pcg) pcg@noise=$(seeds hbs-noise/pcg) \
-      constant-velocity=$R/hbs/cv/best.pt --out "$OUT" --name tables --noise 0,0.01,0.05 --noise-agents $who
+      constant-velocity=$R/hbs/cv/best.pt --out "$OUT" --name attribution --noise 0,0.01,0.05 --noise-agents $who
   done
   # how strongly each forecast amplifies noise on the target's own track
   $PY -m predictor noise-gain --data hbs --runs pcg=$R/hbs/pcg-s0/best.pt pcg@noise=$R/hbs-noise/pcg-s0/best.pt \
