@@ -117,7 +117,7 @@ def test_bundled_pcg_policy_evaluated_by_default_reproduces_its_readme_row(hbs, 
     readme_row = next(
         line
         for line in (root / "README.md").read_text().splitlines()
-        if line.startswith("| ") and "`ppo_paper_pcg`, re-evaluated" in line
+        if line.startswith("| ") and "`ppo_paper_pcg` (bundled, the demo's" in line
     )
     cells = [c.strip() for c in readme_row.strip("| ").split(" | ")][1:7]
     assert cells == ev.headline_cells(table)  # success, collision, timeout, nav time, path, intrusion

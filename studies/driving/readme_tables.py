@@ -173,11 +173,6 @@ README = [
         f"{CURRENT}: {PCG}",
     ),
     (
-        "ours: `headline-1.5m`, PCG, behind the forecast safety filter ({seeds} seeds)",
-        "seeds",
-        f"{CURRENT}: {PCG} behind the safety filter",
-    ),
-    (
         "ours: `headline-1.5m`, ground-truth forecasts ({seeds} seeds)",
         "seeds",
         f"{CURRENT}: trained with ground_truth, tested with ground_truth",
@@ -195,13 +190,9 @@ README = [
     ),
     ("ours: `headline` recipe (10 M env steps on the batched env), PCG forecasts, seed 0 only", "result",
      "ppo10m_pcg_cached_s0_eval-pcg_test.json"),
-    ("ours: `ppo_paper_pcg` (bundled, the demo's), online PCG, previous env and forecaster", "result",
-     "ppo_paper_pcg_previous-env_test.json"),
-    ("ours: `ppo_paper_pcg`, re-evaluated: causal velocities, noise-robust PCG forecaster", "result",
+    ("ours: `ppo_paper_pcg` (bundled, the demo's; causal velocities, noise-robust PCG forecaster)", "result",
      "ppo_paper_pcg_test.json"),
     ("ours: constant speed toward the goal", "result", "constant-speed_test.json"),
-    ("ours: `stopped` (stands still from the first decision)", "result", "stopped_test.json"),
-    ("ours: human driver (replay)", "result", "human_test.json"),
 ]
 
 #: README label -> row label of the pooled table of driving_tables_test_offsets.md

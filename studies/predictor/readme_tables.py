@@ -130,8 +130,10 @@ def cross_table(cross: dict[str, dict]) -> list[str]:
             got = {k: r["models"].get(name) for k, r in cross.items()}
             if not any(got.values()):
                 continue
-            if model in ("constant-velocity", "linear") and training != "hbs":
-                continue  # no weights: the same forecast whatever the training data
+            if model == "linear" or (model == "constant-velocity" and training != "hbs"):
+                continue  # no weights (the same forecast whatever the training data); linear: Tables I/II
+            if training in ("dut", "hbs+dut"):
+                continue  # clean training on DUT's filtered tracks: as its noise-augmented row (cross_dataset.md)
             seeds = max(len(d["checkpoints"]) for d in got.values() if d)
             cells = [_pair(got[k]["metrics"], "deterministic") if got.get(k) else "n/a" for k in ("hbs", "dut")]
             d = got.get("dut")
