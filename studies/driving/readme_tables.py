@@ -168,7 +168,7 @@ HEADLINE = [
 README = [
     *HEADLINE[:5],
     (
-        "**ours: `headline-1.5m`, PCG forecasts** (trained with `pcg_cached`, tested with online `pcg`; {seeds} seeds)",
+        "ours: `headline-1.5m`, PCG forecasts (trained with `pcg_cached`, tested with online `pcg`; {seeds} seeds)",
         "seeds",
         f"{CURRENT}: {PCG}",
     ),
@@ -188,8 +188,11 @@ README = [
         "seeds",
         f"{CURRENT}, {PATH}: {PCG} behind the safety filter",
     ),
-    ("ours: `headline` recipe (10 M env steps on the batched env), PCG forecasts, seed 0 only", "result",
-     "ppo10m_pcg_cached_s0_eval-pcg_test.json"),
+    (
+        "**ours: `headline` recipe, 10 M env steps on the batched env, PCG forecasts** ({seeds} seeds)",
+        "seeds",
+        f"{CURRENT}, 10 M steps on the batched env: {PCG}",
+    ),
     ("ours: `ppo_paper_pcg` (bundled, the demo's; causal velocities, noise-robust PCG forecaster)", "result",
      "ppo_paper_pcg_test.json"),
     ("ours: constant speed toward the goal", "result", "constant-speed_test.json"),
@@ -236,6 +239,10 @@ LARGER = [
 
 #: the README's short larger-protocol table
 README_LARGER = [
+    (
+        "`headline`, 10 M steps, PCG (tested with online `pcg`; {seeds} seeds)",
+        f"{CURRENT}, 10 M steps on the batched env: {PCG}",
+    ),
     ("`headline-1.5m`, PCG (tested with online `pcg`; {seeds} seeds)", f"{CURRENT}: {PCG}"),
     (
         "`headline-1.5m`, PCG, behind the forecast safety filter ({seeds} seeds)",
