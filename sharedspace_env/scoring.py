@@ -35,6 +35,15 @@ FORECAST_MISS_DISTANCE = 0.5
 SIGMA_MASS = {1: 1 - math.exp(-0.5), 2: 1 - math.exp(-2.0), 3: 1 - math.exp(-4.5)}
 
 
+def gaussian_terms(d: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Squared Mahalanobis distance and Gaussian NLL (nats) of errors ``d (P, 2)`` m under covariances
+    ``cov (P, 2, 2)`` m²: ``(m2 (P,), nll (P,))``; the sign of ``d`` does not matter."""
+    a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+    det = np.maximum(a * c - b * b, 1e-12)
+    m2 = (c * d[:, 0] ** 2 - 2 * b * d[:, 0] * d[:, 1] + a * d[:, 1] ** 2) / det
+    return m2, 0.5 * m2 + 0.5 * np.log(det) + math.log(2 * math.pi)
+
+
 def empty_scores() -> dict:
     """The scores of an episode without forecasts."""
     return {"forecasts": 0, "ade": None, "fde_forecasts": 0, "fde": None, "points": 0, "covariance_points": 0,
@@ -88,12 +97,8 @@ class ForecastLog:
             out.update(fde_forecasts=int(full.sum()), fde=float(err[full, -1].mean()))
         if all(c is not None for c in self._covs):
             cov = np.concatenate(self._covs)[counted]  # (P, 2, 2)
-            d = (actual - mean)[counted]
-            a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
-            det = np.maximum(a * c - b * b, 1e-12)
-            m2 = (c * d[:, 0] ** 2 - 2 * b * d[:, 0] * d[:, 1] + a * d[:, 1] ** 2) / det
-            out.update(covariance_points=int(len(m2)),
-                       nll=float((0.5 * m2 + 0.5 * np.log(det) + math.log(2 * math.pi)).mean()),
+            m2, nll = gaussian_terms((actual - mean)[counted], cov)
+            out.update(covariance_points=int(len(m2)), nll=float(nll.mean()),
                        coverage={str(k): float((m2 <= k * k).mean()) for k in SIGMA_MASS})
         return out
 
@@ -212,12 +217,8 @@ class BatchForecastLog:
         np.add.at(self.fde, e[last], err[last])  # float sums of several rows per env: np.add.at's order kept
         self.fde_forecasts += np.bincount(e[last], minlength=self.N)
         if self.cov is not None:
-            cv = self.cov.reshape(-1, 2, 2)[at]
-            a, bb, cc = cv[:, 0, 0], cv[:, 0, 1], cv[:, 1, 1]
-            det = np.maximum(a * cc - bb * bb, 1e-12)
-            x, y = -d[:, 0], -d[:, 1]
-            m2 = (cc * x ** 2 - 2 * bb * x * y + a * y ** 2) / det
-            np.add.at(self.nll, e, 0.5 * m2 + 0.5 * np.log(det) + math.log(2 * math.pi))
+            m2, nll = gaussian_terms(d, self.cov.reshape(-1, 2, 2)[at])
+            np.add.at(self.nll, e, nll)
             for j, k in enumerate(SIGMA_MASS):
                 self.inside[:, j] += np.bincount(e[m2 <= k * k], minlength=self.N)
 

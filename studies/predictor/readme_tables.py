@@ -30,6 +30,8 @@ from predictor.models import MODEL_LABELS
 ORDER = ("linear", "constant-velocity", "least-squares", "vanilla-lstm", "social-lstm", "social-lstm-ttc", "p-cg",
          "v-cg", "pcg")
 TRAINING = {"": "clean", "@noise": "noise-augmented"}
+#: baselines without weights: their forecast does not depend on the training data
+UNTRAINED = ("linear", "constant-velocity")
 CROSS_TRAINING = {"hbs": "HBS", "hbs-noise": "HBS, noise-augmented", "dut": "DUT", "dut-noise": "DUT, noise-augmented",
                   "hbs+dut": "HBS + DUT", "hbs+dut-noise": "HBS + DUT, noise-augmented"}
 
@@ -76,9 +78,8 @@ def clean_table(result: dict) -> list[str]:
              "|---|---|---|---|---|---|"]
     for name, model, suffix in _runs(models):
         d = models[name]
-        learned = len(d.get("training_seeds") or []) > 0 and model not in ("linear", "constant-velocity")
         paper = f"{PAPER[model][0]:.3f} / {PAPER[model][1]:.3f}" if model in PAPER and not suffix else ""
-        lines.append(f"| {MODEL_LABELS[model]} | {TRAINING[suffix] if learned or suffix else '-'} | "
+        lines.append(f"| {MODEL_LABELS[model]} | {'-' if model in UNTRAINED else TRAINING[suffix]} | "
                      f"{len(d['checkpoints'])} | {_pair(d['metrics'], 'deterministic')} | "
                      f"{_pair(d['metrics'], 'joint')} | {paper} |")
     return lines
@@ -111,8 +112,8 @@ def robustness_table(gaussian: dict, walk: dict | None) -> list[str]:
             if ref and model != "constant-velocity":
                 cell += f" ({c['det_ade']['mean'] / ref['det_ade']['mean'] - 1:+.0%})"
             cells.append(cell)
-        learned = model not in ("linear", "constant-velocity")
-        lines.append(f"| {MODEL_LABELS[model]} | {TRAINING[suffix] if learned else '-'} | " + " | ".join(cells) + " |")
+        lines.append(f"| {MODEL_LABELS[model]} | {'-' if model in UNTRAINED else TRAINING[suffix]} | "
+                     + " | ".join(cells) + " |")
     return lines
 
 
@@ -141,7 +142,7 @@ def cross_table(cross: dict[str, dict]) -> list[str]:
             if d and cv and model != "constant-velocity":
                 ratio = d["metrics"]["deterministic"]["ade"]["mean"] / cv["metrics"]["deterministic"]["ade"]["mean"]
                 rel = f"{ratio - 1:+.0%}"
-            where = label if model not in ("constant-velocity", "linear") else "-"
+            where = "-" if model in UNTRAINED else label
             lines.append(f"| {MODEL_LABELS[model]} | {where} | {seeds} | {cells[0]} | {cells[1]} | {rel} |")
     return lines
 
