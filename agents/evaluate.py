@@ -935,6 +935,13 @@ def build_parser():
         help=f"where the result files go (default {OUTPUT_DIR}; the committed results are in results/agents)",
     )
     p.add_argument("--name", default=None, help="name of the result files (default: the policy's name)")
+    p.add_argument(
+        "--batched",
+        action="store_true",
+        help="run the episodes on the batched core, up to 256 at once with one policy call per step (trained "
+        "policies on SharedSpace-v0 / SharedSpacePaper-v0, no --safety-filter); the core reproduces the single "
+        "env, so the episodes are the same up to the last float bits of the batched policy call",
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -1035,14 +1042,16 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if isinstance(policy, TrainedPolicy):
         protocol["normalization"] = None if policy.normalization_path is None else str(policy.normalization_path)
         protocol["trained_forecaster"] = setup.trained_forecaster
-    episodes = run_protocol(env, policy, scenario_ids, progress=not args.no_progress)
+    run = _protocol_runner(args, policy, setup, env, safety)
+    protocol["engine"] = "batched core" if args.batched else "single env"
+    episodes = run(scenario_ids, (None,))
     results = {"paper": write_results(stems[0], name, protocol, episodes)}
     label = f"{name}, forecaster {setup.forecaster or '-'}"
     rows = [table_row(f"{label} ({len(episodes)} episodes)", results["paper"]["table"])]
 
     if args.start_offsets:
         protocol_l = {**protocol, "start_offsets": args.start_offsets}
-        episodes_l = run_protocol(env, policy, scenario_ids, args.start_offsets, progress=not args.no_progress)
+        episodes_l = run(scenario_ids, args.start_offsets)
         results["offsets"] = write_results(stems[1], name, protocol_l, episodes_l)
         rows.append(
             table_row(
@@ -1078,6 +1087,25 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             print(note.strip())
     print(f"results written to {stems[0]}.{{json,csv,md}}" + (f" and {stems[1].name}.*" if len(stems) > 1 else ""))
     return results
+
+
+def _protocol_runner(args, policy: Policy, setup: EvaluationSetup, env, safety: dict[str, Any] | None):
+    """``run(scenario_ids, start_offsets) -> episodes``: :func:`run_protocol` on ``env``, or with ``--batched``
+    :class:`BatchedProtocol` (refused, naming the flag, where the core cannot run the evaluation)."""
+    if not args.batched:
+        return lambda ids, offsets: run_protocol(env, policy, ids, offsets, progress=not args.no_progress)
+    from sharedspace_env.core import ENV_CLASSES
+
+    if not isinstance(policy, TrainedPolicy):
+        raise UserError(f"--batched runs trained policies (one policy call for every episode); "
+                        f"{policy.name} is not one")
+    if safety is not None:
+        raise UserError("--batched: the safety filter wraps the single env; drop --safety-filter or --batched")
+    name = setup.env_id.split(":", 1)[1] if setup.env_id.startswith("sharedspace_env:") else setup.env_id
+    if name not in ENV_CLASSES:
+        raise UserError(f"--batched: the batched core runs {', '.join(ENV_CLASSES)}, not {setup.env_id}")
+    batched = BatchedProtocol(setup.env_id, setup.env_config)
+    return lambda ids, offsets: batched.run(policy, ids, offsets)
 
 
 def cli() -> int:

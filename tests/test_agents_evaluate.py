@@ -404,3 +404,28 @@ def test_evaluate_on_dut_writes_files_of_its_own(dut, tmp_path):
     assert payload["table"]["episodes"] >= 1 and payload["table"]["success"]["rate"] == 1.0
     with pytest.raises(SystemExit, match="error: .*did you mean 'dut'"):
         main(["--policy", "human", "--data", "dutt", "--out-dir", str(tmp_path), "--no-progress"])
+
+
+def test_batched_evaluation_gives_the_single_envs_episodes_and_diagnostics(hbs, tmp_path):
+    """--batched on HBS among social-force pedestrians: the same episodes, outcomes, realism and forecast scores
+    as the single env, for a bundled policy; what it cannot run is refused naming the flag."""
+    argv = ["--policy", "ppo_paper_pcg", "--split", "test", "--scenarios", "280,283,298", "--start-offsets", "10",
+            "--forecaster", "constant_velocity", "--pedestrians", "social_force", "--no-progress"]
+    single = ev.main(argv + ["--out-dir", str(tmp_path / "single")])
+    batched = ev.main(argv + ["--out-dir", str(tmp_path / "batched"), "--batched"])
+    for part in ("paper", "offsets"):
+        a, b = single[part]["table"], batched[part]["table"]
+        assert b["episodes"] == a["episodes"] and b["success"] == a["success"] and b["collision"] == a["collision"]
+        assert b["nav_time"]["mean"] == pytest.approx(a["nav_time"]["mean"], abs=1e-9)
+        assert b["pedestrian_deviation"] == pytest.approx(a["pedestrian_deviation"], abs=1e-5)  # policy-call float bits
+        assert b["forecast_scores"]["ade"] == pytest.approx(a["forecast_scores"]["ade"], abs=1e-6)
+        assert a["pedestrian_deviation"]["max"] > 0.3  # the pedestrians reacted
+        engines = (batched[part]["protocol"]["engine"], single[part]["protocol"]["engine"])
+        assert engines == ("batched core", "single env")
+    name = "ppo_paper_pcg_eval-constant_velocity_peds-social_force_test_offsets.csv"
+    csv = [(tmp_path / d / name).read_text().splitlines() for d in ("single", "batched")]
+    assert [r.split(",")[:4] for r in csv[0]] == [r.split(",")[:4] for r in csv[1]]
+    with pytest.raises(SystemExit, match="--batched runs trained policies .* stopped is not one"):
+        ev.main(["--policy", "stopped", "--batched", "--out-dir", str(tmp_path / "x")])
+    with pytest.raises(SystemExit, match="--batched: the safety filter wraps the single env"):
+        ev.main(["--policy", "ppo_paper_pcg", "--batched", "--safety-filter", "{}", "--out-dir", str(tmp_path / "x")])

@@ -21,8 +21,9 @@ from agents.errors import UserError, command
 MODELS = ("replay", "yield", "social_force")
 #: the baselines' rows after the bundled policies
 BASELINE_ROWS = ("human", "constant-speed", "stopped")
-#: trained-on prefixes of the headline recipe's runs -> the model they were trained among
-TRAINED_ON = {"ppo2rs_": "replay", "ppo2rsyl_": "yield", "ppo2rssf_": "social_force"}
+#: trained-on prefixes of the headline recipe's runs (studies/driving/reactive_1500k.json) -> the model
+#: they were trained among
+TRAINED_ON = {"ppo1500k_rp_": "replay", "ppo1500k_yl_": "yield", "ppo1500k_sf_": "social_force"}
 
 
 def _suffix(model: str) -> str:
@@ -84,7 +85,7 @@ def policy_tables(results: Path, protocol: str) -> tuple[list[list[str]], list[s
 
     names = sorted({re.sub(r"(_peds-[a-z_]+)?_" + re.escape(protocol) + r"\.json$", "", p.name)
                     for p in results.glob(f"*_{protocol}.json")})
-    names = [n for n in names if not re.match(r"ppo2rs(yl|sf)?_", n)]  # the runs have their own table
+    names = [n for n in names if not n.startswith(tuple(TRAINED_ON))]  # the runs have their own table
     order = sorted(names, key=lambda n: (n in BASELINE_ROWS, BASELINE_ROWS.index(n) if n in BASELINE_ROWS else 0, n))
     rows, files = [], []
     for name in order:
@@ -96,34 +97,43 @@ def policy_tables(results: Path, protocol: str) -> tuple[list[list[str]], list[s
     return rows, files
 
 
-def cross_table(results: Path, protocol: str) -> tuple[list[str], list[str]]:
-    """Trained on X (rows), tested on Y (columns): success and collision rate, mean ± std over seeds."""
+def cross_cell(tables: list[dict[str, Any]]) -> str:
+    """One trained-among x tested-among cell from the seeds' result tables: success and collision rate
+    as mean ± std over the seeds, then pooled over every episode: successes with their 95 %
+    Clopper-Pearson interval, and the collisions with how many the car could have avoided."""
     import numpy as np
 
+    from sharedspace_env.metrics import clopper_pearson
+
+    s = np.array([t["success"]["rate"] for t in tables])
+    c = np.array([t["collision"]["rate"] for t in tables])
+    k, n = sum(t["success"]["count"] for t in tables), sum(t["episodes"] for t in tables)
+    lo, hi = clopper_pearson(k, n)
+    hits = sum(t["collision"]["count"] for t in tables)
+    avoidable = [t.get("collisions_avoidable") for t in tables]
+    split = "" if None in avoidable else f" ({sum(avoidable)} avoidable)"
+    return (f"success {s.mean():.2f} ± {s.std():.2f}, collision {c.mean():.2f} ± {c.std():.2f} ({len(tables)} seeds); "
+            f"pooled {k / n:.3f} [{lo:.3f}, {hi:.3f}], {hits} collisions{split}")
+
+
+def cross_table(results: Path, protocol: str) -> tuple[list[str], list[str]]:
+    """Trained among X (rows), tested among Y (columns): one :func:`cross_cell` per pair; the rows and
+    the files read (empty when no run was evaluated)."""
     from agents.evaluate import load_result
 
-    lines, files = [], []
-    cells: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    files: list[str] = []
+    cells: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for prefix, trained in TRAINED_ON.items():
         for model in MODELS:
             pattern = f"{prefix}pcg_cached_s*_eval-pcg{_suffix(model)}_{protocol}.json"
             for path in sorted(results.glob(pattern)):
-                t = load_result(path)["table"]
-                cells.setdefault((trained, model), []).append((t["success"]["rate"], t["collision"]["rate"]))
+                cells.setdefault((trained, model), []).append(load_result(path)["table"])
                 files.append(str(path))
     if not cells:
         return [], []
-    lines += ["| trained among \\ tested among | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS)]
+    lines = ["| trained among \\ tested among | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS)]
     for trained in MODELS:
-        row = [trained]
-        for model in MODELS:
-            got = cells.get((trained, model))
-            if not got:
-                row.append("-")
-                continue
-            a = np.array(got)
-            row.append(f"success {a[:, 0].mean():.2f} ± {a[:, 0].std():.2f}, collision {a[:, 1].mean():.2f} ± "
-                       f"{a[:, 1].std():.2f} ({len(a)} seeds)")
+        row = [trained] + [cross_cell(cells[trained, m]) if cells.get((trained, m)) else "-" for m in MODELS]
         lines.append("| " + " | ".join(row) + " |")
     return lines, files
 
@@ -155,7 +165,9 @@ def markdown(results: Path, protocol: str) -> str:
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     cross, cross_files = cross_table(results, protocol)
     if cross:
-        lines += ["", "The headline recipe trained among one model and tested among each (online PCG forecasts):", ""]
+        lines += ["", "The headline recipe's settings at 1.5 M env steps, trained among one model (rows; validated "
+                  "among it) and tested among each (columns), online PCG forecasts "
+                  "(studies/driving/reactive_1500k.json):", ""]
         lines += cross
     lines += ["", "Files: " + ", ".join(Path(f).name for f in files + cross_files) + "."]
     return "\n".join(lines) + "\n"

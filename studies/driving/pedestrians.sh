@@ -6,12 +6,13 @@
 #
 # Stages (STAGES, default "evaluate runs tables"):
 #   evaluate  the bundled policies (agents/policies/*), the human driver, constant speed and the stopped car;
-#   runs      the headline recipe's runs found in runs/ (ppo2rs_pcg_cached_s*, and the runs trained among
-#             reactive pedestrians, ppo2rsyl_pcg_cached_s* / ppo2rssf_pcg_cached_s*): each tested under
-#             every model, with online PCG forecasts (the cross table: trained on X, tested on Y);
+#   runs      the runs of studies/driving/reactive_1500k.json found in runs/ (the headline recipe's settings at
+#             1.5 M steps among replayed, yielding and social-force pedestrians: ppo1500k_{rp,yl,sf}_pcg_cached_s*),
+#             each finished one tested under every model with online PCG forecasts (the cross table: trained
+#             on X, tested on Y); a result file already written is kept (RUNS="name ..." picks runs);
 #   tables    the markdown tables from the result files (python -m studies.driving.pedestrian_tables);
-#   train     trains the headline recipe among yielding and social-force pedestrians, 3 seeds each
-#             (about an hour per run on 2 cores at today's speed; not in the default stages).
+#   train     the nine runs of studies/driving/reactive_1500k.json (sharedspace jobs run, two at a time on
+#             two cores, resumable; about 3 hours of CPU in all; not in the default stages).
 #
 #   bash studies/driving/pedestrians.sh
 #   STAGES=train bash studies/driving/pedestrians.sh && STAGES="runs tables" bash studies/driving/pedestrians.sh
@@ -21,7 +22,6 @@ export OMP_NUM_THREADS=1
 PY=${PYTHON:-python}
 STAGES=${STAGES:-"evaluate runs tables"}
 MODELS=${MODELS:-"replay yield social_force"}
-SEEDS=${SEEDS:-"0 1 2"}
 out=results/agents/pedestrians
 
 suffix() {  # model -> the result-name suffix agents.evaluate gives it
@@ -41,22 +41,21 @@ for stage in $STAGES; do
       ;;
     runs)
       found=0
-      for run in $(cd runs 2>/dev/null && ls -d ppo2rs_pcg_cached_s[0-9]* ppo2rsyl_pcg_cached_s[0-9]* \
-                   ppo2rssf_pcg_cached_s[0-9]* 2>/dev/null); do
+      for run in ${RUNS:-$(cd runs 2>/dev/null && ls -d ppo1500k_rp_pcg_cached_s[0-9]* ppo1500k_yl_pcg_cached_s[0-9]* \
+                   ppo1500k_sf_pcg_cached_s[0-9]* 2>/dev/null)}; do
+        [ -d "runs/$run/final" ] || { echo "$run: not finished, skipped"; continue; }
         found=1
         for model in $MODELS; do
-          $PY -m agents.evaluate --policy "runs/$run" --pedestrians "$model" --forecaster pcg --split test \
+          [ -f "$out/${run}_eval-pcg$(suffix "$model")_test_offsets.json" ] && continue
+          $PY -m agents.evaluate --policy "runs/$run" --pedestrians "$model" --forecaster pcg --split test --batched \
             --start-offsets 5,10,15 --name "${run}_eval-pcg$(suffix "$model")" --out-dir $out --no-progress > /dev/null
           echo "evaluated $run among $model pedestrians"
         done
       done
-      [ $found = 1 ] || echo "no headline runs in runs/ (STAGES=train trains the reactive ones; the replay ones come from studies/driving/driving_study.sh)"
+      [ $found = 1 ] || echo "no finished runs of studies/driving/reactive_1500k.json in runs/ (STAGES=train trains them)"
       ;;
     train)
-      for seed in $SEEDS; do
-        $PY -m agents.train --recipe headline-yield --run-dir runs/ppo2rsyl_pcg_cached_s$seed --seed "$seed"
-        $PY -m agents.train --recipe headline-social-force --run-dir runs/ppo2rssf_pcg_cached_s$seed --seed "$seed"
-      done
+      ${SHAREDSPACE:-sharedspace} jobs run studies/driving/reactive_1500k.json
       ;;
     tables)
       for protocol in test test_offsets; do
