@@ -369,3 +369,31 @@ def test_the_environment_page_carries_the_fit_table():
 
     text = (Path(__file__).resolve().parents[1] / "docs/environment.md").read_text()
     assert summary_table() in text, "docs/environment.md: paste python -m studies.driving.fit_pedestrians --summary"
+
+
+def test_the_cross_table_pools_the_seeds_of_each_trained_among_tested_among_pair(tmp_path):
+    import json
+
+    from sharedspace_env.metrics import clopper_pearson
+    from studies.driving.pedestrian_tables import cross_table
+
+    def write(name, successes, collisions, avoidable, episodes=58):
+        table = {"episodes": episodes, "success": {"rate": successes / episodes, "count": successes},
+                 "collision": {"rate": collisions / episodes, "count": collisions}, "collisions_avoidable": avoidable}
+        (tmp_path / f"{name}_test.json").write_text(json.dumps({"table": table, "protocol": {}}))
+
+    write("ppo1500k_rp_pcg_cached_s0_eval-pcg", 56, 1, 1)
+    write("ppo1500k_rp_pcg_cached_s1_eval-pcg", 54, 3, 2)
+    write("ppo1500k_sf_pcg_cached_s0_eval-pcg_peds-yield", 58, 0, 0)
+    write("ppo1500k_sf_pcg_cached_s0_eval-pcg_peds-social_force_test_offsets", 1, 0, 0)  # another protocol
+    lines, files = cross_table(tmp_path, "test")
+    header = "| trained among \\ tested among, HBS test (58 episodes per seed) |"
+    assert lines[0] == header + " replay | yield | social_force |"
+    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ")[1:] for line in lines[2:]}
+    lo, hi = clopper_pearson(110, 116)
+    assert rows["replay"][0] == (f"success 0.95 ± 0.02, collision 0.03 ± 0.02 (2 seeds); pooled 0.948 [{lo:.3f}, "
+                                 f"{hi:.3f}], 4 collisions (3 avoidable)")
+    assert rows["replay"][1] == "-" and rows["yield"] == ["-", "-", "- |"]
+    assert rows["social_force"][1].startswith("success 1.00 ± 0.00, collision 0.00 ± 0.00 (1 seed); pooled 1.000")
+    assert len(files) == 3
+    assert cross_table(tmp_path, "validation") == ([], [])

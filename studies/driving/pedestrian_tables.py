@@ -40,6 +40,8 @@ def _ms(entry: dict[str, Any]) -> str:
 
 #: the first header cell of each protocol's tables (they are spliced into the README and the driving report)
 FIRST_COLUMN = {"test": "policy", "test_offsets": "policy, start offsets 5, 10, 15"}
+CROSS_FIRST = {"test": "trained among \\ tested among, HBS test (58 episodes per seed)",
+               "test_offsets": "trained among \\ tested among, start offsets 5, 10, 15 (174 episodes per seed)"}
 README_FIRST = {"test": "driver, HBS test (58 episodes)",
                 "test_offsets": "driver, HBS test from start offsets 5, 10, 15 (174 episodes)"}
 
@@ -112,7 +114,8 @@ def cross_cell(tables: list[dict[str, Any]]) -> str:
     hits = sum(t["collision"]["count"] for t in tables)
     avoidable = [t.get("collisions_avoidable") for t in tables]
     split = "" if None in avoidable else f" ({sum(avoidable)} avoidable)"
-    return (f"success {s.mean():.2f} ± {s.std():.2f}, collision {c.mean():.2f} ± {c.std():.2f} ({len(tables)} seeds); "
+    return (f"success {s.mean():.2f} ± {s.std():.2f}, collision {c.mean():.2f} ± {c.std():.2f} "
+            f"({len(tables)} seed{'' if len(tables) == 1 else 's'}); "
             f"pooled {k / n:.3f} [{lo:.3f}, {hi:.3f}], {hits} collisions{split}")
 
 
@@ -131,7 +134,8 @@ def cross_table(results: Path, protocol: str) -> tuple[list[str], list[str]]:
                 files.append(str(path))
     if not cells:
         return [], []
-    lines = ["| trained among \\ tested among | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS)]
+    first = CROSS_FIRST.get(protocol, f"trained among \\ tested among ({protocol})")
+    lines = [f"| {first} | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS)]
     for trained in MODELS:
         row = [trained] + [cross_cell(cells[trained, m]) if cells.get((trained, m)) else "-" for m in MODELS]
         lines.append("| " + " | ".join(row) + " |")
