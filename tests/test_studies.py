@@ -355,3 +355,27 @@ def test_every_study_tool_has_help(module, capsys):
     with pytest.raises(SystemExit) as exc:
         module.main(["--help"])
     assert exc.value.code == 0 and f"python -m {module.__name__}" in capsys.readouterr().out
+
+
+def test_predictor_protocol_table_reads_each_variant_that_was_run(tmp_path):
+    from studies.predictor.readme_tables import protocol_table
+
+    def metrics(ade):
+        cell = {"ade": {"mean": ade, "std": 0.001, "n": 3}, "fde": {"mean": 2 * ade, "std": 0.002, "n": 3}}
+        return {"metrics": {"deterministic": cell, "joint": cell}}
+
+    def write(name, models):
+        (tmp_path / f"{name}.json").write_text(json.dumps({"header": {"command": "x"}, "models": models}))
+
+    write("tables", {"vanilla-lstm": metrics(0.242), "pcg": metrics(0.247), "pcg@noise": metrics(0.318)})
+    assert protocol_table(tmp_path) == []  # the leak-free row alone compares nothing
+    write("protocol-a", {"pcg": metrics(0.236)})
+    (tmp_path / "pcg-independent-sampling.json").write_text(json.dumps({"models": {"pcg": {"metrics": {
+        "deterministic": {"ade": {"mean": 0.249, "n": 1}, "fde": {"mean": 0.589, "n": 1}},
+        "joint": {"ade": {"mean": 0.255, "n": 1}, "fde": {"mean": 0.579, "n": 1}}}}}}))
+    lines = protocol_table(tmp_path)
+    rows = [line for line in lines if line.startswith("| ") and not line.startswith("| protocol")]
+    assert rows[0].startswith("| leak-free (ours) | 0.242±0.001 / 0.484±0.002 |")
+    assert rows[1] == ("| a: chained from the true first future position | n/a | n/a | 0.236±0.001 / 0.472±0.002 "
+                       "| 0.236±0.001 / 0.472±0.002 |")
+    assert rows[2] == "| leak-free, independent sampling (the paper's), seed 0 | | | 0.249 / 0.589 | 0.255 / 0.579 |"

@@ -55,6 +55,7 @@ SOURCES: dict[str, Source] = {
     "| model, HBS test (ADE / FDE m) |": "results/predictor/readme_tables.md",
     "| model, HBS test (deterministic ADE m) |": "results/predictor/readme_tables.md",
     "| model, deterministic ADE / FDE m |": "results/predictor/readme_tables.md",
+    "| protocol, HBS test (ADE / FDE m) |": "results/predictor/readme_tables.md",
 }
 
 

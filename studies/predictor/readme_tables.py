@@ -10,7 +10,10 @@ Three tables, each with the command that made its numbers:
 2. robustness (``tables_robustness_gaussian.json``, ``tables_robustness_random-walk.json``):
    deterministic ADE under observation noise, with the change against constant velocity at the same level;
 3. cross-dataset (``cross_hbs.json``, ``cross_dut.json``): deterministic ADE on the HBS test split and
-   the DUT test clips by training data.
+   the DUT test clips by training data;
+4. protocols (``tables.json``, ``protocol-{a,c,d,acd}.json``, ``pcg-independent-sampling.json``; the
+   report's, not the README's): the clean-trained models under the reference code's switches, which
+   read the future, and PV-CG with the paper's independent sampling.
 
 A model without a result is left out; learned models are the mean ± population std over their seeds.
 """
@@ -147,6 +150,37 @@ def cross_table(cross: dict[str, dict]) -> list[str]:
     return lines
 
 
+#: the protocol variants of table 4: result name -> label
+PROTOCOLS = {"tables": "leak-free (ours)", "protocol-c": "c: no grid entry within d_min",
+             "protocol-a": "a: chained from the true first future position", "protocol-d": "d: true vehicle futures",
+             "protocol-acd": "a + c + d (the reference code)"}
+
+
+def protocol_table(results: Path) -> list[str]:
+    """Clean-trained Vanilla LSTM and PV-CG under each protocol variant (those with a result file), and
+    PV-CG's best-of-20 with the paper's independent sampling; empty when no variant was run."""
+    got = {name: r for name in PROTOCOLS if (r := _read(results, name)) is not None}
+    if len(got) < 2:
+        return []
+    lines = ["`bash studies/predictor/tables.sh` (`PARTS=\"main protocol\"`; the switches are defined in "
+             "`predictor.rollout`):", "",
+             "| protocol, HBS test (ADE / FDE m) | Vanilla LSTM, deterministic | Vanilla LSTM, best-of-20 joint "
+             "| PV-CG, deterministic | PV-CG, best-of-20 joint |", "|---|---|---|---|---|"]
+    for name, label in PROTOCOLS.items():
+        if name not in got:
+            continue
+        models = got[name]["models"]
+        cells = [_pair(models[m]["metrics"], rule) if m in models else "n/a"
+                 for m in ("vanilla-lstm", "pcg") for rule in ("deterministic", "joint")]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    ind = _read(results, "pcg-independent-sampling")
+    if ind:
+        lines.append("| leak-free, independent sampling (the paper's), seed 0 | | | "
+                     f"{_pair(ind['models']['pcg']['metrics'], 'deterministic')} | "
+                     f"{_pair(ind['models']['pcg']['metrics'], 'joint')} |")
+    return lines
+
+
 def render(results: Path) -> str:
     main = _read(results, "tables")
     gaussian = _read(results, "tables_robustness_gaussian")
@@ -159,6 +193,9 @@ def render(results: Path) -> str:
     cross = {k: r for k in ("hbs", "dut") if (r := _read(results, f"cross_{k}")) is not None}
     if cross:
         parts += ["", "## Cross-dataset", ""] + cross_table(cross)
+    protocols = protocol_table(results)
+    if protocols:
+        parts += ["", "## Protocols", ""] + protocols
     return "\n".join(parts) + "\n"
 
 
