@@ -397,3 +397,7 @@ def test_the_cross_table_pools_the_seeds_of_each_trained_among_tested_among_pair
     assert rows["social_force"][1].startswith("success 1.00 ± 0.00, collision 0.00 ± 0.00 (1 seed); pooled 1.000")
     assert len(files) == 3
     assert cross_table(tmp_path, "validation") == ([], [])
+    write("ppo1500k_yl_pcg_cached_s0_eval-pcg_cached_peds-yield", 57, 1, 0)  # the training forecaster's
+    lines, files = cross_table(tmp_path, "test", "pcg_cached")
+    assert lines[0].startswith(header[:-2] + ", tested with pcg_cached |")
+    assert [line.split(" | ")[2] for line in lines[2:]][1].endswith("1 collisions (0 avoidable)") and len(files) == 1

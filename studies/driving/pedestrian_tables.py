@@ -114,27 +114,32 @@ def cross_cell(tables: list[dict[str, Any]]) -> str:
     hits = sum(t["collision"]["count"] for t in tables)
     avoidable = [t.get("collisions_avoidable") for t in tables]
     split = "" if None in avoidable else f" ({sum(avoidable)} avoidable)"
+    intrusion = [t.get("intrusion_ratio", {}).get("mean") for t in tables]
+    into = "" if None in intrusion else f", intrusion {np.mean(intrusion):.1f} %"
     return (f"success {s.mean():.2f} ± {s.std():.2f}, collision {c.mean():.2f} ± {c.std():.2f} "
             f"({len(tables)} seed{'' if len(tables) == 1 else 's'}); "
-            f"pooled {k / n:.3f} [{lo:.3f}, {hi:.3f}], {hits} collisions{split}")
+            f"pooled {k / n:.3f} [{lo:.3f}, {hi:.3f}], {hits} collisions{split}{into}")
 
 
-def cross_table(results: Path, protocol: str) -> tuple[list[str], list[str]]:
-    """Trained among X (rows), tested among Y (columns): one :func:`cross_cell` per pair; the rows and
-    the files read (empty when no run was evaluated)."""
+def cross_table(results: Path, protocol: str, forecaster: str = "pcg") -> tuple[list[str], list[str]]:
+    """Trained among X (rows), tested among Y (columns) with ``forecaster`` (the result names'
+    ``_eval-<forecaster>``): one :func:`cross_cell` per pair; the rows and the files read (empty when
+    no run was evaluated)."""
     from agents.evaluate import load_result
 
     files: list[str] = []
     cells: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for prefix, trained in TRAINED_ON.items():
         for model in MODELS:
-            pattern = f"{prefix}pcg_cached_s*_eval-pcg{_suffix(model)}_{protocol}.json"
+            pattern = f"{prefix}pcg_cached_s*_eval-{forecaster}{_suffix(model)}_{protocol}.json"
             for path in sorted(results.glob(pattern)):
                 cells.setdefault((trained, model), []).append(load_result(path)["table"])
                 files.append(str(path))
     if not cells:
         return [], []
     first = CROSS_FIRST.get(protocol, f"trained among \\ tested among ({protocol})")
+    if forecaster != "pcg":
+        first += f", tested with {forecaster}"
     lines = [f"| {first} | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS)]
     for trained in MODELS:
         row = [trained] + [cross_cell(cells[trained, m]) if cells.get((trained, m)) else "-" for m in MODELS]
@@ -173,7 +178,12 @@ def markdown(results: Path, protocol: str) -> str:
                   "among it) and tested among each (columns), online PCG forecasts "
                   "(studies/driving/reactive_1500k.json):", ""]
         lines += cross
-    lines += ["", "Files: " + ", ".join(Path(f).name for f in files + cross_files) + "."]
+    cached, cached_files = cross_table(results, protocol, "pcg_cached")
+    if cached:
+        lines += ["", "The same runs tested with the forecasts they were trained with (`pcg_cached`: the model on "
+                  "the crowd without the ego; a diagnostic of the stand-in):", ""]
+        lines += cached
+    lines += ["", "Files: " + ", ".join(Path(f).name for f in files + cross_files + cached_files) + "."]
     return "\n".join(lines) + "\n"
 
 

@@ -9,7 +9,8 @@
 #   runs      the runs of studies/driving/reactive_1500k.json found in runs/ (the headline recipe's settings at
 #             1.5 M steps among replayed, yielding and social-force pedestrians: ppo1500k_{rp,yl,sf}_pcg_cached_s*),
 #             each finished one tested under every model with online PCG forecasts (the cross table: trained
-#             on X, tested on Y); a result file already written is kept (RUNS="name ..." picks runs);
+#             on X, tested on Y) and with its training forecaster pcg_cached (a diagnostic); a result file
+#             already written is kept (RUNS="name ..." picks runs);
 #   tables    the markdown tables from the result files (python -m studies.driving.pedestrian_tables);
 #   train     the nine runs of studies/driving/reactive_1500k.json (sharedspace jobs run, two at a time on
 #             two cores, resumable; about 3 hours of CPU in all; not in the default stages).
@@ -46,10 +47,14 @@ for stage in $STAGES; do
         [ -d "runs/$run/final" ] || { echo "$run: not finished, skipped"; continue; }
         found=1
         for model in $MODELS; do
-          [ -f "$out/${run}_eval-pcg$(suffix "$model")_test_offsets.json" ] && continue
-          $PY -m agents.evaluate --policy "runs/$run" --pedestrians "$model" --forecaster pcg --split test --batched \
-            --start-offsets 5,10,15 --name "${run}_eval-pcg$(suffix "$model")" --out-dir $out --no-progress > /dev/null
-          echo "evaluated $run among $model pedestrians"
+          for fc in pcg pcg_cached; do  # the online model the runs are tested with, and their training forecaster
+            name="${run}_eval-$fc$(suffix "$model")"
+            [ -f "$out/${name}_test_offsets.json" ] && continue
+            if [ $fc = pcg ]; then how=(--forecaster pcg); else how=(--env-config '{"forecaster": "pcg_cached"}'); fi
+            $PY -m agents.evaluate --policy "runs/$run" --pedestrians "$model" "${how[@]}" --split test --batched \
+              --start-offsets 5,10,15 --name "$name" --out-dir $out --no-progress > /dev/null
+            echo "evaluated $run among $model pedestrians with $fc forecasts"
+          done
         done
       done
       [ $found = 1 ] || echo "no finished runs of studies/driving/reactive_1500k.json in runs/ (STAGES=train trains them)"
