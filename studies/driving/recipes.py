@@ -78,6 +78,10 @@ STUDY_RECIPES: tuple[StudyRecipe, ...] = (
     ),
     _entry("ppo10m_", "headline", f"{HEADLINE_LABEL}, 10 M steps on the batched env"),
     _entry("ppo40m_", "headline-40m", f"{HEADLINE_LABEL}, 40 M steps on the batched env"),
+    _entry("ppo1500k_rp_", "reactive-replay", f"{HEADLINE_LABEL}, 1.5 M steps on the batched env, replayed pedestrians"),
+    _entry("ppo1500k_yl_", "reactive-yield", f"{HEADLINE_LABEL}, 1.5 M steps on the batched env, yielding pedestrians"),
+    _entry("ppo1500k_sf_", "reactive-social-force",
+           f"{HEADLINE_LABEL}, 1.5 M steps on the batched env, social-force pedestrians"),
 )
 
 
