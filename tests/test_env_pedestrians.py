@@ -401,3 +401,21 @@ def test_the_cross_table_pools_the_seeds_of_each_trained_among_tested_among_pair
     lines, files = cross_table(tmp_path, "test", "pcg_cached")
     assert lines[0].startswith(header[:-2] + ", tested with pcg_cached |")
     assert [line.split(" | ")[2] for line in lines[2:]][1].endswith("1 collisions (0 avoidable)") and len(files) == 1
+
+
+def test_the_headline_runs_table_pools_their_seeds_under_each_model(tmp_path):
+    import json
+
+    from studies.driving.pedestrian_tables import headline_table, policy_tables
+
+    for seed, wins in ((0, 57), (1, 55)):
+        table = {"episodes": 58, "success": {"rate": wins / 58, "count": wins},
+                 "collision": {"rate": (58 - wins) / 58, "count": 58 - wins}, "collisions_avoidable": 58 - wins}
+        (tmp_path / f"ppo10m_pcg_cached_s{seed}_eval-pcg_peds-yield_test.json").write_text(
+            json.dumps({"table": table, "protocol": {}}))
+    lines, files = headline_table(tmp_path, "test")
+    assert lines[0].startswith("| `headline` recipe, 10 M steps, HBS test (58 episodes per seed) | replay |")
+    cells = lines[2].split(" | ")
+    assert cells[0] == "| trained among replay" and cells[1] == "-" and cells[3] == "- |"
+    assert cells[2].startswith("success 0.97 ± 0.02, collision 0.03 ± 0.02 (2 seeds); pooled 0.966") and len(files) == 2
+    assert policy_tables(tmp_path, "test") == ([], [])  # not a policy row of its own

@@ -24,6 +24,8 @@ BASELINE_ROWS = ("human", "constant-speed", "stopped")
 #: trained-on prefixes of the headline recipe's runs (studies/driving/reactive_1500k.json) -> the model
 #: they were trained among
 TRAINED_ON = {"ppo1500k_rp_": "replay", "ppo1500k_yl_": "yield", "ppo1500k_sf_": "social_force"}
+#: the headline recipe's 10 M-step runs (trained among replayed pedestrians), tested under every model
+HEADLINE_RUNS = "ppo10m_"
 
 
 def _suffix(model: str) -> str:
@@ -42,6 +44,8 @@ def _ms(entry: dict[str, Any]) -> str:
 FIRST_COLUMN = {"test": "policy", "test_offsets": "policy, start offsets 5, 10, 15"}
 CROSS_FIRST = {"test": "trained among \\ tested among, HBS test (58 episodes per seed)",
                "test_offsets": "trained among \\ tested among, start offsets 5, 10, 15 (174 episodes per seed)"}
+HEADLINE_FIRST = {"test": "`headline` recipe, 10 M steps, HBS test (58 episodes per seed)",
+                  "test_offsets": "`headline` recipe, 10 M steps, start offsets 5, 10, 15 (174 episodes per seed)"}
 README_FIRST = {"test": "driver, HBS test (58 episodes)",
                 "test_offsets": "driver, HBS test from start offsets 5, 10, 15 (174 episodes)"}
 
@@ -87,7 +91,7 @@ def policy_tables(results: Path, protocol: str) -> tuple[list[list[str]], list[s
 
     names = sorted({re.sub(r"(_peds-[a-z_]+)?_" + re.escape(protocol) + r"\.json$", "", p.name)
                     for p in results.glob(f"*_{protocol}.json")})
-    names = [n for n in names if not n.startswith(tuple(TRAINED_ON))]  # the runs have their own table
+    names = [n for n in names if not n.startswith((*TRAINED_ON, HEADLINE_RUNS))]  # the runs have their own tables
     order = sorted(names, key=lambda n: (n in BASELINE_ROWS, BASELINE_ROWS.index(n) if n in BASELINE_ROWS else 0, n))
     rows, files = [], []
     for name in order:
@@ -147,6 +151,25 @@ def cross_table(results: Path, protocol: str, forecaster: str = "pcg") -> tuple[
     return lines, files
 
 
+def headline_table(results: Path, protocol: str) -> tuple[list[str], list[str]]:
+    """The headline recipe's 10 M-step runs under each model: one :func:`cross_cell` per model over
+    their seeds; the rows and the files read (empty when none was evaluated)."""
+    from agents.evaluate import load_result
+
+    cells, files = {}, []
+    for model in MODELS:
+        paths = sorted(results.glob(f"{HEADLINE_RUNS}pcg_cached_s*_eval-pcg{_suffix(model)}_{protocol}.json"))
+        if paths:
+            cells[model] = [load_result(p)["table"] for p in paths]
+            files += [str(p) for p in paths]
+    if not cells:
+        return [], []
+    first = HEADLINE_FIRST.get(protocol, f"headline recipe, 10 M steps ({protocol})")
+    return ([f"| {first} | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS),
+             "| trained among replay | " + " | ".join(cross_cell(cells[m]) if m in cells else "-" for m in MODELS)
+             + " |"], files)
+
+
 def markdown(results: Path, protocol: str) -> str:
     from agents.evaluate import load_result
 
@@ -183,7 +206,13 @@ def markdown(results: Path, protocol: str) -> str:
         lines += ["", "The same runs tested with the forecasts they were trained with (`pcg_cached`: the model on "
                   "the crowd without the ego; a diagnostic of the stand-in):", ""]
         lines += cached
-    lines += ["", "Files: " + ", ".join(Path(f).name for f in files + cross_files + cached_files) + "."]
+    headline, headline_files = headline_table(results, protocol)
+    if headline:
+        lines += ["", "The headline recipe's 10 M-step runs (trained among replayed pedestrians) under each model, "
+                  "online PCG forecasts:", ""]
+        lines += headline
+    read = files + cross_files + cached_files + headline_files
+    lines += ["", "Files: " + ", ".join(Path(f).name for f in read) + "."]
     return "\n".join(lines) + "\n"
 
 

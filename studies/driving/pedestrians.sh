@@ -9,8 +9,9 @@
 #   runs      the runs of studies/driving/reactive_1500k.json found in runs/ (the headline recipe's settings at
 #             1.5 M steps among replayed, yielding and social-force pedestrians: ppo1500k_{rp,yl,sf}_pcg_cached_s*),
 #             each finished one tested under every model with online PCG forecasts (the cross table: trained
-#             on X, tested on Y) and with its training forecaster pcg_cached (a diagnostic); a result file
-#             already written is kept (RUNS="name ..." picks runs);
+#             on X, tested on Y) and with its training forecaster pcg_cached (a diagnostic); and the
+#             headline recipe's 10 M-step runs (ppo10m_pcg_cached_s*, trained among replayed pedestrians)
+#             under every model; a result file already written is kept (RUNS="name ..." picks runs);
 #   tables    the markdown tables from the result files (python -m studies.driving.pedestrian_tables);
 #   train     the nine runs of studies/driving/reactive_1500k.json (sharedspace jobs run, two at a time on
 #             two cores, resumable; about 3 hours of CPU in all; not in the default stages).
@@ -43,11 +44,13 @@ for stage in $STAGES; do
     runs)
       found=0
       for run in ${RUNS:-$(cd runs 2>/dev/null && ls -d ppo1500k_rp_pcg_cached_s[0-9]* ppo1500k_yl_pcg_cached_s[0-9]* \
-                   ppo1500k_sf_pcg_cached_s[0-9]* 2>/dev/null)}; do
+                   ppo1500k_sf_pcg_cached_s[0-9]* ppo10m_pcg_cached_s[0-9]* 2>/dev/null)}; do
         [ -d "runs/$run/final" ] || { echo "$run: not finished, skipped"; continue; }
         found=1
         for model in $MODELS; do
-          for fc in pcg pcg_cached; do  # the online model the runs are tested with, and their training forecaster
+          fcs="pcg pcg_cached"  # the online model the runs are tested with, and their training forecaster
+          [[ $run == ppo10m_* ]] && fcs=pcg  # the headline recipe's 10 M-step runs: as the driving tables test them
+          for fc in $fcs; do
             name="${run}_eval-$fc$(suffix "$model")"
             [ -f "$out/${name}_test_offsets.json" ] && continue
             if [ $fc = pcg ]; then how=(--forecaster pcg); else how=(--env-config '{"forecaster": "pcg_cached"}'); fi

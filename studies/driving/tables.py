@@ -56,6 +56,10 @@ SOURCES: dict[str, Source] = {
         "results/agents/pedestrians/pedestrian_tables_test.md",
     "| trained among \\ tested among, start offsets 5, 10, 15 (174 episodes per seed), tested with pcg_cached |":
         "results/agents/pedestrians/pedestrian_tables_test_offsets.md",
+    "| `headline` recipe, 10 M steps, HBS test (58 episodes per seed) |":
+        "results/agents/pedestrians/pedestrian_tables_test.md",
+    "| `headline` recipe, 10 M steps, start offsets 5, 10, 15 (174 episodes per seed) |":
+        "results/agents/pedestrians/pedestrian_tables_test_offsets.md",
     "| model, HBS test (ADE / FDE m) |": "results/predictor/readme_tables.md",
     "| model, HBS test (deterministic ADE m) |": "results/predictor/readme_tables.md",
     "| model, deterministic ADE / FDE m |": "results/predictor/readme_tables.md",
