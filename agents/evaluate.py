@@ -1094,16 +1094,15 @@ def _protocol_runner(args, policy: Policy, setup: EvaluationSetup, env, safety: 
     :class:`BatchedProtocol` (refused, naming the flag, where the core cannot run the evaluation)."""
     if not args.batched:
         return lambda ids, offsets: run_protocol(env, policy, ids, offsets, progress=not args.no_progress)
-    from sharedspace_env.core import ENV_CLASSES
+    from agents.train import BATCHED_ENV_IDS, batched_env_name
 
     if not isinstance(policy, TrainedPolicy):
         raise UserError(f"--batched runs trained policies (one policy call for every episode); "
                         f"{policy.name} is not one")
     if safety is not None:
         raise UserError("--batched: the safety filter wraps the single env; drop --safety-filter or --batched")
-    name = setup.env_id.split(":", 1)[1] if setup.env_id.startswith("sharedspace_env:") else setup.env_id
-    if name not in ENV_CLASSES:
-        raise UserError(f"--batched: the batched core runs {', '.join(ENV_CLASSES)}, not {setup.env_id}")
+    if batched_env_name(setup.env_id) is None:
+        raise UserError(f"--batched: the batched core runs {', '.join(BATCHED_ENV_IDS)}, not {setup.env_id}")
     batched = BatchedProtocol(setup.env_id, setup.env_config)
     return lambda ids, offsets: batched.run(policy, ids, offsets)
 

@@ -125,49 +125,54 @@ def cross_cell(tables: list[dict[str, Any]]) -> str:
             f"pooled {k / n:.3f} [{lo:.3f}, {hi:.3f}], {hits} collisions{split}{into}")
 
 
+def _seed_tables(results: Path, prefix: str, forecaster: str, protocol: str
+                 ) -> tuple[dict[str, list[dict[str, Any]]], list[str]]:
+    """The result tables of the runs ``<prefix>pcg_cached_s*`` tested with ``forecaster``, per pedestrian
+    model tested among (only models with a result), and the files read."""
+    from agents.evaluate import load_result
+
+    by_model: dict[str, list[dict[str, Any]]] = {}
+    files: list[str] = []
+    for model in MODELS:
+        for path in sorted(results.glob(f"{prefix}pcg_cached_s*_eval-{forecaster}{_suffix(model)}_{protocol}.json")):
+            by_model.setdefault(model, []).append(load_result(path)["table"])
+            files.append(str(path))
+    return by_model, files
+
+
+def _model_table(first: str, rows: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
+    """A table with one column per model tested among: ``rows`` label -> :func:`_seed_tables`' dict."""
+    lines = [f"| {first} | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS)]
+    for label, by_model in rows.items():
+        cells = [cross_cell(by_model[m]) if m in by_model else "-" for m in MODELS]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def cross_table(results: Path, protocol: str, forecaster: str = "pcg") -> tuple[list[str], list[str]]:
     """Trained among X (rows), tested among Y (columns) with ``forecaster`` (the result names'
     ``_eval-<forecaster>``): one :func:`cross_cell` per pair; the rows and the files read (empty when
     no run was evaluated)."""
-    from agents.evaluate import load_result
-
-    files: list[str] = []
-    cells: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    rows, files = {}, []
     for prefix, trained in TRAINED_ON.items():
-        for model in MODELS:
-            pattern = f"{prefix}pcg_cached_s*_eval-{forecaster}{_suffix(model)}_{protocol}.json"
-            for path in sorted(results.glob(pattern)):
-                cells.setdefault((trained, model), []).append(load_result(path)["table"])
-                files.append(str(path))
-    if not cells:
+        rows[trained], read = _seed_tables(results, prefix, forecaster, protocol)
+        files += read
+    if not files:
         return [], []
     first = CROSS_FIRST.get(protocol, f"trained among \\ tested among ({protocol})")
     if forecaster != "pcg":
         first += f", tested with {forecaster}"
-    lines = [f"| {first} | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS)]
-    for trained in MODELS:
-        row = [trained] + [cross_cell(cells[trained, m]) if cells.get((trained, m)) else "-" for m in MODELS]
-        lines.append("| " + " | ".join(row) + " |")
-    return lines, files
+    return _model_table(first, {m: rows.get(m, {}) for m in MODELS}), files
 
 
 def headline_table(results: Path, protocol: str) -> tuple[list[str], list[str]]:
     """The headline recipe's 10 M-step runs under each model: one :func:`cross_cell` per model over
     their seeds; the rows and the files read (empty when none was evaluated)."""
-    from agents.evaluate import load_result
-
-    cells, files = {}, []
-    for model in MODELS:
-        paths = sorted(results.glob(f"{HEADLINE_RUNS}pcg_cached_s*_eval-pcg{_suffix(model)}_{protocol}.json"))
-        if paths:
-            cells[model] = [load_result(p)["table"] for p in paths]
-            files += [str(p) for p in paths]
-    if not cells:
+    by_model, files = _seed_tables(results, HEADLINE_RUNS, "pcg", protocol)
+    if not files:
         return [], []
     first = HEADLINE_FIRST.get(protocol, f"headline recipe, 10 M steps ({protocol})")
-    return ([f"| {first} | " + " | ".join(MODELS) + " |", "|---|" + "---|" * len(MODELS),
-             "| trained among replay | " + " | ".join(cross_cell(cells[m]) if m in cells else "-" for m in MODELS)
-             + " |"], files)
+    return _model_table(first, {"trained among replay": by_model}), files
 
 
 def markdown(results: Path, protocol: str) -> str:

@@ -47,9 +47,9 @@ for stage in $STAGES; do
                    ppo1500k_sf_pcg_cached_s[0-9]* ppo10m_pcg_cached_s[0-9]* 2>/dev/null)}; do
         [ -d "runs/$run/final" ] || { echo "$run: not finished, skipped"; continue; }
         found=1
+        fcs="pcg pcg_cached"  # the online model the runs are tested with, and their training forecaster
+        [[ $run == ppo10m_* ]] && fcs=pcg  # the headline recipe's 10 M-step runs: as the driving tables test them
         for model in $MODELS; do
-          fcs="pcg pcg_cached"  # the online model the runs are tested with, and their training forecaster
-          [[ $run == ppo10m_* ]] && fcs=pcg  # the headline recipe's 10 M-step runs: as the driving tables test them
           for fc in $fcs; do
             name="${run}_eval-$fc$(suffix "$model")"
             [ -f "$out/${name}_test_offsets.json" ] && continue
