@@ -116,7 +116,9 @@ def make_vec_env(cfg: TrainConfig, step_infos: bool = False):
     ``"subproc"`` (one worker process per env). All three give the same episodes for the same seed.
 
     ``step_infos``: the batched envs build the info dicts of the envs whose episode ended at a step only
-    (all that PPO, the monitor and the normalisation read; the others' are empty) unless True."""
+    (all that PPO, the monitor and the normalisation read; the others' are empty) unless True. The
+    batched training envs skip the in-loop forecast diagnostics (``forecast_diagnostics=False``: nothing in
+    training reads them, and they are about a third of the core's step with forecasts)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     from agents.normalize import MaskedVecNormalize
@@ -126,7 +128,8 @@ def make_vec_env(cfg: TrainConfig, step_infos: bool = False):
         from sharedspace_env.vector import SharedSpaceVecEnv
 
         venv = VecMonitor(SharedSpaceVecEnv(config, cfg.n_envs, env=check_vec_env(cfg), progress=True,
-                                            step_infos=step_infos), info_keywords=("is_success",))
+                                            step_infos=step_infos, forecast_diagnostics=False),
+                           info_keywords=("is_success",))
     elif cfg.vec_env == "subproc":
         venv = SubprocVecEnv([make_env(cfg.env_id, config) for _ in range(cfg.n_envs)], start_method="forkserver")
     else:

@@ -15,8 +15,11 @@ Sections:
    together: no forecasts, precomputed PCG forecasts (``pcg_cached``: the table of the whole
    recording is loaded from its disk cache, or built first, outside the timing) and online PCG
    (one batched predictor call per step), each with its ratio to the single env with the same
-   forecaster and rules measured in this run; the Gymnasium vector env and the SB3 adapter around the
-   core at the largest N (their per-step overhead on top of the core);
+   forecaster and rules measured in this run; without the in-loop forecast diagnostics (training's
+   setting, ``forecast_diagnostics=False``), and one row at the largest N with them (evaluation's); the
+   online PCG rows give the ceiling the model's matrix products set (:func:`matmul_ceiling`); the
+   Gymnasium vector env and the SB3 adapter around the core at the largest N (their per-step
+   overhead on top of the core);
 3. with ``--pedestrians``: the pedestrian models (``config["pedestrians"]``: replay, yield, social_force)
    in the single env (paper rules, constant-velocity forecasts) and in the batched core (paper rules,
    precomputed PCG forecasts) at the largest N; only this section runs.
@@ -83,47 +86,100 @@ def measure(config: dict, steps: int, seed: int = 0, passes: int = 1,
     return steps / cpu, steps / wall
 
 
-def measure_batched(config: dict, n: int, steps: int, kind: str = "core", seed: int = 0) -> dict:
+def measure_batched(config: dict, n: int, steps: int, kind: str = "core", seed: int = 0, scores: bool = False) -> dict:
     """Batched: env steps per CPU-second and per wall-second of ``n`` envs stepped together for about
     ``steps`` env steps (at least 10 batched steps), after 10 warm-up steps. ``kind``: ``"core"``,
     ``"gymnasium"`` (:class:`SharedSpaceVectorEnv`, next-step autoreset) or ``"sb3"``
-    (:class:`SharedSpaceVecEnv`)."""
+    (:class:`SharedSpaceVecEnv`). ``scores``: with the in-loop forecast diagnostics (evaluation's
+    setting; training's is False)."""
     import numpy as np
 
     from sharedspace_env.core import CoreSpec, SharedSpaceCore
 
     c0 = time.process_time()
     if kind == "core":
-        core = SharedSpaceCore(CoreSpec.from_env_config(config), n, progress=True)
+        core = SharedSpaceCore(CoreSpec.from_env_config(config), n, progress=True, forecast_diagnostics=scores)
         core.reset(seeds=[seed + i for i in range(n)])
         step = lambda a: core.step(a, autoreset="same_step")  # noqa: E731
         table = getattr(core.forecaster, "table", None)
     elif kind == "gymnasium":
         from sharedspace_env.vector import SharedSpaceVectorEnv
 
-        env = SharedSpaceVectorEnv(n, config, progress=True)
+        env = SharedSpaceVectorEnv(n, config, progress=True, forecast_diagnostics=scores)
         env.reset(seed=seed)
         step, table = env.step, getattr(env.core.forecaster, "table", None)
     else:
         from sharedspace_env.vector import SharedSpaceVecEnv
 
-        env = SharedSpaceVecEnv(config, n, seed=seed, progress=True)
+        env = SharedSpaceVecEnv(config, n, seed=seed, progress=True, forecast_diagnostics=scores)
         env.reset()
         step, table = env.step, getattr(env.core.forecaster, "table", None)
     setup = time.process_time() - c0
+    counted = _count_forecast_rows(core) if kind == "core" else None
     rounds = max(steps // n, 10)
     actions = _actions(np.random.default_rng(seed), (rounds + 10, n, 2))
     for a in actions[:10]:
         step(a)
+    if counted is not None:
+        counted[0] = 0
     t0, c0 = time.perf_counter(), time.process_time()
     for a in actions[10:]:
         step(a)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {"steps_per_cpu_s": round(rounds * n / cpu, 1), "steps_per_wall_s": round(rounds * n / wall, 1),
            "batched_steps": rounds, "setup_cpu_s": round(setup, 2)}
+    if counted is not None:
+        out["rolled_out_pedestrians_per_env_step"] = round(counted[0] / (rounds * n), 3)
     if table is not None:
         out["forecast_table"] = table.source
     return out
+
+
+def _count_forecast_rows(core) -> list | None:
+    """For the online PCG forecaster: count the pedestrians each batched call rolls out (a one-item
+    list, updated in place), by wrapping its :class:`BatchPredictor`; None for other forecasters."""
+    batch = getattr(core.forecaster, "batch", None)
+    if batch is None:
+        return None
+    counted = [0]
+    predict = batch.predict
+
+    def counting(positions, present, agent_class, targets):
+        counted[0] += int((present[:, -1] & (agent_class == 0)).sum())  # rolled: present pedestrians
+        return predict(positions, present, agent_class, targets)
+
+    batch.predict = counting
+    return counted
+
+
+def matmul_ceiling(predictor, rows_per_env_step: float, call_rows: int = 512, repeats: int = 40) -> dict | None:
+    """The env steps per CPU-second that online PCG could reach if its matrix products were all it did.
+
+    One forecast of one pedestrian embeds and advances the LSTM cell over the 6 observed frames and
+    the first 5 forecast steps and applies the output head at each of the 6 forecast steps; its
+    multiply-accumulates (MACs) follow from the weight shapes of the numpy rollout. The rate of
+    torch's single-threaded matrix product is measured here at the LSTM cell's shape with
+    ``call_rows`` rows (about one batched call of 64 envs). Ceiling = MAC rate / (MACs per forecast x
+    pedestrians rolled out per env step). None without a bundled fast-path model.
+    """
+    import torch
+
+    from sharedspace_env.forecasters import FORECAST_HORIZON, OBS_LEN
+
+    fast = getattr(predictor, "_fast", None)
+    if fast is None:
+        return None
+    cells = OBS_LEN + FORECAST_HORIZON - 1
+    macs = cells * (fast.W_embed.numel() + fast.W_cell.numel()) + FORECAST_HORIZON * fast.W_head.numel()
+    x = torch.randn(call_rows, fast.W_cell.shape[0])
+    torch.mm(x, fast.W_cell)
+    c0 = time.process_time()
+    for _ in range(repeats):
+        torch.mm(x, fast.W_cell)
+    rate = repeats * x.shape[0] * fast.W_cell.numel() / (time.process_time() - c0)
+    return {"macs_per_forecast": int(macs), "matmul_gmac_per_cpu_s": round(rate / 1e9, 2),
+            "rolled_out_pedestrians_per_env_step": rows_per_env_step,
+            "matmul_ceiling_steps_per_cpu_s": round(rate / (macs * rows_per_env_step), 1)}
 
 
 def time_predict(predictor, agents=(5, 20, 60), repeats: int = 20) -> dict:
@@ -241,7 +297,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:<52}{rate:>9.0f} steps/s (wall; total over envs; 2 cores shared)", flush=True)
 
     if not args.single_only:
-        print("\n2. batched core, paper rules (ratio = to the single env with the same forecaster and rules above)")
+        print("\n2. batched core, paper rules (ratio = to the single env with the same forecaster and rules above); "
+              "no in-loop forecast diagnostics, as in training, unless the row says so")
         settings = [("none", "no forecasts", args.core_steps)]
         if predictor is not None:
             settings += [("pcg_cached", "precomputed PCG forecasts", args.core_steps),
@@ -258,9 +315,24 @@ def main(argv: list[str] | None = None) -> int:
                 goal = f">= {target:,}" if target else "-"
                 table = f"   table from {res['forecast_table']}" if "forecast_table" in res else ""
                 _print_rate(f"N={n}, {label}", res, f"x{ratio:.1f} single env   target {goal:>9}{table}")
+                rolled = res.get("rolled_out_pedestrians_per_env_step")
+                ceiling = matmul_ceiling(predictor, rolled) if fc == "pcg" and rolled else None
+                if ceiling:
+                    rows[-1]["matmul_ceiling"] = ceiling
+                    print(f"   {rolled:.2f} pedestrians rolled out per env step x "
+                          f"{ceiling['macs_per_forecast']:,} MACs; "
+                          f"matrix products at {ceiling['matmul_gmac_per_cpu_s']:.1f} GMAC/CPU-s: at most "
+                          f"{ceiling['matmul_ceiling_steps_per_cpu_s']:,.0f} env steps/CPU-s from the products alone",
+                          flush=True)
         if predictor is not None and sizes:
             n = max(sizes)
             config = {**paper, "forecaster": {"type": "pcg_cached", "predictor": predictor}}
+            res = measure_batched(config, n, args.core_steps, scores=True)
+            ratio = res["steps_per_cpu_s"] / single_rate["pcg_cached"]
+            rows.append({"setting": f"batched core N={n}, precomputed PCG forecasts, with forecast diagnostics",
+                         "env": "core", "num_envs": n, "forecaster": "pcg_cached", "forecast_diagnostics": True, **res,
+                         "ratio_to_single_env": round(ratio, 2)})
+            _print_rate(f"N={n}, precomputed PCG, with forecast diagnostics", res, f"x{ratio:.1f} single env")
             for kind, label in (("gymnasium", "Gymnasium vector env"), ("sb3", "SB3 VecEnv adapter")):
                 res = measure_batched(config, n, args.core_steps, kind=kind)
                 ratio = res["steps_per_cpu_s"] / single_rate["pcg_cached"]

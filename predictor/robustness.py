@@ -60,6 +60,35 @@ def noise_gain(model, windows, *, max_targets: int = 400, seed: int = 0) -> dict
             "per_frame_median": np.median(per_frame, 0), "targets": int(len(bi))}
 
 
+def observed_roughness(positions: np.ndarray, present: np.ndarray, is_pedestrian: np.ndarray) -> np.ndarray:
+    """How rough the observed tracks of each window are: a tracker's noise level, estimated from all its tracks.
+
+    The root mean square of the third differences of every pedestrian's observed positions (where
+    four consecutive frames are present), pooled over the window's pedestrians. A track at constant
+    acceleration has none; i.i.d. tracking noise of std s per coordinate adds ``sqrt(40) s`` (20 s^2
+    per coordinate); a walker's own jerk adds the rest. Only the observed frames are read.
+
+    Args:
+        positions: (B, O, M, 2) metres, the observed frames.
+        present: (B, O, M) bool.
+        is_pedestrian: (B, M) bool.
+
+    Returns:
+        (B,) metres; inf for a window with no pedestrian observed over four consecutive frames.
+    """
+    p = np.asarray(positions, np.float64)
+    if p.ndim != 4 or p.shape[-1] != 2 or np.shape(present) != p.shape[:3] or np.shape(is_pedestrian) != (
+            p.shape[0], p.shape[2]):
+        raise ValueError(f"positions must be (B, O, M, 2) with present (B, O, M) and is_pedestrian (B, M), got "
+                         f"{p.shape}, {np.shape(present)}, {np.shape(is_pedestrian)}")
+    pres = np.asarray(present, bool) & np.asarray(is_pedestrian, bool)[:, None, :]
+    d3 = p[:, 3:] - 3 * p[:, 2:-1] + 3 * p[:, 1:-2] - p[:, :-3]  # (B, O-3, M, 2)
+    ok = pres[:, 3:] & pres[:, 2:-1] & pres[:, 1:-2] & pres[:, :-3]
+    n = ok.sum((1, 2))
+    sq = np.where(ok, (d3**2).sum(-1), 0.0).sum((1, 2))
+    return np.where(n > 0, np.sqrt(sq / np.maximum(n, 1)), np.inf)
+
+
 def constant_velocity_gain(pred_len: int) -> np.ndarray:
     """(P,) the noise gain of constant velocity from the last backward difference."""
     k = np.arange(1, pred_len + 1)

@@ -523,19 +523,26 @@ class SharedSpaceCore:
     :param forecast_cache_dir: directory of the ``pcg_cached`` forecast table (default: the user
         cache; False: memory only).
     :param progress: show a progress bar while the forecast table is computed.
+    :param forecast_diagnostics: True (default): the in-loop forecast diagnostics of the single env:
+        every forecast scored against what the pedestrians then did (``forecast_scores`` in an ended
+        episode's info) and the forecast error at a collision (``collision_forecast``). False: neither
+        is computed nor in the info (training reads neither, and they are about a third of a step
+        with forecasts). Observations, rewards and every other info are the same.
 
     State arrays (leading axis N): ``position (N, 2)`` m, ``heading`` rad, ``speed`` m/s, ...
     An episode that has ended may be stepped once more (e.g. inside a vector env's step); its values
     are then meaningless until it is reset.
     """
 
-    def __init__(self, spec: CoreSpec, num_envs: int, *, forecast_cache_dir=None, progress: bool = False) -> None:
+    def __init__(self, spec: CoreSpec, num_envs: int, *, forecast_cache_dir=None, progress: bool = False,
+                 forecast_diagnostics: bool = True) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.spec = spec
         self.num_envs = N = int(num_envs)
         self.forecast_cache_dir = forecast_cache_dir
         self.progress = progress
+        self.forecast_diagnostics = bool(forecast_diagnostics)
         self.scenario_table = ScenarioTable(spec.scenarios)
         scenes = spec.recordings  # each scenario replays its own scene's recording
         windows = [ReplayWindow.build(scenes[sc.scene_index], sc, FORECAST_HORIZON)
@@ -590,7 +597,7 @@ class SharedSpaceCore:
         self._crowd_state: CrowdState | None = None
         self.forecaster = BATCH_FORECASTERS[spec.forecaster](self)
         self.forecast_log = BatchForecastLog(N, FORECAST_HORIZON, spec.max_pedestrians, M1 - 1,
-                                             self.forecaster.provides_covariance)
+                                             self.forecaster.provides_covariance, score=self.forecast_diagnostics)
 
     # -------------------------------------------------------------------------- observation setup
     def _init_observation(self) -> None:
@@ -694,7 +701,7 @@ class SharedSpaceCore:
         if tick.min() == 0:  # at a reset: the forecasts come after the contacts (:meth:`_reset_contact_forecasts`)
             for e in np.unique(he).tolist():
                 self._reset_contacts[e] = agents[hit][he == e]
-        if not self.spec.provides_forecasts or tick.max() == 0:
+        if not self.spec.provides_forecasts or not self.forecast_diagnostics or tick.max() == 0:
             return
         at = ~np.isin(he, envs[tick == 0])
         he, hit = he[at], hit[at]
@@ -867,7 +874,7 @@ class SharedSpaceCore:
     def _log_forecasts(self, scene: "Scene", mean, cov, keep: np.ndarray | None = None) -> None:
         """The forecasts of the scene's observed pedestrians (of its envs ``keep``, default all), into the
         in-loop scoring log."""
-        if mean is None or not self.forecaster.provides_forecasts:
+        if mean is None or not self.forecaster.provides_forecasts or not self.forecast_diagnostics:
             return
         keep = np.ones(len(scene.envs), bool) if keep is None else keep
         index = np.cumsum(keep) - 1  # scene env -> kept env
@@ -983,9 +990,12 @@ class SharedSpaceCore:
         all_stepped = len(stepped) == self.num_envs
         sel = slice(None) if all_stepped else stepped
         scene = self._scene(None if all_stepped else stepped)
-        self._score_decision(scene)
         ended = stepped[(terminated | truncated)[stepped]]
-        final_scores = dict(zip(ended.tolist(), self.forecast_log.scores(ended), strict=True)) if len(ended) else {}
+        final_scores = {}
+        if self.forecast_diagnostics:
+            self._score_decision(scene)
+            if len(ended):
+                final_scores = dict(zip(ended.tolist(), self.forecast_log.scores(ended), strict=True))
         request = self.forecaster.request(scene)
         terms_in = {"actions": actions[sel], "reversing": self.kinematics.reversing(self)[sel]}
         info_state = self._info_state(sel)
@@ -1246,7 +1256,7 @@ class SharedSpaceCore:
             truncated = np.zeros(len(scene.envs), bool)  # a reset state is never over by time
         table = self.scenario_table
         scn = st["scenario"]
-        return {
+        info = {
             "scenario_id": table.ids[scn],
             "scene_id": table.scene_id[scn],
             "agent_id": table.agent_id[scn],
@@ -1272,6 +1282,9 @@ class SharedSpaceCore:
             "rewards": {} if terms is None else terms,
             "pedestrians": st["realism"],
         }
+        if not self.forecast_diagnostics:
+            del info["collision_forecast"]
+        return info
 
     def _realism_summary(self, ix) -> dict:
         """``info["pedestrians"]`` of the ``ix`` envs (arrays): the single env's ``CrowdRealism.summary``."""

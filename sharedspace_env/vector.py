@@ -142,6 +142,8 @@ class SharedSpaceVectorEnv(VectorEnv):
     :param autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default), ``SAME_STEP`` or ``DISABLED``.
     :param forecast_cache_dir: where the ``pcg_cached`` forecast table is cached (default: the user
         cache directory; False: memory only).
+    :param forecast_diagnostics: False: no in-loop forecast diagnostics, so no ``forecast_scores`` or
+        ``collision_forecast`` in the infos (see :class:`~sharedspace_env.core.SharedSpaceCore`); default True.
     """
 
     #: the single env whose defaults and rules the episodes follow
@@ -149,9 +151,9 @@ class SharedSpaceVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, config: dict | None = None, *,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, render_mode: str | None = None,
-                 forecast_cache_dir=None, progress: bool = False, **kwargs) -> None:
+                 forecast_cache_dir=None, progress: bool = False, forecast_diagnostics: bool = True, **kwargs) -> None:
         if kwargs:
-            valid = ["num_envs", "config", "autoreset_mode", "forecast_cache_dir", "progress"]
+            valid = ["num_envs", "config", "autoreset_mode", "forecast_cache_dir", "progress", "forecast_diagnostics"]
             name = sorted(kwargs)[0]
             close = difflib.get_close_matches(name, valid, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
@@ -161,7 +163,8 @@ class SharedSpaceVectorEnv(VectorEnv):
                              "(gymnasium.make('SharedSpace-v0', render_mode=...)) for frames and videos")
         mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else AutoresetMode(autoreset_mode)
         spec = CoreSpec.from_env_config(config, env=self.ENV_ID)
-        self.core = SharedSpaceCore(spec, num_envs, forecast_cache_dir=forecast_cache_dir, progress=progress)
+        self.core = SharedSpaceCore(spec, num_envs, forecast_cache_dir=forecast_cache_dir, progress=progress,
+                                    forecast_diagnostics=forecast_diagnostics)
         self.num_envs = self.core.num_envs
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
@@ -298,6 +301,8 @@ class SharedSpaceVecEnv(_VecEnv):
         episode ended at the step get theirs (complete, as with True); the others get an empty dict.
         SB3's PPO, ``VecMonitor`` and ``VecNormalize`` read the ended envs' infos only, and building
         128 dicts of ~30 entries costs about as much per step as a tenth of the batched core.
+    :param forecast_diagnostics: False: no in-loop forecast diagnostics, so no ``forecast_scores`` or
+        ``collision_forecast`` in the infos (training reads neither); default True.
 
     ``step_wait()`` returns ``(obs dict of (n_envs, ...) float32, rewards (n_envs,) float32, dones
     (n_envs,) bool, infos list of n_envs dicts)``; an env whose episode ends is reset at once, its
@@ -306,11 +311,13 @@ class SharedSpaceVecEnv(_VecEnv):
     """
 
     def __init__(self, config: dict | None = None, n_envs: int = 1, seed: int | None = None, *, forecast_cache_dir=None,
-                 progress: bool = False, env: str = "SharedSpace-v0", step_infos: bool = True) -> None:
+                 progress: bool = False, env: str = "SharedSpace-v0", step_infos: bool = True,
+                 forecast_diagnostics: bool = True) -> None:
         if _VecEnv is object:  # pragma: no cover
             raise ImportError("SharedSpaceVecEnv needs stable-baselines3 (pip install stable-baselines3)")
         self.core = SharedSpaceCore(CoreSpec.from_env_config(config, env=env), n_envs,
-                                    forecast_cache_dir=forecast_cache_dir, progress=progress)
+                                    forecast_cache_dir=forecast_cache_dir, progress=progress,
+                                    forecast_diagnostics=forecast_diagnostics)
         spec = self.core.spec
         self.render_mode = None
         super().__init__(self.core.num_envs, spec.observation_space, spec.action_space)

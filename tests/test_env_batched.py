@@ -489,6 +489,35 @@ def test_sb3_adapter_without_step_infos_gives_the_same_steps_episodes_and_ended_
     assert ended >= n and timeouts >= 1  # episodes ended, some by the time limit
 
 
+def test_core_without_forecast_diagnostics_steps_the_same_episodes_without_them():
+    config = {**SYNTH, **PAPER_CONFIG, "forecaster": "ground_truth", "observation": {"forecast_covariance": True},
+              "random_start_frames": 4, "timeout_margin": 0.0}
+    spec = CoreSpec.from_env_config(config)
+    scored, lean = SharedSpaceCore(spec, 5), SharedSpaceCore(spec, 5, forecast_diagnostics=False)
+    ra, rb = scored.reset(seeds=list(range(5))), lean.reset(seeds=list(range(5)))
+    _same(ra.obs, rb.obs)
+    rng = np.random.default_rng(3)
+    ended = 0
+    for _ in range(60):
+        a = rng.uniform(-1, 1, (5, 2))
+        x, y = scored.step(a, autoreset="same_step"), lean.step(a, autoreset="same_step")
+        _same(x.obs, y.obs)
+        assert (x.reward == y.reward).all() and (x.terminated == y.terminated).all()
+        assert (x.truncated == y.truncated).all()
+        assert "forecast_scores" not in y.info and "collision_forecast" not in y.info
+        assert ("forecast_scores" in x.info) == bool((x.terminated | x.truncated).any())
+        xi = {k: v for k, v in x.info.items() if k not in ("forecast_scores", "collision_forecast")}
+        _same(xi, y.info)
+        assert (x.reset is None) == (y.reset is None)
+        if x.reset is not None:
+            assert (x.reset.envs == y.reset.envs).all()
+            _same(x.reset.obs, y.reset.obs)
+            _same({k: v for k, v in x.reset.info.items() if k != "collision_forecast"}, y.reset.info)
+            assert "collision_forecast" not in y.reset.info
+        ended += int((x.terminated | x.truncated).sum())
+    assert ended >= 5  # episodes ended, and the scored core scored them
+
+
 def test_info_dicts_are_the_per_env_dicts_of_the_info_arrays():
     from sharedspace_env.core import INFO_KEYS, REWARD_TERMS, info_dicts
 

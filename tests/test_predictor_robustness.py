@@ -119,3 +119,30 @@ def test_noise_augmented_training_selects_on_the_noisy_validation_mean(tmp_path)
     # the least-squares diagnostic trains (fits) with the same augmentation and round-trips
     ls = train("least-squares", tmp_path / "ls", cfg, progress=False, windows=windows, log=lambda _: None)
     assert load_checkpoint(ls)["kind"] == "least-squares"
+
+
+def test_observed_roughness_is_zero_at_constant_acceleration_and_measures_iid_noise():
+    from predictor.robustness import observed_roughness
+
+    B, O, M = 400, 6, 5
+    t = np.arange(O, dtype=float)[None, :, None, None]
+    rng = np.random.default_rng(0)
+    p0, v, a = (rng.normal(size=(B, 1, M, 2)) for _ in range(3))
+    smooth = p0 + v * t + 0.5 * a * t**2  # constant acceleration: no third difference
+    present = np.ones((B, O, M), bool)
+    peds = np.ones((B, M), bool)
+    np.testing.assert_allclose(observed_roughness(smooth, present, peds), 0.0, atol=1e-9)
+    sigma = 0.01
+    noisy = smooth + rng.normal(0.0, sigma, smooth.shape)
+    r = observed_roughness(noisy, present, peds)
+    assert np.median(r) == pytest.approx(np.sqrt(40.0) * sigma, rel=0.1)  # 20 sigma^2 per coordinate
+    # vehicles and frames without four present in a row do not count; no pedestrian track: inf
+    cars = peds.copy()
+    cars[:, 1:] = False
+    only_one = observed_roughness(np.where(cars[:, None, :, None], noisy, 1e3 * noisy), present, cars)
+    np.testing.assert_allclose(only_one, observed_roughness(noisy[:, :, :1], present[:, :, :1], peds[:, :1]))
+    gaps = present.copy()
+    gaps[:, 2] = False  # no run of four present frames
+    assert np.isinf(observed_roughness(noisy, gaps, peds)).all()
+    with pytest.raises(ValueError, match=r"\(B, O, M, 2\)"):
+        observed_roughness(noisy[0], present[0], peds[0])
