@@ -15,7 +15,7 @@ from pathlib import Path
 from predictor.data.atomic import atomic_write_text
 from predictor.models import MODEL_LABELS
 
-MODELS = ("constant-velocity", "linear", "vanilla-lstm", "pcg")
+MODELS = ("constant-velocity", "linear", "least-squares", "vanilla-lstm", "pcg")
 TRAININGS = ("hbs", "hbs-noise", "dut", "dut-noise", "hbs+dut", "hbs+dut-noise")
 TRAINING_LABEL = {
     "hbs": ("HBS", "clean"), "hbs-noise": ("HBS", "noise-augmented"), "dut": ("DUT", "clean"),

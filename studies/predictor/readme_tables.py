@@ -128,7 +128,7 @@ def cross_table(cross: dict[str, dict]) -> list[str]:
              "|---|---|---|---|---|---|"]
     dut_models = cross.get("dut", {}).get("models", {})
     cv = next((d for n, d in dut_models.items() if n.startswith("constant-velocity@")), None)
-    for model in ("constant-velocity", "linear", "vanilla-lstm", "pcg"):
+    for model in ("constant-velocity", "linear", "least-squares", "vanilla-lstm", "pcg"):
         for training, label in CROSS_TRAINING.items():
             name = f"{model}@{training}"
             got = {k: r["models"].get(name) for k, r in cross.items()}

@@ -41,6 +41,10 @@ jobs() {  # one line per training run: DIR ARGS... (most needed first)
       echo "$R/both-noise/$m-s$s --model $m --seed $s --epochs $EPOCHS --data hbs+dut $AUG"
     done
   done
+  # the specialist bound (docs/predictor_study.md, "Is the robustness target reachable?"): one fixed sigma
+  for s in 0.02 0.05 0.01; do
+    echo "$R/specialist/pcg-$s-s0 --model pcg --seed 0 --epochs $EPOCHS --data hbs --noise-min $s --noise-max $s --noise-zero-fraction 0 --noise-distribution uniform"
+  done
   for m in p-cg v-cg social-lstm-ttc social-lstm; do
     echo "$R/hbs-noise/$m-s0 --model $m --seed 0 --epochs $EPOCHS --data hbs $AUG"
     echo "$R/hbs/$m-s0 --model $m --seed 0 --epochs $EPOCHS --data hbs"
@@ -63,6 +67,10 @@ baselines() {
     [ -f $R/$tag/cv/best.pt ] || $PY -m predictor train --model constant-velocity --out $R/$tag/cv --data $d   # noise fitted on validation
     [ -f $R/$tag/least-squares/best.pt ] || $PY -m predictor train --model least-squares --out $R/$tag/least-squares --data $d
     [ -f $R/$tag-noise/least-squares/best.pt ] || $PY -m predictor train --model least-squares --out $R/$tag-noise/least-squares --data $d $AUG
+  done
+  for s in 0.01 0.02 0.05; do  # the linear specialist bound
+    [ -f $R/specialist/least-squares-$s/best.pt ] || $PY -m predictor train --model least-squares --data hbs \
+      --out $R/specialist/least-squares-$s --noise-min $s --noise-max $s --noise-zero-fraction 0 --noise-distribution uniform
   done
 }
 

@@ -4,7 +4,8 @@
 #   PARTS="main robustness cross env readme" bash studies/predictor/tables.sh   # some of them
 # Parts (PARTS, default all): main (Tables I/II), robustness (Gaussian and random-walk noise),
 # attribution (noise on targets or neighbours only, the noise gain), protocol (the reference-code
-# protocol switches, independent sampling), cross (the cross-dataset table), env (the environment's
+# protocol switches, independent sampling), specialist (models trained at one fixed noise level, on
+# validation), cross (the cross-dataset table), env (the environment's
 # forecaster), figure, readme (the README's tables from the result files). A model with no finished
 # run is left out of every table.
 set -euo pipefail
@@ -14,7 +15,7 @@ PY=${PYTHON:-python}
 R=${RUNS:-runs/predictor}
 OUT=${OUT:-results/predictor}
 mkdir -p "$OUT"
-PARTS=${PARTS:-"main robustness attribution protocol cross env figure readme"}
+PARTS=${PARTS:-"main robustness attribution protocol specialist cross env figure readme"}
 want() { [[ " $PARTS " == *" $1 "* ]]; }
 
 seeds() { ls -d $R/$1-s*/history.json 2>/dev/null | sed 's|/history.json$|/best.pt|' | paste -sd, - || true; }
@@ -54,12 +55,29 @@ if want attribution; then
     least-squares=$R/hbs/least-squares/best.pt least-squares@noise=$R/hbs-noise/least-squares/best.pt \
     --out "$OUT/noise_gain.md"
 fi
+if want specialist; then
+  # the specialist bound: models trained at one fixed sigma, scored on validation at every level (kept and last checkpoints)
+  runs=(constant-velocity=$R/hbs/cv/best.pt)
+  for s in 0.01 0.02 0.05; do
+    cm=$(awk "BEGIN{print $s * 100}")cm
+    [ -f $R/specialist/least-squares-$s/best.pt ] && runs+=("least-squares@$cm=$R/specialist/least-squares-$s/best.pt")
+    if [ -f $R/specialist/pcg-$s-s0/history.json ]; then
+      runs+=("pcg@$cm-kept=$R/specialist/pcg-$s-s0/best.pt" "pcg@$cm-last=$R/specialist/pcg-$s-s0/last.pt")
+    fi
+  done
+  runs+=("pcg@noise=$R/hbs-noise/pcg-s0/best.pt")
+  $PY -m predictor evaluate --data hbs --split val --runs "${runs[@]}" --out "$OUT/augmentation" --name specialist \
+    --noise 0,0.01,0.02,0.05 --noise-seed 12345
+fi
 if want cross; then
   # the cross-dataset table: trained on HBS, DUT or both, tested on the HBS test split and the DUT test clips
   for test in hbs dut; do
     runs=(linear@hbs=$R/hbs/linear/best.pt constant-velocity@hbs=$R/hbs/cv/best.pt
           linear@dut=$R/dut/linear/best.pt constant-velocity@dut=$R/dut/cv/best.pt
-          linear@hbs+dut=$R/hbs-dut/linear/best.pt constant-velocity@hbs+dut=$R/hbs-dut/cv/best.pt)
+          linear@hbs+dut=$R/hbs-dut/linear/best.pt constant-velocity@hbs+dut=$R/hbs-dut/cv/best.pt
+          least-squares@hbs=$R/hbs/least-squares/best.pt least-squares@hbs-noise=$R/hbs-noise/least-squares/best.pt
+          least-squares@dut=$R/dut/least-squares/best.pt least-squares@dut-noise=$R/dut-noise/least-squares/best.pt
+          least-squares@hbs+dut-noise=$R/hbs-dut-noise/least-squares/best.pt)
     for m in vanilla-lstm pcg; do
       add $m@hbs hbs/$m
       add $m@hbs-noise hbs-noise/$m
