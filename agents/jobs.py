@@ -12,7 +12,8 @@ JSON::
                "env_config": {"forecaster": "pcg_cached"}, "args": ["--total-timesteps", "10000000"],
                "evaluate": {"forecasters": "auto", "start_offsets": [5, 10, 15], "out_dir": "results/agents"}}]}
 
-Each job is one ``agents.train`` run (one Ray task with ``--cpus-per-job`` CPUs, one torch thread):
+Each job is one ``agents.train`` run (one Ray task with ``--cpus-per-job`` CPUs, one torch thread; on a
+local instance at the priority of the command, not at Ray's default worker niceness of 15):
 ``recipe`` (default the headline recipe), ``seed`` (default 0), ``run_dir`` (default ``runs/<name>``),
 ``name`` (default the run directory's name), ``env_config`` (merged onto the recipe's, as
 ``--env-config``) and ``args`` (more ``agents.train`` flags). Jobs resume: a finished run (``final/``)
@@ -192,6 +193,15 @@ def run_job(job: Job | dict) -> dict[str, Any]:
             "seconds": round(time.time() - start, 1)}
 
 
+def local_ray_options(num_cpus: int | None = None) -> dict[str, Any]:
+    """``ray.init`` arguments of the local instance: ``num_cpus`` CPUs (default this machine's), one
+    thread per job, and the jobs at the driver's priority. (Ray runs its workers at niceness 15, below
+    every other process: on a machine shared with other work a training job would get what the rest
+    leaves. On a local instance the jobs are the work.)"""
+    return {"num_cpus": num_cpus or os.cpu_count(), "runtime_env": {"env_vars": {"OMP_NUM_THREADS": "1"}},
+            "_system_config": {"worker_niceness": 0}}
+
+
 def run_jobs(jobs: Sequence[Job], address: str | None = None, cpus_per_job: float = 1.0,
              num_cpus: int | None = None) -> list[dict[str, Any]]:
     """Every job as one Ray task (``cpus_per_job`` CPUs each), on a local Ray instance (``num_cpus``:
@@ -209,8 +219,7 @@ def run_jobs(jobs: Sequence[Job], address: str | None = None, cpus_per_job: floa
         if address is not None:
             ray.init(address=address, **options)
         else:
-            ray.init(num_cpus=num_cpus or os.cpu_count(), runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}},
-                     **options)
+            ray.init(**local_ray_options(num_cpus), **options)
     try:
         task = ray.remote(num_cpus=cpus_per_job, max_retries=0)(run_job)
         pending = {task.remote(asdict(job)): k for k, job in enumerate(jobs)}

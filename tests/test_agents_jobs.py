@@ -23,8 +23,9 @@ def local_ray():
     machine where Ray cannot start fails here."""
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="warning",
-             runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+    from agents.jobs import local_ray_options
+
+    ray.init(include_dashboard=False, logging_level="warning", **local_ray_options(2))
     yield
     ray.shutdown()
 
@@ -118,3 +119,15 @@ def test_the_driving_study_writes_its_runs_as_a_job_file(tmp_path, monkeypatch):
                                         str(tmp_path / "runs" / "ppo2rs_pcg_cached_s0")]
     with pytest.raises(UserError, match="JOBS entry 'pcg': expected forecaster:seed"):
         recipes.job_file("headline-1.5m", "pcg")
+
+
+def test_local_instance_runs_jobs_at_the_drivers_priority_with_one_thread():
+    import os
+
+    import ray
+
+    @ray.remote
+    def probe():
+        return os.nice(0), os.environ.get("OMP_NUM_THREADS")
+
+    assert ray.get(probe.remote()) == (os.nice(0), "1")  # not Ray's default worker niceness of 15
