@@ -68,6 +68,13 @@ if want specialist; then
   runs+=("pcg@noise=$R/hbs-noise/pcg-s0/best.pt")
   $PY -m predictor evaluate --data hbs --split val --runs "${runs[@]}" --out "$OUT/augmentation" --name specialist \
     --noise 0,0.01,0.02,0.05 --noise-seed 12345
+  # the same PV-CG specialists zero-shot on the DUT test clips (a diagnostic: nothing is chosen on it)
+  runs=(constant-velocity=$R/dut/cv/best.pt pcg@noise=$R/hbs-noise/pcg-s0/best.pt)
+  for s in 0.01 0.02 0.05; do
+    cm=$(awk "BEGIN{print $s * 100}")cm
+    [ -f $R/specialist/pcg-$s-s0/history.json ] && runs+=("pcg@$cm-kept=$R/specialist/pcg-$s-s0/best.pt")
+  done
+  $PY -m predictor evaluate --data dut --runs "${runs[@]}" --out "$OUT/augmentation" --name specialist_dut
 fi
 if want cross; then
   # the cross-dataset table: trained on HBS, DUT or both, tested on the HBS test split and the DUT test clips
