@@ -118,7 +118,7 @@ def make_vec_env(cfg: TrainConfig, step_infos: bool = False):
     ``step_infos``: the batched envs build the info dicts of the envs whose episode ended at a step only
     (all that PPO, the monitor and the normalisation read; the others' are empty) unless True. The
     batched training envs skip the in-loop forecast diagnostics (``forecast_diagnostics=False``: nothing in
-    training reads them, and they are about a third of the core's step with forecasts)."""
+    training reads them, and they are nearly half of the core's step with precomputed forecasts)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     from agents.normalize import MaskedVecNormalize

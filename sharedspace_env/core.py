@@ -526,8 +526,8 @@ class SharedSpaceCore:
     :param forecast_diagnostics: True (default): the in-loop forecast diagnostics of the single env:
         every forecast scored against what the pedestrians then did (``forecast_scores`` in an ended
         episode's info) and the forecast error at a collision (``collision_forecast``). False: neither
-        is computed nor in the info (training reads neither, and they are about a third of a step
-        with forecasts). Observations, rewards and every other info are the same.
+        is computed nor in the info (training reads neither, and they are nearly half of a step with
+        precomputed forecasts). Observations, rewards and every other info are the same.
 
     State arrays (leading axis N): ``position (N, 2)`` m, ``heading`` rad, ``speed`` m/s, ...
     An episode that has ended may be stepped once more (e.g. inside a vector env's step); its values
@@ -597,7 +597,7 @@ class SharedSpaceCore:
         self._crowd_state: CrowdState | None = None
         self.forecaster = BATCH_FORECASTERS[spec.forecaster](self)
         self.forecast_log = BatchForecastLog(N, FORECAST_HORIZON, spec.max_pedestrians, M1 - 1,
-                                             self.forecaster.provides_covariance, score=self.forecast_diagnostics)
+                                             self.forecaster.provides_covariance)
 
     # -------------------------------------------------------------------------- observation setup
     def _init_observation(self) -> None:

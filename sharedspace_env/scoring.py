@@ -127,17 +127,12 @@ class BatchForecastLog:
     when its frame is reached (the same counted steps, errors and sums as :meth:`ForecastLog.scores`).
 
     ``rows``: forecasts kept per decision of an env (the observation's pedestrian rows);
-    ``num_agents``: window columns per env; ``covariance``: the forecasts carry covariances;
-    ``score``: False keeps only what :meth:`contact_errors` reads (no sums, no covariances; the core
-    then never calls :meth:`observe` or :meth:`scores`).
+    ``num_agents``: window columns per env; ``covariance``: the forecasts carry covariances.
     """
 
-    def __init__(self, num_envs: int, horizon: int, rows: int, num_agents: int, covariance: bool,
-                 score: bool = True) -> None:
+    def __init__(self, num_envs: int, horizon: int, rows: int, num_agents: int, covariance: bool) -> None:
         N, H, P = int(num_envs), int(horizon), max(int(rows), 1)
         self.N, self.H, self.P, self.M1 = N, H, P, int(num_agents) + 1
-        self.score = bool(score)
-        covariance = covariance and self.score
         self.mean = np.zeros((N, H, P, H, 2))
         self.cov = np.zeros((N, H, P, H, 2, 2)) if covariance else None
         self.col = np.full((N, H, P), -1, np.int64)
@@ -177,7 +172,7 @@ class BatchForecastLog:
         ``cov (R, H, 2, 2)`` or None, the pedestrian's position ``start (R, 2)`` m."""
         slots = decisions % self.H
         held = self.decision[envs, slots] >= 0
-        if self.score and held.any():  # the forecast made H decisions ago has had its last step scored
+        if held.any():  # the forecast made H decisions ago has had its last step scored
             self._finalise(envs[held], slots[held])
         self.col[envs, slots] = -1
         self.err[envs, slots] = 0.0
