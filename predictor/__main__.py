@@ -41,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="share of training windows left clean")
     t.add_argument("--noise-distribution", choices=("uniform", "log-uniform"), default="uniform",
                    help="how a window's sigma is drawn")
+    t.add_argument("--rotate", action="store_true",
+                   help="rotation augmentation: every training window rotated about the origin by a random angle, so "
+                   "the model does not learn the recording's walking directions")
     t.add_argument("--device", default="cpu", help="torch device for training (default cpu, one thread); e.g. cuda")
     t.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     # --data hbs | dut | PATH (several joined with '+': hbs+dut), --scene, --resample, --no-download
@@ -82,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--noise-model", choices=("gaussian", "random-walk"), default="gaussian",
                    help="gaussian: i.i.d. per frame; random-walk: a drifting error, Gaussian increments per frame")
     e.add_argument("--noise-seed", type=int, default=0, help="seed of the noise draw (the same for every model)")
+    e.add_argument("--rotate", default="0", metavar="DEGREES|random",
+                   help="score every window rotated about the origin by this angle, or by a random angle of its own "
+                   "('random', drawn from --noise-seed): walking directions the model never saw (default 0)")
     e.add_argument("--noise-agents", choices=("all", "targets", "neighbours"), default="all",
                    help="whose observed positions get the noise (default all; targets / neighbours tell the two "
                    "effects apart)")
@@ -134,7 +140,8 @@ def _run(args) -> int:
         cfg = PredictorTrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, grad_clip=args.grad_clip,
                                    seed=args.seed, holdout=args.holdout, loss=args.loss, noise_max=args.noise_max,
                                    noise_min=args.noise_min, noise_zero_fraction=args.noise_zero_fraction,
-                                   noise_distribution=args.noise_distribution, device=args.device)
+                                   noise_distribution=args.noise_distribution, rotate=args.rotate,
+                                   device=args.device)
         cfg.augmentation()  # validates the noise settings before any data is loaded
         path = train(args.model, args.out, cfg, resume=args.resume, progress=not args.no_progress, data=args.data,
                      scene=args.scene, resample_hz=args.resample, download=not args.no_download)

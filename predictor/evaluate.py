@@ -489,7 +489,7 @@ def resolve_checkpoint_path(spec: str) -> str:
 
 
 def main_evaluate(args) -> int:
-    from .history import noisy_windows
+    from .history import noisy_windows, rotated_windows
     from .train import load_splits
 
     torch.set_num_threads(1)
@@ -501,6 +501,14 @@ def main_evaluate(args) -> int:
     ws = test_ws if args.split == "test" else val_ws
     if args.max_windows:
         ws = ws.subset(np.arange(min(args.max_windows, len(ws))))
+    rotation = getattr(args, "rotate", "0")
+    try:
+        ws = rotated_windows(ws, rotation, seed=args.noise_seed)
+    except ValueError as exc:
+        raise UsageError(f"--rotate: {exc}") from None
+    if rotation not in ("0", 0):
+        note += (f"; every window rotated about the origin by {rotation} degrees" if rotation != "random" else
+                 f"; every window rotated about the origin by a random angle (seed {args.noise_seed})")
     command = ("python -m predictor " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("__main__.py")
                else "python -m predictor evaluate " + " ".join(f"--runs {r}" for r in args.runs))
     by_level = {}

@@ -138,6 +138,53 @@ def noisy_windows(windows, sigma: float, *, model: str = "gaussian", seed: int =
     return dataclasses.replace(windows, positions=pos)
 
 
+def rotate_positions(positions, angles):
+    """Each window's positions (or velocities) rotated about the origin.
+
+    Args:
+        positions: (B, ..., 2) metres (numpy or torch), 0 where absent (0 stays 0).
+        angles: (B,) radians, counter-clockwise.
+
+    Returns:
+        the rotated array, of the input's type and dtype.
+    """
+    if isinstance(positions, torch.Tensor):
+        a = torch.as_tensor(angles, dtype=positions.dtype, device=positions.device)
+        c, s = torch.cos(a), torch.sin(a)
+        shape = (-1,) + (1,) * (positions.dim() - 2)
+        c, s = c.reshape(shape), s.reshape(shape)
+        x, y = positions[..., 0], positions[..., 1]
+        return torch.stack([c * x - s * y, s * x + c * y], -1)
+    p = np.asarray(positions)
+    a = np.asarray(angles, np.float64).reshape((-1,) + (1,) * (p.ndim - 2))
+    c, s = np.cos(a), np.sin(a)
+    x, y = p[..., 0], p[..., 1]
+    return np.stack([c * x - s * y, s * x + c * y], -1).astype(p.dtype)
+
+
+def rotated_windows(windows, rotation, *, seed: int = 0):
+    """A copy of a :class:`predictor.data.WindowSet` with every window rotated about the origin, all its
+    agents and frames together: by ``rotation`` degrees, or with ``rotation="random"`` by an angle of its
+    own drawn uniformly on [0, 360) from ``seed`` (a site whose walking directions the model never saw).
+    Distances, speeds, times to collision and the interaction grids do not change."""
+    import dataclasses
+
+    W = len(windows.positions)
+    if rotation == "random":
+        angles = np.random.default_rng(seed).uniform(0.0, 2 * np.pi, W)
+    else:
+        try:
+            deg = float(rotation)
+        except (TypeError, ValueError):
+            raise ValueError(f"rotation must be an angle in degrees or 'random', got {rotation!r}") from None
+        if deg == 0:
+            return windows
+        angles = np.full(W, np.deg2rad(deg))
+    pos = rotate_positions(windows.positions, angles)
+    return dataclasses.replace(windows, positions=np.where(windows.present[..., None], pos, 0).astype(
+        windows.positions.dtype))
+
+
 #: distributions of the per-window noise level in training augmentation
 NOISE_DISTRIBUTIONS = ("uniform", "log-uniform")
 

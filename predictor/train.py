@@ -22,7 +22,7 @@ from .checkpoint import build_model, load_checkpoint, save_checkpoint
 from .data.atomic import atomic_write_text
 from .data.driving import FORECAST_HORIZON, HBS_PROTOCOL, reachable_frames, timeout_steps, windows_touching
 from .errors import UsageError
-from .history import add_observation_noise, history_velocities, velocity_known
+from .history import add_observation_noise, history_velocities, rotate_positions, velocity_known
 from .interaction import collision_grids, window_grids
 from .metrics import SIGMA_MASS, mahalanobis_sq, select, trajectory_metrics
 from .models import LEARNED_MODELS, ModelConfig, TrajectoryLSTM, bivariate_nll, position_nll
@@ -56,6 +56,10 @@ class PredictorTrainConfig:
     [``noise_min``, ``noise_max``] metres); velocities and grids are re-derived from the noisy
     positions. An augmented run selects its epoch on the mean validation ADE over
     :data:`SELECTION_NOISE_LEVELS` instead of the clean validation ADE.
+
+    Rotation augmentation (``rotate``, off by default): every training window is rotated about the
+    origin by a random angle, uniform on [0, 2 pi), all its agents and frames together, so that the
+    model cannot learn the recording's walking directions (the interaction grids are unchanged).
     """
 
     epochs: int = 200
@@ -69,6 +73,7 @@ class PredictorTrainConfig:
     noise_min: float = 0.0  # metres
     noise_zero_fraction: float = 0.0
     noise_distribution: str = "uniform"  # "uniform" | "log-uniform"
+    rotate: bool = False  # a random rotation of every training window
     device: str = "cpu"
 
     def augmentation(self):
@@ -593,12 +598,17 @@ def train_learned(
         order = torch.randperm(n, generator=g)
         tot, cnt = 0.0, 0
         noise_rng = np.random.default_rng([config.seed, epoch, 7])
+        rotate_rng = np.random.default_rng([config.seed, epoch, 11])
         for s in range(0, n, config.batch_size):
             idx = order[s : s + config.batch_size]
             if aug.active:
                 b = train.noisy_batch(idx, aug.sample(len(idx), noise_rng), noise_rng, aug.model)
             else:
                 b = train.batch(idx)
+            if config.rotate:  # grids are invariant under rotation: positions and velocities only
+                angles = rotate_rng.uniform(0.0, 2 * math.pi, len(idx))
+                b["positions"] = rotate_positions(b["positions"], angles)
+                b["velocities"] = rotate_positions(b["velocities"], angles)
             loss = training_loss(model, b, train.dt, train.obs_len, config.loss)
             opt.zero_grad()
             loss.backward()

@@ -146,3 +146,47 @@ def test_observed_roughness_is_zero_at_constant_acceleration_and_measures_iid_no
     assert np.isinf(observed_roughness(noisy, gaps, peds)).all()
     with pytest.raises(ValueError, match=r"\(B, O, M, 2\)"):
         observed_roughness(noisy[0], present[0], peds[0])
+
+
+def test_rotation_keeps_distances_and_the_interaction_grids_and_is_reproducible():
+    from predictor.history import rotate_positions, rotated_windows
+    from predictor.interaction import collision_grids
+
+    ws = build_windows(random_plaza(60, pedestrians=10, vehicles=3, seed=4))
+    rot = rotated_windows(ws, "random", seed=3)
+    again = rotated_windows(ws, "random", seed=3)
+    np.testing.assert_array_equal(rot.positions, again.positions)
+    assert not np.allclose(rot.positions, ws.positions)
+    assert (rot.positions[~ws.present] == 0).all()  # padding stays zero
+    d0 = np.linalg.norm(ws.positions[:, :, :1] - ws.positions, axis=-1)
+    d1 = np.linalg.norm(rot.positions[:, :, :1] - rot.positions, axis=-1)
+    both = ws.present[:, :, :1] & ws.present
+    np.testing.assert_allclose(d1[both], d0[both], atol=1e-4)
+    assert rotated_windows(ws, 0) is ws
+    np.testing.assert_allclose(rotated_windows(ws, 360).positions, ws.positions, atol=1e-4)
+    with pytest.raises(ValueError, match="degrees or 'random'"):
+        rotated_windows(ws, "sideways")
+    # numpy and torch agree; the grids (times to collision, relative headings) do not change
+    pos = torch.from_numpy(ws.positions).double()
+    pres = torch.from_numpy(ws.present)
+    angles = np.linspace(0.3, 5.0, len(pos))
+    np.testing.assert_allclose(rotate_positions(pos, angles).numpy(), rotate_positions(pos.numpy(), angles), atol=1e-12)
+    vel = history_velocities(pos, pres, ws.dt)
+    cls = torch.from_numpy(ws.agent_class.astype(np.int64)).unsqueeze(1)
+    g0 = collision_grids(pos, vel, pres, cls)
+    g1 = collision_grids(rotate_positions(pos, angles), rotate_positions(vel, angles), pres, cls)
+    for a, b in zip(g0, g1, strict=True):
+        np.testing.assert_allclose(b.numpy(), a.numpy(), atol=1e-6)
+    assert (g0[0] > 0).sum() > 20  # the synthetic plaza has pedestrian interactions to keep
+
+
+def test_rotation_augmented_training_is_reproducible_and_differs_from_plain_training(tmp_path):
+    ws = build_windows(random_plaza(60, pedestrians=10, seed=4))
+    n = len(ws)
+    windows = (ws.subset(np.arange(int(0.7 * n))), ws.subset(np.arange(int(0.7 * n), n)), "synthetic")
+    runs = {}
+    for name, rotate in (("a", True), ("b", True), ("plain", False)):
+        cfg = PredictorTrainConfig(epochs=1, batch_size=8, rotate=rotate)
+        train("vanilla-lstm", tmp_path / name, cfg, progress=False, windows=windows, log=lambda _: None)
+        runs[name] = json.loads((tmp_path / name / "history.json").read_text())[0]["train_nll"]
+    assert runs["a"] == runs["b"] != runs["plain"]

@@ -5,7 +5,7 @@
 # Parts (PARTS, default all): main (Tables I/II), robustness (Gaussian and random-walk noise),
 # attribution (noise on targets or neighbours only, the noise gain), protocol (the reference-code
 # protocol switches, independent sampling), specialist (models trained at one fixed noise level, on
-# validation), cross (the cross-dataset table), env (the environment's
+# validation), rotation (the heading prior and the rotation-trained candidate), cross (the cross-dataset table), env (the environment's
 # forecaster), figure, readme (the README's tables from the result files). A model with no finished
 # run is left out of every table.
 set -euo pipefail
@@ -15,7 +15,7 @@ PY=${PYTHON:-python}
 R=${RUNS:-runs/predictor}
 OUT=${OUT:-results/predictor}
 mkdir -p "$OUT"
-PARTS=${PARTS:-"main robustness attribution protocol specialist cross env figure readme"}
+PARTS=${PARTS:-"main robustness attribution protocol specialist rotation cross env figure readme"}
 want() { [[ " $PARTS " == *" $1 "* ]]; }
 
 seeds() { ls -d $R/$1-s*/history.json 2>/dev/null | sed 's|/history.json$|/best.pt|' | paste -sd, - || true; }
@@ -75,6 +75,24 @@ if want specialist; then
     [ -f $R/specialist/pcg-$s-s0/history.json ] && runs+=("pcg@$cm-kept=$R/specialist/pcg-$s-s0/best.pt")
   done
   $PY -m predictor evaluate --data dut --runs "${runs[@]}" --out "$OUT/augmentation" --name specialist_dut
+fi
+if want rotation; then
+  # the heading prior: the noise-trained PV-CG on rotated windows, and the rotation-trained candidate
+  runs=(constant-velocity=$R/hbs/cv/best.pt pcg@noise=$R/hbs-noise/pcg-s0/best.pt)
+  [ -f $R/hbs-noise-rotate/pcg-s0/history.json ] && runs+=("pcg@noise-rotate=$R/hbs-noise-rotate/pcg-s0/best.pt")
+  for deg in 90 180 270; do  # a diagnostic on the test split: how much the forecasts lean on the plaza's directions
+    $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --rotate $deg --out "$OUT/rotation" --name hbs_test_rot$deg
+  done
+  $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT/rotation" --name hbs_test_rot0
+  # the rule (validation only): rotated by a random angle per window, and as recorded, over the selection noise levels
+  $PY -m predictor evaluate --data hbs --split val --runs "${runs[@]}" --rotate random --noise-seed 12345 \
+    --noise 0,0.01,0.02,0.05 --out "$OUT/rotation" --name val_rotated
+  $PY -m predictor evaluate --data hbs --split val --runs "${runs[@]}" --noise-seed 12345 \
+    --noise 0,0.01,0.02,0.05 --out "$OUT/rotation" --name val_recorded
+  # reported afterwards, chooses nothing: the DUT test clips, as recorded and rotated by 90 degrees
+  dut=(constant-velocity=$R/dut/cv/best.pt "${runs[@]:1}")
+  $PY -m predictor evaluate --data dut --runs "${dut[@]}" --out "$OUT/rotation" --name dut_test_rot0
+  $PY -m predictor evaluate --data dut --runs "${dut[@]}" --rotate 90 --out "$OUT/rotation" --name dut_test_rot90
 fi
 if want cross; then
   # the cross-dataset table: trained on HBS, DUT or both, tested on the HBS test split and the DUT test clips
