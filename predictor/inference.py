@@ -18,8 +18,11 @@ from .checkpoint import CheckpointError, build_model, load_checkpoint
 from .history import history_velocities
 from .rollout import rollout
 
-#: bundled checkpoints, by name, inside ``predictor/checkpoints``.
-BUNDLED = {"pv-cg": "pv-cg.pt", "pv-cg-env-holdout": "pv-cg-env-holdout.pt"}
+#: bundled checkpoints, by name, inside ``predictor/checkpoints``: ``pv-cg`` (HBS, noise-augmented),
+#: ``pv-cg-env-holdout`` (the same without the env's HBS test-scenario frames: the env's forecaster) and
+#: ``pv-cg-rotated`` (also trained on randomly rotated windows: no walking directions of HBS's own, the one
+#: for other recordings)
+BUNDLED = {"pv-cg": "pv-cg.pt", "pv-cg-env-holdout": "pv-cg-env-holdout.pt", "pv-cg-rotated": "pv-cg-rotated.pt"}
 
 
 def bundled_checkpoint(name: str = "pv-cg") -> Path:
@@ -93,7 +96,8 @@ class Predictor(_Base):
     @classmethod
     def load(cls, path: str | None = None, *, name: str = "pv-cg") -> "Predictor":
         """Load a checkpoint file, or (``path=None``) the bundled checkpoint ``name``
-        ("pv-cg", or "pv-cg-env-holdout": trained without the env's test-scenario frames)."""
+        ("pv-cg"; "pv-cg-env-holdout": trained without the env's test-scenario frames; "pv-cg-rotated":
+        trained on rotated windows too, for recordings other than HBS)."""
         p = bundled_checkpoint(name) if path is None else Path(path)
         ck = load_checkpoint(p)
         model = build_model(ck)

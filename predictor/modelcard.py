@@ -49,16 +49,18 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
         "Clean-room re-implementation of the Polar Collision Grid predictor (Golchoubian et al., ITSC 2023,",
         "arXiv:2308.06654): displacement, pedestrian polar collision grid and vehicle polar collision grid,",
         "each embedded by Linear 64 + ReLU, an LSTM (hidden 128) and a bivariate Gaussian head over the next",
-        "displacement. Inputs are world-frame displacements, as in the paper: the model has learned the",
-        "HBS plaza's typical walking directions and is not rotation invariant (on synthetic scenes with",
-        "arbitrary headings it is worse than constant velocity).",
+        "displacement. Inputs are world-frame displacements, as in the paper, so a model can learn the",
+        "HBS plaza's typical walking directions: `pv-cg` and `pv-cg-env-holdout` have (rotate the HBS test",
+        "windows by 90 degrees and they fall to constant velocity's error), `pv-cg-rotated` was also trained",
+        "on randomly rotated windows and has not. **Use `pv-cg-rotated` for recordings other than HBS.**",
         "",
-        "Both checkpoints are trained with tracking-noise augmentation (see `docs/predictor_study.md`): a model",
+        "All three are trained with tracking-noise augmentation (see `docs/predictor_study.md`): a model",
         "trained on clean HBS tracks reads their sub-centimetre smoothness and collapses under millimetres of",
         "noise; these do not. The history a forecast reads is the 6 observed frames and nothing else",
         "(`predictor.history`: causal velocities, unknown at an agent's first frame).",
         "",
-        "Load with `predictor.inference.Predictor.load()` (PV-CG) or `Predictor.load(name=\"pv-cg-env-holdout\")`.",
+        "Load with `predictor.inference.Predictor.load()` (PV-CG), `Predictor.load(name=\"pv-cg-env-holdout\")`",
+        "or `Predictor.load(name=\"pv-cg-rotated\")`.",
         "The files hold weights and config only (`torch.load(weights_only=True)`).",
         "",
     ]
@@ -71,6 +73,8 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
             flags += (f" --noise-max {tc['noise_max']:g} --noise-min {tc.get('noise_min', 0):g} --noise-zero-fraction "
                       f"{tc.get('noise_zero_fraction', 0):g} "
                       f"--noise-distribution {tc.get('noise_distribution', 'uniform')}")
+        if tc.get("rotate"):
+            flags += " --rotate"
         lines += [f"## `{name}` ({fname})", ""]
         lines += [
             f"- data: {meta.get('data', 'hbs')}; {meta.get('split', '')}",
@@ -89,7 +93,9 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
             + (" (the paper's 200 did not fit the compute budget)" if int(tc.get("epochs") or 0) < 200
                else " (the paper's)")
             + f", seed {meta.get('seed')}",
-            f"- augmentation: {meta.get('augmentation', 'none')}",
+            f"- augmentation: {meta.get('augmentation', 'none')}"
+            + ("; every window rotated about the origin by a random angle"
+               if tc.get("rotate") and "rotated" not in meta.get("augmentation", "") else ""),
             f"- loss: `{tc.get('loss')}`: NLL of the true future positions under the model's own leak-free mean "
             "rollout (accumulated step covariances) plus the teacher-forced next-displacement NLL of the observed "
             "frames. "

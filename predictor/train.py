@@ -760,7 +760,8 @@ def train(model_name: str, out_dir: str | Path, config: PredictorTrainConfig, *,
             "code_commit": _git_commit(), "obs_len": train_ws.obs_len, "pred_len": train_ws.pred_len,
             "dt": float(train_ws.dt),
             "history": "obs_len frames; causal backward-difference velocities, 0 where unknown (predictor.history)",
-            "augmentation": config.augmentation().describe()}
+            "augmentation": config.augmentation().describe()
+            + ("; every window rotated about the origin by a random angle" if config.rotate else "")}
     out = Path(out_dir)
     if model_name == "linear":
         return save_checkpoint(out / "best.pt", kind="linear", config={"model": "linear"},

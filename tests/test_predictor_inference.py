@@ -123,7 +123,7 @@ def test_constant_velocity_predictor_exact_on_straight_walkers():
     assert np.all(np.linalg.eigvalsh(cov[tg]) > 0)
 
 
-@pytest.mark.parametrize("name", sorted(BUNDLED))
+@pytest.mark.parametrize("name", ["pv-cg", "pv-cg-env-holdout"])
 def test_bundled_checkpoints_beat_constant_velocity_on_hbs_clean_and_under_noise(name, hbs):
     """The bundled (noise-augmented) checkpoints are better than constant velocity on clean HBS test
     windows and under 2 cm of tracking noise on every observed position (a clean-trained model is 3x
@@ -144,6 +144,32 @@ def test_bundled_checkpoints_beat_constant_velocity_on_hbs_clean_and_under_noise
             mean, cov = pr.predict(pos, pres, cls, tg)
             ade[k] = np.linalg.norm(mean[tg] - true[tg], axis=-1).mean()
         assert ade["model"] < 0.95 * ade["cv"], (name, sigma, ade)
+
+
+def test_the_rotated_checkpoint_keeps_its_accuracy_when_the_plaza_is_turned_and_pv_cg_does_not(hbs):
+    """pv-cg has learned HBS's walking directions: on the HBS test windows rotated by 90 degrees it is no
+    better than constant velocity. pv-cg-rotated (trained on rotated windows) is as good as there as on
+    the windows as recorded."""
+    from predictor.data import split_windows
+    from predictor.history import rotated_windows
+
+    assert set(BUNDLED) == {"pv-cg", "pv-cg-env-holdout", "pv-cg-rotated"}
+    ws = build_windows(hbs)
+    ws = ws.subset(split_windows(ws, hbs.num_frames).test[:300])
+    ade = {}
+    for deg in (0, 90):
+        turned = rotated_windows(ws, deg)
+        pos, pres, cls, tg = _inputs(turned)
+        true = np.transpose(turned.positions[:, ws.obs_len :], (0, 2, 1, 3))
+        for k, pr in (("pv-cg", Predictor.load(name="pv-cg")), ("pv-cg-rotated", Predictor.load(name="pv-cg-rotated")),
+                      ("cv", ConstantVelocityPredictor())):
+            mean, _ = pr.predict(pos, pres, cls, tg)
+            ade[k, deg] = np.linalg.norm(mean[tg] - true[tg], axis=-1).mean()
+    assert ade["cv", 90] == pytest.approx(ade["cv", 0], rel=1e-4)  # constant velocity turns with the plaza
+    assert ade["pv-cg", 90] > 0.95 * ade["cv", 90], ade
+    for deg in (0, 90):
+        assert ade["pv-cg-rotated", deg] < 0.85 * ade["cv", deg], ade
+    assert abs(ade["pv-cg-rotated", 90] - ade["pv-cg-rotated", 0]) < 0.05 * ade["pv-cg-rotated", 0], ade
 
 
 def test_numpy_fast_path_matches_torch_rollout(tiny):

@@ -16,9 +16,10 @@ from predictor.data.atomic import atomic_write_text
 from predictor.models import MODEL_LABELS
 
 MODELS = ("constant-velocity", "linear", "least-squares", "vanilla-lstm", "pcg")
-TRAININGS = ("hbs", "hbs-noise", "dut", "dut-noise", "hbs+dut", "hbs+dut-noise")
+TRAININGS = ("hbs", "hbs-noise", "hbs-noise-rotate", "dut", "dut-noise", "hbs+dut", "hbs+dut-noise")
 TRAINING_LABEL = {
-    "hbs": ("HBS", "clean"), "hbs-noise": ("HBS", "noise-augmented"), "dut": ("DUT", "clean"),
+    "hbs": ("HBS", "clean"), "hbs-noise": ("HBS", "noise-augmented"),
+    "hbs-noise-rotate": ("HBS", "noise-augmented + rotated"), "dut": ("DUT", "clean"),
     "dut-noise": ("DUT", "noise-augmented"), "hbs+dut": ("HBS + DUT", "clean"),
     "hbs+dut-noise": ("HBS + DUT", "noise-augmented"),
 }

@@ -35,8 +35,11 @@ ORDER = ("linear", "constant-velocity", "least-squares", "vanilla-lstm", "social
 TRAINING = {"": "clean", "@noise": "noise-augmented"}
 #: baselines without weights: their forecast does not depend on the training data
 UNTRAINED = ("linear", "constant-velocity")
-CROSS_TRAINING = {"hbs": "HBS", "hbs-noise": "HBS, noise-augmented", "dut": "DUT", "dut-noise": "DUT, noise-augmented",
-                  "hbs+dut": "HBS + DUT", "hbs+dut-noise": "HBS + DUT, noise-augmented"}
+CROSS_TRAINING = {
+    "hbs": "HBS", "hbs-noise": "HBS, noise-augmented", "hbs-noise-rotate": "HBS, noise-augmented + rotated",
+    "dut": "DUT", "dut-noise": "DUT, noise-augmented",
+    "hbs+dut": "HBS + DUT", "hbs+dut-noise": "HBS + DUT, noise-augmented",
+}
 
 
 def _read(results: Path, name: str) -> dict | None:

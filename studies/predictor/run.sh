@@ -42,7 +42,9 @@ jobs() {  # one line per training run: DIR ARGS... (most needed first)
     done
   done
   # against the heading prior (docs/predictor_study.md, "The heading prior"): the adopted noise + random rotations
-  echo "$R/hbs-noise-rotate/pcg-s0 --model pcg --seed 0 --epochs $EPOCHS --data hbs $AUG --rotate"
+  for s in 0 1 2; do
+    echo "$R/hbs-noise-rotate/pcg-s$s --model pcg --seed $s --epochs $EPOCHS --data hbs $AUG --rotate"
+  done
   # the specialist bound (docs/predictor_study.md, "Is the robustness target reachable?"): one fixed sigma
   for s in 0.02 0.05 0.01; do
     echo "$R/specialist/pcg-$s-s0 --model pcg --seed 0 --epochs $EPOCHS --data hbs --noise-min $s --noise-max $s --noise-zero-fraction 0 --noise-distribution uniform"

@@ -78,16 +78,20 @@ if want specialist; then
 fi
 if want rotation; then
   # the heading prior: the noise-trained PV-CG on rotated windows, and the rotation-trained candidate
-  runs=(constant-velocity=$R/hbs/cv/best.pt pcg@noise=$R/hbs-noise/pcg-s0/best.pt)
-  [ -f $R/hbs-noise-rotate/pcg-s0/history.json ] && runs+=("pcg@noise-rotate=$R/hbs-noise-rotate/pcg-s0/best.pt")
+  # the rule's comparison (seed 0 of each, as pre-registered) on validation; every seed on the test splits
+  val=(constant-velocity=$R/hbs/cv/best.pt pcg@noise=$R/hbs-noise/pcg-s0/best.pt)
+  [ -f $R/hbs-noise-rotate/pcg-s0/history.json ] && val+=("pcg@noise-rotate=$R/hbs-noise-rotate/pcg-s0/best.pt")
+  runs=(constant-velocity=$R/hbs/cv/best.pt pcg@noise=$(seeds hbs-noise/pcg))
+  ck=$(seeds hbs-noise-rotate/pcg)
+  [ -n "$ck" ] && runs+=("pcg@noise-rotate=$ck")
   for deg in 90 180 270; do  # a diagnostic on the test split: how much the forecasts lean on the plaza's directions
     $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --rotate $deg --out "$OUT/rotation" --name hbs_test_rot$deg
   done
   $PY -m predictor evaluate --data hbs --runs "${runs[@]}" --out "$OUT/rotation" --name hbs_test_rot0
   # the rule (validation only): rotated by a random angle per window, and as recorded, over the selection noise levels
-  $PY -m predictor evaluate --data hbs --split val --runs "${runs[@]}" --rotate random --noise-seed 12345 \
+  $PY -m predictor evaluate --data hbs --split val --runs "${val[@]}" --rotate random --noise-seed 12345 \
     --noise 0,0.01,0.02,0.05 --out "$OUT/rotation" --name val_rotated
-  $PY -m predictor evaluate --data hbs --split val --runs "${runs[@]}" --noise-seed 12345 \
+  $PY -m predictor evaluate --data hbs --split val --runs "${val[@]}" --noise-seed 12345 \
     --noise 0,0.01,0.02,0.05 --out "$OUT/rotation" --name val_recorded
   # reported afterwards, chooses nothing: the DUT test clips, as recorded and rotated by 90 degrees
   dut=(constant-velocity=$R/dut/cv/best.pt "${runs[@]:1}")
@@ -110,6 +114,7 @@ if want cross; then
       add $m@dut-noise dut-noise/$m
       add $m@hbs+dut-noise both-noise/$m
     done
+    add pcg@hbs-noise-rotate hbs-noise-rotate/pcg
     $PY -m predictor evaluate --data $test --runs "${runs[@]}" --out "$OUT" --name cross_$test
   done
   $PY -m studies.predictor.cross_dataset --results "$OUT" --out "$OUT/cross_dataset.md"
