@@ -100,6 +100,7 @@ def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
     card = render(tmp_path, "abc123")
     assert "Gaussian tracking noise" in card and "| PV-CollisionGrid |" in card
     assert "## `pv-cg` (pv-cg.pt)" in card and "## `pv-cg-env-holdout`" in card
+    assert "## `pv-cg-rotated` (pv-cg-rotated.pt)" in card and card.count(" --rotate`") == 1  # its command
     assert "| best-of-3 joint |" in card and "--holdout env-test" in card and "commit abc123" in card
     assert render(tmp_path, {"pv-cg": "def456"}).count("commit def456") == 1  # per checkpoint
 
@@ -117,6 +118,8 @@ def test_evaluate_rejects_bad_runs(tiny_runs, hbs, tmp_path):
         main(["evaluate", "--runs", f"pcg={text}", "--out", str(tmp_path), "--max-windows", "2"])
     with pytest.raises(SystemExit, match="error: --noise: noise levels must be"):
         main(["evaluate", "--runs", f"pcg={paths['pcg']}", "--out", str(tmp_path), "--noise", "-1"])
+    with pytest.raises(SystemExit, match="error: --rotate: rotation must be an angle in degrees or 'random'"):
+        main(["evaluate", "--runs", f"pcg={paths['pcg']}", "--out", str(tmp_path), "--rotate", "sideways"])
 
 
 def test_figure_cli(tiny_runs, hbs, tmp_path):
