@@ -24,7 +24,8 @@ alternative (about 0.05 ms) and ``"pcg_cached"`` the fast PCG one for many episo
 scenarios. Switching the default is the one line :data:`DEFAULT_FORECASTER`. The PCG forecasters
 load the checkpoint named by their ``checkpoint`` option: a bundled name, by default
 ``"pv-cg-env-holdout"`` (trained without the env's test-scenario frames: no leakage into test
-episodes), or a path; or they use the object given as ``predictor`` (Predictor's interface).
+episodes; on a recording other than HBS, ``"pv-cg-rotated"`` has no HBS walking directions built
+in), or a path; or they use the object given as ``predictor`` (Predictor's interface).
 
 All forecasts are in world coordinates: ``mean (K, H, 2)`` metres and ``cov (K, H, 2, 2)`` m^2 or
 ``None`` for point forecasts.
@@ -146,7 +147,7 @@ def load_predictor(name: str, path: str | None):
 
 
 def load_checkpoint_option(checkpoint: str | os.PathLike):
-    """The predictor of a ``checkpoint`` option: a bundled name ("pv-cg", "pv-cg-env-holdout") or a path."""
+    """The predictor of a ``checkpoint`` option: a bundled name (:data:`predictor.inference.BUNDLED`) or a path."""
     from predictor.inference import BUNDLED
 
     if isinstance(checkpoint, str) and checkpoint in BUNDLED:
@@ -163,8 +164,8 @@ def _is_predictor(value: Any) -> bool:
 
 
 _CHECKPOINT = Option("checkpoint", "pv-cg-env-holdout",
-                     Described("a bundled checkpoint name ('pv-cg', 'pv-cg-env-holdout') or a checkpoint path",
-                               _is_checkpoint),
+                     Described("a bundled checkpoint name ('pv-cg', 'pv-cg-env-holdout', 'pv-cg-rotated') or a "
+                               "checkpoint path", _is_checkpoint),
                      "the PCG model; the default was trained without the env's test-scenario frames")
 _PREDICTOR = Option("predictor", None,
                     Nullable(Described("an object with Predictor's interface (predict, obs_len, pred_len)",
