@@ -501,13 +501,13 @@ def main_evaluate(args) -> int:
     ws = test_ws if args.split == "test" else val_ws
     if args.max_windows:
         ws = ws.subset(np.arange(min(args.max_windows, len(ws))))
-    rotation = getattr(args, "rotate", "0")
     try:
-        ws = rotated_windows(ws, rotation, seed=args.noise_seed)
+        rotated = rotated_windows(ws, args.rotate, seed=args.noise_seed)
     except ValueError as exc:
         raise UsageError(f"--rotate: {exc}") from None
-    if rotation not in ("0", 0):
-        note += (f"; every window rotated about the origin by {rotation} degrees" if rotation != "random" else
+    if rotated is not ws:
+        ws = rotated
+        note += (f"; every window rotated about the origin by {args.rotate} degrees" if args.rotate != "random" else
                  f"; every window rotated about the origin by a random angle (seed {args.noise_seed})")
     command = ("python -m predictor " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("__main__.py")
                else "python -m predictor evaluate " + " ".join(f"--runs {r}" for r in args.runs))

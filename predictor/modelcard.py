@@ -43,6 +43,7 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
     """The card's markdown. ``code_commit``: one commit for every checkpoint, or {bundled name: commit}."""
     from .checkpoint import load_checkpoint
     from .inference import BUNDLED, bundled_checkpoint
+    from .train import ROTATION_AUGMENTATION
 
     lines = ["# Model card: bundled PV-CollisionGrid checkpoints", ""]
     lines += [
@@ -95,8 +96,9 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
                else " (the paper's)")
             + f", seed {meta.get('seed')}",
             f"- augmentation: {meta.get('augmentation', 'none')}"
-            + ("; every window rotated about the origin by a random angle"
-               if tc.get("rotate") and "rotated" not in meta.get("augmentation", "") else ""),
+            # checkpoints trained before the metadata stated the rotation have it in their train_config only
+            + (f"; {ROTATION_AUGMENTATION}"
+               if tc.get("rotate") and ROTATION_AUGMENTATION not in meta.get("augmentation", "") else ""),
             f"- loss: `{tc.get('loss')}`: NLL of the true future positions under the model's own leak-free mean "
             "rollout (accumulated step covariances) plus the teacher-forced next-displacement NLL of the observed "
             "frames. "

@@ -44,6 +44,8 @@ ENV_TAIL_FRAMES = timeout_steps(0.5) + FORECAST_HORIZON
 #: noise-augmented run; fixed before any robust run was trained
 SELECTION_NOISE_LEVELS = (0.0, 0.01, 0.02, 0.05)
 SELECTION_NOISE_SEED = 12345
+#: how a checkpoint's metadata (``augmentation``) states the rotation augmentation
+ROTATION_AUGMENTATION = "every window rotated about the origin by a random angle"
 
 
 @dataclass
@@ -761,7 +763,7 @@ def train(model_name: str, out_dir: str | Path, config: PredictorTrainConfig, *,
             "dt": float(train_ws.dt),
             "history": "obs_len frames; causal backward-difference velocities, 0 where unknown (predictor.history)",
             "augmentation": config.augmentation().describe()
-            + ("; every window rotated about the origin by a random angle" if config.rotate else "")}
+            + (f"; {ROTATION_AUGMENTATION}" if config.rotate else "")}
     out = Path(out_dir)
     if model_name == "linear":
         return save_checkpoint(out / "best.pt", kind="linear", config={"model": "linear"},

@@ -16,13 +16,14 @@ from predictor.data.atomic import atomic_write_text
 from predictor.models import MODEL_LABELS
 
 MODELS = ("constant-velocity", "linear", "least-squares", "vanilla-lstm", "pcg")
-TRAININGS = ("hbs", "hbs-noise", "hbs-noise-rotate", "dut", "dut-noise", "hbs+dut", "hbs+dut-noise")
+#: training data (the run-name suffix after "@") -> (trained on, how), in the table's order
 TRAINING_LABEL = {
     "hbs": ("HBS", "clean"), "hbs-noise": ("HBS", "noise-augmented"),
     "hbs-noise-rotate": ("HBS", "noise-augmented + rotated"), "dut": ("DUT", "clean"),
     "dut-noise": ("DUT", "noise-augmented"), "hbs+dut": ("HBS + DUT", "clean"),
     "hbs+dut-noise": ("HBS + DUT", "noise-augmented"),
 }
+TRAININGS = tuple(TRAINING_LABEL)
 
 
 def _cell(metrics: dict, rule: str) -> str:

@@ -28,14 +28,14 @@ def per_target_errors(model, windows) -> tuple[np.ndarray, np.ndarray]:
     """Deterministic ADE of every target (n,) m, and the window of each target (n,)."""
     import torch
 
+    from predictor.metrics import agent_errors
     from predictor.train import Tensors, predict_tensors
 
     data = Tensors(windows, model.config)
     with torch.inference_mode():
         mean, _, b = predict_tensors(model, data, torch.arange(len(data)))
     O = data.obs_len
-    true = b["positions"][:, O:].transpose(1, 2)  # (B, M, P, 2)
-    err = torch.linalg.norm(mean[0] - true, dim=-1).mean(-1)  # (B, M)
+    err, _ = agent_errors(mean[0], b["positions"][:, O:].transpose(1, 2))  # (B, M) m
     wi, _ = torch.nonzero(b["is_target"], as_tuple=True)
     return err[b["is_target"]].numpy(), wi.numpy()
 

@@ -28,6 +28,8 @@ from agents.errors import ArgumentParser, UserError, command
 from predictor.data.atomic import atomic_write_text
 from predictor.evaluate import PAPER
 from predictor.models import MODEL_LABELS
+from studies.predictor.cross_dataset import MODELS as CROSS_MODELS
+from studies.predictor.cross_dataset import TRAINING_LABEL
 
 #: the models in the order of the paper's tables, the diagnostic map after the baselines
 ORDER = ("linear", "constant-velocity", "least-squares", "vanilla-lstm", "social-lstm", "social-lstm-ttc", "p-cg",
@@ -35,11 +37,8 @@ ORDER = ("linear", "constant-velocity", "least-squares", "vanilla-lstm", "social
 TRAINING = {"": "clean", "@noise": "noise-augmented"}
 #: baselines without weights: their forecast does not depend on the training data
 UNTRAINED = ("linear", "constant-velocity")
-CROSS_TRAINING = {
-    "hbs": "HBS", "hbs-noise": "HBS, noise-augmented", "hbs-noise-rotate": "HBS, noise-augmented + rotated",
-    "dut": "DUT", "dut-noise": "DUT, noise-augmented",
-    "hbs+dut": "HBS + DUT", "hbs+dut-noise": "HBS + DUT, noise-augmented",
-}
+#: the cross table's training data, in the order and with the labels of the cross-dataset report
+CROSS_TRAINING = {t: where if how == "clean" else f"{where}, {how}" for t, (where, how) in TRAINING_LABEL.items()}
 
 
 def _read(results: Path, name: str) -> dict | None:
@@ -131,7 +130,7 @@ def cross_table(cross: dict[str, dict]) -> list[str]:
              "|---|---|---|---|---|---|"]
     dut_models = cross.get("dut", {}).get("models", {})
     cv = next((d for n, d in dut_models.items() if n.startswith("constant-velocity@")), None)
-    for model in ("constant-velocity", "linear", "least-squares", "vanilla-lstm", "pcg"):
+    for model in CROSS_MODELS:
         for training, label in CROSS_TRAINING.items():
             name = f"{model}@{training}"
             got = {k: r["models"].get(name) for k, r in cross.items()}

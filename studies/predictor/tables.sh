@@ -17,6 +17,7 @@ OUT=${OUT:-results/predictor}
 mkdir -p "$OUT"
 PARTS=${PARTS:-"main robustness attribution protocol specialist rotation cross env figure readme"}
 want() { [[ " $PARTS " == *" $1 "* ]]; }
+cm() { echo "$(awk "BEGIN{print $1 * 100}")cm"; }  # 0.02 -> 2cm
 
 seeds() { ls -d $R/$1-s*/history.json 2>/dev/null | sed 's|/history.json$|/best.pt|' | paste -sd, - || true; }
 add() { local name=$1 ck; ck=$(seeds "$2"); [ -n "$ck" ] && runs+=("$name=$ck") || true; }
@@ -59,7 +60,7 @@ if want specialist; then
   # the specialist bound: models trained at one fixed sigma, scored on validation at every level (kept and last checkpoints)
   runs=(constant-velocity=$R/hbs/cv/best.pt)
   for s in 0.01 0.02 0.05; do
-    cm=$(awk "BEGIN{print $s * 100}")cm
+    cm=$(cm $s)
     [ -f $R/specialist/least-squares-$s/best.pt ] && runs+=("least-squares@$cm=$R/specialist/least-squares-$s/best.pt")
     if [ -f $R/specialist/pcg-$s-s0/history.json ]; then
       runs+=("pcg@$cm-kept=$R/specialist/pcg-$s-s0/best.pt" "pcg@$cm-last=$R/specialist/pcg-$s-s0/last.pt")
@@ -71,7 +72,7 @@ if want specialist; then
   # the same PV-CG specialists zero-shot on the DUT test clips (a diagnostic: nothing is chosen on it)
   runs=(constant-velocity=$R/dut/cv/best.pt pcg@noise=$R/hbs-noise/pcg-s0/best.pt)
   for s in 0.01 0.02 0.05; do
-    cm=$(awk "BEGIN{print $s * 100}")cm
+    cm=$(cm $s)
     [ -f $R/specialist/pcg-$s-s0/history.json ] && runs+=("pcg@$cm-kept=$R/specialist/pcg-$s-s0/best.pt")
   done
   $PY -m predictor evaluate --data dut --runs "${runs[@]}" --out "$OUT/augmentation" --name specialist_dut
