@@ -556,6 +556,10 @@ class SharedSpaceCore:
         radius[int(AgentClass.VEHICLE) + 1] = spec.vehicle_radius
         radius[int(AgentClass.CYCLIST) + 1] = spec.cyclist_radius
         self._radius = radius
+        # the farthest an agent's centre can be from the ego's centre in contact (+ 1 mm against rounding)
+        circle = spec.ego_shape == "circle"
+        extent = spec.ego_radius if circle else 0.5 * float(np.hypot(spec.ego_length, spec.ego_width))
+        self._tick_reach = extent + float(radius.max()) + 1e-3
         split_ids = spec.scenarios.split_ids(spec.split) if spec.split else spec.scenarios.ids
         self._split_ids = np.asarray(split_ids, dtype=np.int64)
         self._rngs: list = [None] * N
@@ -754,15 +758,18 @@ class SharedSpaceCore:
     def _realism(self, state: CrowdState, ix) -> None:
         """How far the pedestrians of a decision state are off their recording (``info["pedestrians"]``)."""
         ped = state.present & (state.agent_class == int(AgentClass.PEDESTRIAN))
-        dev = np.where(ped, state.deviation, 0.0)
         envs = np.arange(self.num_envs)[ix]
-        self.dev_sum[envs] += dev.sum(1)
         self.dev_count[envs] += ped.sum(1)
-        self.dev_max[envs] = np.maximum(self.dev_max[envs], dev.max(1) if dev.shape[1] else 0.0)
         e, k = np.nonzero(ped)
-        cols = state.agent[e, k]
-        self.seen[envs[e], cols] = True
-        np.maximum.at(self.peak, (envs[e], cols), dev[e, k])
+        self.seen[envs[e], state.agent[e, k]] = True
+        moved = ped & (state.deviation > 0)
+        if not moved.any():  # a replayed crowd: the sums, maxima and peaks stay as they are
+            return
+        dev = np.where(moved, state.deviation, 0.0)  # == where(ped, deviation, 0): deviations are >= 0
+        self.dev_sum[envs] += dev.sum(1)
+        self.dev_max[envs] = np.maximum(self.dev_max[envs], dev.max(1))
+        e, k = np.nonzero(moved)
+        np.maximum.at(self.peak, (envs[e], state.agent[e, k]), dev[e, k])
 
     # -------------------------------------------------------------------------- reset
     def _resolve(self, envs: np.ndarray, seeds, scenario_ids, start_frames) -> tuple[np.ndarray, np.ndarray]:
@@ -938,7 +945,7 @@ class SharedSpaceCore:
             speeds[k] = self.speed
         self.tick += S
         self._step_speeds = np.abs(speeds)
-        step = self.crowd.advance(EgoTrack(track[1:], headings, speeds))
+        step = self.crowd.advance(EgoTrack(track[1:], headings, speeds, self._tick_reach))
         if S > 1 and len(step.tick_env):  # the ticks between the decision frames
             e = step.tick_env
             rel = step.tick_positions - track[1:S, e, :]

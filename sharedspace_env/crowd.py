@@ -83,11 +83,16 @@ class EgoTrack:
         positions: (S, N, 2) metres.
         headings: (S, N) rad.
         speeds: (S, N) m/s.
+        reach: metres; the core checks contacts at the ticks between decision frames only within this
+            distance of the ego's centre (its footprint's circumradius plus the largest agent radius),
+            so a model may leave out of :attr:`CrowdStep.tick_env` an agent whose tick positions all
+            stay farther than ``reach`` from every ego position at ticks 1 .. S - 1 (inf: list all).
     """
 
     positions: np.ndarray
     headings: np.ndarray
     speeds: np.ndarray
+    reach: float = np.inf
 
 
 @dataclass
@@ -95,7 +100,8 @@ class CrowdStep:
     """The crowd over one decision step of N episodes.
 
     The ticks between the two decision frames list the agents present there as ``P`` (env, slot)
-    pairs (slots of the earlier decision state), env-major:
+    pairs (slots of the earlier decision state), env-major; agents that cannot come within
+    :attr:`EgoTrack.reach` of the ego may be left out:
 
     Attributes:
         tick_env: (P,) int env index; tick_slot: (P,) int slot; tick_class: (P,) int8 agent class.
@@ -280,11 +286,22 @@ class ReplayCrowd(CrowdModel):
         return self.table.state(rows, envs)
 
     def advance(self, ego: EgoTrack) -> CrowdStep:
+        """The recorded step; agents out of ``ego.reach`` are left out of the ticks (their recorded
+        positions decide it: a subclass that moves agents after this call passes ``reach=inf``)."""
         t = self.table
         g = self._row
         e, k = np.nonzero(t.present_both[g])  # present at both frames: present at the ticks between
         rows = g[e]
-        ticks = t.positions[rows, k][None] + self._fractions * t.step_delta[rows, k][None]  # (S-1, P, 2)
+        start, delta = t.positions[rows, k], t.step_delta[rows, k]  # (P, 2) each
+        if np.isfinite(ego.reach) and self.substeps > 1:
+            # broad phase: an agent's ticks lie on the segment start .. start + delta, the ego's in the
+            # box of its tick positions; an agent whose segment's box stays farther than reach is left out
+            lo, hi = ego.positions[:-1].min(axis=0)[e], ego.positions[:-1].max(axis=0)[e]
+            end = start + delta
+            gap = np.maximum(np.maximum(np.minimum(start, end) - hi, lo - np.maximum(start, end)), 0.0)
+            near = np.nonzero(gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] < ego.reach * ego.reach)[0]
+            e, k, rows, start, delta = e[near], k[near], rows[near], start[near], delta[near]
+        ticks = start[None] + self._fractions * delta[None]  # (S-1, P, 2)
         present = np.ones(ticks.shape[:2], bool)
         # a finished episode may be stepped once more before its reset: stay inside its window
         self._row = np.minimum(g + 1, self._last)

@@ -627,6 +627,46 @@ def test_a_crowd_model_plugs_in_and_every_consumer_reads_it():
         del CROWD_MODELS["far_away"]
 
 
+@pytest.mark.parametrize("rules", ["paper", "bicycle"])
+def test_the_replayed_crowd_leaves_out_of_the_tick_checks_only_agents_out_of_the_egos_reach(rules):
+    """The broad phase of the contact checks between decision frames: every agent it leaves out stays
+    farther than ``EgoTrack.reach`` from the ego at every tick, and the agents it keeps have the full
+    list's tick positions."""
+    import dataclasses
+
+    config = {**(PAPER_CONFIG if rules == "paper" else {}), **SYNTH, "forecaster": "none"}
+    core = SharedSpaceCore(CoreSpec.from_env_config(config), 16)
+    core.reset(seeds=list(range(16)))
+    crowd, advance = core.crowd, type(core.crowd).advance
+    left_out, kept = [], []
+
+    def checked_advance(ego):
+        row = crowd._row.copy()
+        full = advance(crowd, dataclasses.replace(ego, reach=np.inf))
+        crowd._row = row
+        step = advance(crowd, ego)
+        spec = core.spec  # reach covers the ego's outline and the largest agent
+        outline = spec.ego_radius if spec.ego_shape == "circle" else np.hypot(spec.ego_length, spec.ego_width) / 2
+        assert outline + max(spec.pedestrian_radius, spec.vehicle_radius, spec.cyclist_radius) <= ego.reach < np.inf
+        full_pairs = full.tick_env * 1000 + full.tick_slot
+        step_pairs = step.tick_env * 1000 + step.tick_slot
+        out = ~np.isin(full_pairs, step_pairs)
+        rel = full.tick_positions - ego.positions[:-1][:, full.tick_env]  # (S - 1, P, 2)
+        assert (np.hypot(rel[..., 0], rel[..., 1]).min(axis=0)[out] > ego.reach).all()
+        where = np.searchsorted(full_pairs, step_pairs)
+        np.testing.assert_array_equal(step.tick_positions, full.tick_positions[:, where])
+        np.testing.assert_array_equal(step.tick_class, full.tick_class[where])
+        left_out.append(int(out.sum()))
+        kept.append(len(step_pairs))
+        return step
+
+    crowd.advance = checked_advance
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        core.step(rng.uniform(-1, 1, (16, 2)), autoreset="same_step")
+    assert sum(left_out) > 0 and sum(kept) > 0  # both sides of the test were exercised
+
+
 def test_core_state_is_independent_per_env_and_memory_flat():
     import gc
 
