@@ -683,14 +683,15 @@ def forecaster_description(config: dict[str, Any]) -> str:
     (the env's defaults filled in and deprecated flat keys mapped, as the env itself resolves them)."""
     import warnings
 
-    from sharedspace_env.config import FORECASTER, apply_config, default_config
+    from sharedspace_env.config import apply_config, default_config
+    from sharedspace_env.forecasters import forecaster_options
 
     if config.get("forecaster") is None and not any(k.startswith("pcg_") for k in config):
         return "the env's default"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        keep = {k: v for k, v in config.items() if k == "forecaster" or k.startswith("pcg_")}
-        options = FORECASTER.options(apply_config(default_config(), keep, warn=False)["forecaster"])
+        keep = {k: v for k, v in config.items() if k in ("forecaster", "dataset") or k.startswith("pcg_")}
+        options = forecaster_options(apply_config(default_config(), keep, warn=False))
     name = options["type"]
     if name not in ("pcg", "pcg_cached"):
         return name

@@ -36,7 +36,6 @@ from predictor.data.driving import timeout_steps
 
 from .action import make_action_type
 from .config import (
-    FORECASTER,
     OBSERVATION,
     PEDESTRIANS,
     ConfigError,
@@ -45,7 +44,7 @@ from .config import (
     did_you_mean,
     merge_options,  # noqa: F401  (public here: agents.config imports it from this module)
 )
-from .forecasters import FORECAST_HORIZON, make_forecaster
+from .forecasters import FORECAST_HORIZON, forecaster_options, make_forecaster
 from .metrics import STANDING_SPEED
 from .observation import make_observation_type
 from .pedestrians import DEVIATED, CrowdRealism, EpisodeCrowd, make_pedestrian_model
@@ -241,8 +240,8 @@ class SharedSpaceEnv(AbstractEnv):
     @property
     def forecaster_options(self) -> dict:
         """The forecaster's complete options: ``{"type": name, **options}`` (a name in the config is the type
-        with its default options)."""
-        return FORECASTER.options(self.config["forecaster"])
+        with its default options; ``checkpoint="auto"`` resolved for the configured dataset)."""
+        return forecaster_options(self.config)
 
     def define_spaces(self) -> None:
         """Build the observation and action types and spaces, only when their config changed."""

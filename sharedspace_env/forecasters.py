@@ -22,10 +22,11 @@ the benchmark's agents were designed around, from the trained model shipped with
 costs about 2 ms per step (``benchmarks/bench_env.py``); ``"constant_velocity"`` is the fast
 alternative (about 0.05 ms) and ``"pcg_cached"`` the fast PCG one for many episodes of the same
 scenarios. Switching the default is the one line :data:`DEFAULT_FORECASTER`. The PCG forecasters
-load the checkpoint named by their ``checkpoint`` option: a bundled name, by default
-``"pv-cg-env-holdout"`` (trained without the env's test-scenario frames: no leakage into test
-episodes; on a recording other than HBS, ``"pv-cg-rotated"`` has no HBS walking directions built
-in), or a path; or they use the object given as ``predictor`` (Predictor's interface).
+load the checkpoint named by their ``checkpoint`` option: a bundled name or a path; or they use the
+object given as ``predictor`` (Predictor's interface). The default, ``"auto"``, picks by the env's
+dataset (:func:`default_checkpoint`): ``"pv-cg-env-holdout"`` on HBS (trained without the env's
+test-scenario frames: no leakage into test episodes), ``"pv-cg-rotated"`` on any other recording
+(trained on randomly rotated windows: no HBS walking directions built in).
 
 All forecasts are in world coordinates: ``mean (K, H, 2)`` metres and ``cov (K, H, 2, 2)`` m^2 or
 ``None`` for point forecasts.
@@ -163,10 +164,38 @@ def _is_predictor(value: Any) -> bool:
     return callable(getattr(value, "predict", None))
 
 
-_CHECKPOINT = Option("checkpoint", "pv-cg-env-holdout",
-                     Described("a bundled checkpoint name ('pv-cg', 'pv-cg-env-holdout', 'pv-cg-rotated') or a "
-                               "checkpoint path", _is_checkpoint),
-                     "the PCG model; the default was trained without the env's test-scenario frames")
+AUTO_CHECKPOINT = "auto"
+_CHECKPOINT = Option("checkpoint", AUTO_CHECKPOINT,
+                     Described("'auto', a bundled checkpoint name ('pv-cg', 'pv-cg-env-holdout', 'pv-cg-rotated') "
+                               "or a checkpoint path", _is_checkpoint),
+                     "the PCG model; 'auto': pv-cg-env-holdout on HBS (trained without the env's test-scenario "
+                     "frames), pv-cg-rotated on any other dataset (no HBS walking directions built in)")
+
+
+def default_checkpoint(dataset: Any = None) -> str:
+    """The bundled checkpoint ``checkpoint="auto"`` loads for a ``config["dataset"]`` value.
+
+    ``"pv-cg-env-holdout"`` on HBS (the dataset named ``hbs``; None is HBS): trained without the frames
+    of the env's test scenarios, so test episodes never replay what it learned from.
+    ``"pv-cg-rotated"`` on every other dataset: trained on HBS windows turned by random angles, it has
+    no HBS walking directions built in and is the better zero-shot model elsewhere
+    (``docs/predictor_study.md``, "The heading prior")."""
+    if dataset is None or (isinstance(dataset, str) and dataset.strip().lower() == "hbs"):
+        return "pv-cg-env-holdout"
+    from .env import resolve_dataset  # lazy: env imports this module
+
+    return "pv-cg-env-holdout" if resolve_dataset(dataset).name == "hbs" else "pv-cg-rotated"
+
+
+def forecaster_options(config: dict) -> dict:
+    """The complete forecaster options of env config ``config``: ``{"type": name, **options}`` with the
+    defaults filled and ``checkpoint="auto"`` resolved against ``config["dataset"]``."""
+    from .config import FORECASTER
+
+    options = FORECASTER.options(config["forecaster"])
+    if options.get("checkpoint") == AUTO_CHECKPOINT:
+        options["checkpoint"] = default_checkpoint(config.get("dataset"))
+    return options
 _PREDICTOR = Option("predictor", None,
                     Nullable(Described("an object with Predictor's interface (predict, obs_len, pred_len)",
                                        _is_predictor), "load checkpoint"),
@@ -188,7 +217,10 @@ class PCGForecaster(Forecaster):
     def __init__(self, options: dict | None = None) -> None:
         super().__init__(options)
         options = self.options
-        self.predictor = options["predictor"] or load_checkpoint_option(options["checkpoint"])
+        checkpoint = options["checkpoint"]
+        if options["predictor"] is None and checkpoint == AUTO_CHECKPOINT:  # built without an env config: HBS's
+            checkpoint = default_checkpoint(None)
+        self.predictor = options["predictor"] or load_checkpoint_option(checkpoint)
         for attr, want in (("obs_len", OBS_LEN), ("pred_len", FORECAST_HORIZON)):
             got = getattr(self.predictor, attr, None)
             if got != want:
@@ -362,8 +394,7 @@ def forecaster_name(forecaster: str | dict) -> str:
 
 
 def make_forecaster(config: dict) -> Forecaster:
-    """The forecaster of env config ``config`` (its ``"forecaster"`` entry, a name or an options dict)."""
-    from .config import FORECASTER
-
-    options = FORECASTER.options(config["forecaster"])
+    """The forecaster of env config ``config`` (its ``"forecaster"`` entry, a name or an options dict;
+    ``checkpoint="auto"`` resolved against its ``"dataset"``)."""
+    options = forecaster_options(config)
     return _registered(options["type"])(options)

@@ -21,7 +21,7 @@ from sharedspace_env.config import (
     default_config,
 )
 from sharedspace_env.env import PAPER_CONFIG, SharedSpaceEnv, SharedSpacePaperEnv
-from sharedspace_env.forecasters import evaluation_forecaster
+from sharedspace_env.forecasters import evaluation_forecaster, forecaster_options
 
 REC = random_plaza(60, pedestrians=20, vehicles=3, cyclists=1, seed=3)
 BASE = {"recording": REC, "scenario_protocol": "all", "split": "all", "forecaster": "constant_velocity"}
@@ -229,13 +229,28 @@ def test_forecaster_name_and_dict_forms():
     env.configure({"forecaster": {"type": "ground_truth"}})
     assert env.config["forecaster"] == {"type": "ground_truth"}
     cfg = apply_config(default_config(), {"forecaster": {"context_range": 10.0}})  # same type: merged into "pcg"
-    assert cfg["forecaster"] == {"type": "pcg", "checkpoint": "pv-cg-env-holdout", "predictor": None,
+    assert cfg["forecaster"] == {"type": "pcg", "checkpoint": "auto", "predictor": None,
                                  "context_range": 10.0}
     cfg = apply_config(cfg, {"forecaster": {"type": "pcg_cached"}})  # another type: its own defaults
-    assert cfg["forecaster"] == {"type": "pcg_cached", "checkpoint": "pv-cg-env-holdout", "predictor": None,
+    assert cfg["forecaster"] == {"type": "pcg_cached", "checkpoint": "auto", "predictor": None,
                                  "precompute": False}
-    assert FORECASTER.options("pcg") == {"type": "pcg", "checkpoint": "pv-cg-env-holdout", "predictor": None,
+    assert FORECASTER.options("pcg") == {"type": "pcg", "checkpoint": "auto", "predictor": None,
                                          "context_range": 30.0}
+
+
+def test_the_auto_checkpoint_is_the_holdout_model_on_hbs_and_the_rotated_one_elsewhere():
+    hbs = forecaster_options(apply_config(default_config(), {"forecaster": "pcg_cached"}))
+    assert hbs["checkpoint"] == "pv-cg-env-holdout"  # trained without the env's test-scenario frames
+    dut = forecaster_options(apply_config(default_config(), {"forecaster": "pcg", "dataset": "dut"}))
+    assert dut["checkpoint"] == "pv-cg-rotated"  # no HBS walking directions built in
+    own = forecaster_options(apply_config(default_config(), {"forecaster": "pcg", "dataset": random_plaza(seed=0)}))
+    assert own["checkpoint"] == "pv-cg-rotated"
+    chosen = {"forecaster": {"type": "pcg", "checkpoint": "pv-cg"}, "dataset": "dut"}
+    assert forecaster_options(apply_config(default_config(), chosen))["checkpoint"] == "pv-cg"
+    env = SharedSpaceEnv(config={"forecaster": "pcg", "dataset": "dut"})
+    assert env.forecaster_options["checkpoint"] == "pv-cg-rotated"
+    env.configure({"dataset": "hbs"})  # the resolved name is part of the forecaster's key: it follows the data
+    assert env.forecaster_options["checkpoint"] == "pv-cg-env-holdout"
 
 
 def test_evaluation_forecaster_takes_names_and_dicts():
