@@ -193,6 +193,11 @@ README = [
         "seeds",
         f"{CURRENT}, 10 M steps on the batched env: {PCG}",
     ),
+    (  # one seed so far: its rates with their intervals (the seed mean once the 3 planned seeds are in)
+        "ours: `headline-40m` recipe, 40 M env steps on the batched env, PCG forecasts (seed 0 of the 3 planned)",
+        "result",
+        "ppo40m_pcg_cached_s0_eval-pcg_test.json",
+    ),
     ("ours: `ppo_paper_pcg` (bundled, the demo's; causal velocities, noise-robust PCG forecaster)", "result",
      "ppo_paper_pcg_test.json"),
     ("ours: constant speed toward the goal", "result", "constant-speed_test.json"),
@@ -242,6 +247,10 @@ README_LARGER = [
     (
         "`headline`, 10 M steps, PCG (tested with online `pcg`; {seeds} seeds)",
         f"{CURRENT}, 10 M steps on the batched env: {PCG}",
+    ),
+    (
+        "`headline-40m`, 40 M steps, PCG (tested with online `pcg`; {seeds} of the 3 planned seeds)",
+        f"{CURRENT}, 40 M steps on the batched env: {PCG}",
     ),
     ("`headline-1.5m`, PCG (tested with online `pcg`; {seeds} seeds)", f"{CURRENT}: {PCG}"),
     (
