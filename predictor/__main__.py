@@ -44,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--rotate", action="store_true",
                    help="rotation augmentation: every training window rotated about the origin by a random angle, so "
                    "the model does not learn the recording's walking directions")
+    t.add_argument("--init", default="", metavar="CHECKPOINT",
+                   help="fine-tune: start from this checkpoint's weights (a bundled name such as pv-cg-rotated, or a "
+                   "path; the same --model) instead of random ones")
     t.add_argument("--device", default="cpu", help="torch device for training (default cpu, one thread); e.g. cuda")
     t.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     # --data hbs | dut | PATH (several joined with '+': hbs+dut), --scene, --resample, --no-download
@@ -141,7 +144,7 @@ def _run(args) -> int:
                                    seed=args.seed, holdout=args.holdout, loss=args.loss, noise_max=args.noise_max,
                                    noise_min=args.noise_min, noise_zero_fraction=args.noise_zero_fraction,
                                    noise_distribution=args.noise_distribution, rotate=args.rotate,
-                                   device=args.device)
+                                   init=args.init, device=args.device)
         cfg.augmentation()  # validates the noise settings before any data is loaded
         path = train(args.model, args.out, cfg, resume=args.resume, progress=not args.no_progress, data=args.data,
                      scene=args.scene, resample_hz=args.resample, download=not args.no_download)

@@ -62,6 +62,11 @@ class PredictorTrainConfig:
     Rotation augmentation (``rotate``, off by default): every training window is rotated about the
     origin by a random angle, uniform on [0, 2 pi), all its agents and frames together, so that the
     model cannot learn the recording's walking directions (the interaction grids are unchanged).
+
+    Fine-tuning (``init``, off by default): the model starts from the weights of a checkpoint of the
+    same model (:func:`initial_model`; e.g. the bundled ``"pv-cg-rotated"``) instead of random ones,
+    with a fresh optimiser; the epoch is selected and the variances are calibrated on the new data's
+    validation split as for any run.
     """
 
     epochs: int = 200
@@ -76,6 +81,7 @@ class PredictorTrainConfig:
     noise_zero_fraction: float = 0.0
     noise_distribution: str = "uniform"  # "uniform" | "log-uniform"
     rotate: bool = False  # a random rotation of every training window
+    init: str = ""  # fine-tuning: start from this checkpoint's weights (a bundled name or a path); "" = random
     device: str = "cpu"
 
     def augmentation(self):
@@ -540,6 +546,41 @@ def calibrate_checkpoint(path: str | Path, *, data: str | None = None, keep_vari
     return model.config.to_dict()
 
 
+def initial_model(init: str, model_name: str, train_ws) -> tuple[TrajectoryLSTM, dict]:
+    """The model a fine-tuning run starts from, and what its checkpoint records about it.
+
+    ``init``: a bundled checkpoint name (``"pv-cg-rotated"``, ...) or a checkpoint path, of the learned
+    model ``model_name``, trained on windows of ``train_ws``'s lengths and rate. Its architecture and
+    weights are kept; its fitted variance and sample scales are reset (the run refits them on its own
+    validation split). Raises :class:`UsageError` naming the checkpoint and what does not match."""
+    import dataclasses
+    import hashlib
+
+    from .evaluate import resolve_checkpoint_path  # lazy: evaluate imports this module
+
+    path = Path(resolve_checkpoint_path(init))
+    if not path.is_file():
+        raise UsageError(f"--init {init}: no such checkpoint file (or bundled name: pv-cg, pv-cg-env-holdout, "
+                         "pv-cg-rotated)")
+    ck = load_checkpoint(path)
+    got = ck["config"].get("model") if ck["kind"] == "learned" else ck["kind"]
+    if got != model_name:
+        raise UsageError(f"--init {init}: a {got!r} checkpoint; fine-tuning --model {model_name} needs a "
+                         f"{model_name!r} one")
+    meta = ck.get("meta", {})
+    for key, want in (("obs_len", train_ws.obs_len), ("pred_len", train_ws.pred_len), ("dt", float(train_ws.dt))):
+        have = meta.get(key)
+        if have is not None and not math.isclose(float(have), float(want), rel_tol=1e-6):
+            raise UsageError(f"--init {init}: trained with {key}={have}, the data has {key}={want}"
+                             + ("; resample the data to the checkpoint's rate (--resample HZ)" if key == "dt" else ""))
+    model = build_model(ck)
+    fresh = dataclasses.replace(model.config, variance_scale=[1.0] * train_ws.pred_len, sample_scale=1.0)
+    start = TrajectoryLSTM(fresh)
+    start.load_state_dict(model.state_dict())
+    sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    return start, {"init": f"{init} (sha256 {sha[:16]})", "init_data": str(meta.get("data", ""))}
+
+
 def train_learned(
     model_name: str,
     out_dir: str | Path,
@@ -562,6 +603,10 @@ def train_learned(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     mcfg = model_config or ModelConfig(model=model_name, variance_scale=[1.0] * train_ws.pred_len)
+    initial, init_meta = (None, {})
+    if config.init:
+        initial, init_meta = initial_model(config.init, model_name, train_ws)
+        mcfg = initial.config  # its architecture and grids; variances refitted below
     t0 = time.perf_counter()
     device = torch.device(config.device)
     train = Tensors(train_ws, mcfg, device)
@@ -570,7 +615,7 @@ def train_learned(
     noisy_val = noisy_validation_sets(val_ws, mcfg, device=device) if aug.active else None
     feat_s = time.perf_counter() - t0
     torch.manual_seed(config.seed)
-    model = TrajectoryLSTM(mcfg).to(device)
+    model = (initial if initial is not None else TrajectoryLSTM(mcfg)).to(device)
     opt = torch.optim.RMSprop(model.parameters(), lr=config.lr)
     start_epoch, best, history = 0, math.inf, []
     last_path, best_path = out / "last.pt", out / "best.pt"
@@ -589,6 +634,7 @@ def train_learned(
         "train_config": json.dumps(config.__dict__),
         "train_windows": len(train_ws),
         "val_windows": len(val_ws),
+        **init_meta,
         **(meta or {}),
     }
     n = len(train)
