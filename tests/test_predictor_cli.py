@@ -62,6 +62,33 @@ def test_a_resumed_run_is_the_same_as_an_uninterrupted_one(tmp_path):
     assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)
 
 
+def test_fine_tuning_starts_from_the_checkpoints_weights_and_refuses_another_model(tiny_runs, tmp_path):
+    from predictor.checkpoint import load_checkpoint
+    from predictor.errors import UsageError
+
+    _, paths, _ = tiny_runs
+    source = load_checkpoint(paths["pcg"])
+    windows = _synthetic_splits()
+    # learning rate 0: the fine-tuned weights are the starting ones, so they must be the checkpoint's
+    config = PredictorTrainConfig(epochs=1, batch_size=8, lr=0.0, init=str(paths["pcg"]))
+    best = train("pcg", tmp_path / "tuned", config, progress=False, windows=windows, log=lambda _: None)
+    tuned = load_checkpoint(best)
+    assert tuned["state_dict"].keys() == source["state_dict"].keys()
+    assert all(bool((tuned["state_dict"][k] == source["state_dict"][k]).all()) for k in source["state_dict"])
+    assert tuned["meta"]["init"].startswith(f"{paths['pcg']} (sha256 ")
+    # from random weights the same run ends elsewhere
+    fresh = train("pcg", tmp_path / "fresh", PredictorTrainConfig(epochs=1, batch_size=8, lr=0.0), progress=False,
+                  windows=windows, log=lambda _: None)
+    other = load_checkpoint(fresh)["state_dict"]
+    assert not all(bool((other[k] == source["state_dict"][k]).all()) for k in source["state_dict"])
+    with pytest.raises(UsageError, match="a 'pcg' checkpoint; fine-tuning --model vanilla-lstm needs"):
+        train("vanilla-lstm", tmp_path / "wrong", PredictorTrainConfig(epochs=1, init=str(paths["pcg"])),
+              progress=False, windows=windows, log=lambda _: None)
+    with pytest.raises(UsageError, match="no such checkpoint file"):
+        train("pcg", tmp_path / "missing", PredictorTrainConfig(epochs=1, init=str(tmp_path / "none.pt")),
+              progress=False, windows=windows, log=lambda _: None)
+
+
 def test_evaluate_cli_on_hbs(tiny_runs, hbs, tmp_path, capsys):
     _, paths, _ = tiny_runs
     rc = main(["evaluate", "--runs", f"pcg={paths['pcg']}", f"linear={paths['linear']}",
