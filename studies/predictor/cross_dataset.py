@@ -20,7 +20,9 @@ MODELS = ("constant-velocity", "linear", "least-squares", "vanilla-lstm", "pcg")
 TRAINING_LABEL = {
     "hbs": ("HBS", "clean"), "hbs-noise": ("HBS", "noise-augmented"),
     "hbs-noise-rotate": ("HBS", "noise-augmented + rotated"), "dut": ("DUT", "clean"),
-    "dut-noise": ("DUT", "noise-augmented"), "hbs+dut": ("HBS + DUT", "clean"),
+    "dut-noise": ("DUT", "noise-augmented"),
+    "dut-finetune": ("DUT", "pv-cg-rotated fine-tuned, noise-augmented + rotated"),
+    "hbs+dut": ("HBS + DUT", "clean"),
     "hbs+dut-noise": ("HBS + DUT", "noise-augmented"),
 }
 TRAININGS = tuple(TRAINING_LABEL)

@@ -5,7 +5,8 @@
 # Parts (PARTS, default all): main (Tables I/II), robustness (Gaussian and random-walk noise),
 # attribution (noise on targets or neighbours only, the noise gain), protocol (the reference-code
 # protocol switches, independent sampling), specialist (models trained at one fixed noise level, on
-# validation), rotation (the heading prior and the rotation-trained candidate), cross (the cross-dataset table), env (the environment's
+# validation), rotation (the heading prior and the rotation-trained candidate), finetune (pv-cg-rotated fine-tuned on DUT),
+# cross (the cross-dataset table), env (the environment's
 # forecaster), figure, readme (the README's tables from the result files). A model with no finished
 # run is left out of every table.
 set -euo pipefail
@@ -15,7 +16,7 @@ PY=${PYTHON:-python}
 R=${RUNS:-runs/predictor}
 OUT=${OUT:-results/predictor}
 mkdir -p "$OUT"
-PARTS=${PARTS:-"main robustness attribution protocol specialist rotation cross env figure readme"}
+PARTS=${PARTS:-"main robustness attribution protocol specialist rotation finetune cross env figure readme"}
 want() { [[ " $PARTS " == *" $1 "* ]]; }
 cm() { echo "$(awk "BEGIN{print $1 * 100}")cm"; }  # 0.02 -> 2cm
 
@@ -99,6 +100,16 @@ if want rotation; then
   $PY -m predictor evaluate --data dut --runs "${dut[@]}" --out "$OUT/rotation" --name dut_test_rot0
   $PY -m predictor evaluate --data dut --runs "${dut[@]}" --rotate 90 --out "$OUT/rotation" --name dut_test_rot90
 fi
+if want finetune; then
+  # fine-tuning pv-cg-rotated on DUT (docs/predictor_study.md, "Fine-tuning on the new recording"): the rule on the
+  # DUT validation clips (mean deterministic ADE over the selection noise levels); the test clips choose nothing
+  runs=(constant-velocity=$R/dut/cv/best.pt pcg@zero-shot=pv-cg-rotated pcg@hbs+dut-noise=$(seeds both-noise/pcg))
+  for lr in 1e-4 3e-4; do add pcg@finetune-lr$lr dut-finetune-lr$lr/pcg; done
+  $PY -m predictor evaluate --data dut --split val --runs "${runs[@]}" --noise 0,0.01,0.02,0.05 --noise-seed 12345 \
+    --out "$OUT/finetune" --name dut_val
+  [ "${FINETUNE_TEST:-1}" = 1 ] && $PY -m predictor evaluate --data dut --runs "${runs[@]}" --noise 0,0.01,0.02,0.05 \
+    --out "$OUT/finetune" --name dut_test
+fi
 if want cross; then
   # the cross-dataset table: trained on HBS, DUT or both, tested on the HBS test split and the DUT test clips
   for test in hbs dut; do
@@ -116,6 +127,7 @@ if want cross; then
       add $m@hbs+dut-noise both-noise/$m
     done
     add pcg@hbs-noise-rotate hbs-noise-rotate/pcg
+    add pcg@dut-finetune dut-finetune-lr3e-4/pcg  # the learning rate chosen on DUT validation (PARTS=finetune)
     $PY -m predictor evaluate --data $test --runs "${runs[@]}" --out "$OUT" --name cross_$test
   done
   $PY -m studies.predictor.cross_dataset --results "$OUT" --out "$OUT/cross_dataset.md"
