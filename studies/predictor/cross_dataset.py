@@ -80,7 +80,7 @@ def render(results: dict[str, dict]) -> str:
                 cells += [_cell(d["metrics"], r) if d else "n/a" for r in ("deterministic", "joint")]
             d = got.get("dut")
             if d and cv_dut:
-                cells.append(f"{d['metrics']['deterministic']['ade']['mean'] / cv_dut - 1:+.0%}")
+                cells.append(f"{d['metrics']['deterministic']['ade']['mean'] / cv_dut - 1:+.1%}")
             else:
                 cells.append("n/a")
             lines.append("| " + " | ".join(cells) + " |")

@@ -146,7 +146,7 @@ def cross_table(cross: dict[str, dict]) -> list[str]:
             rel = ""
             if d and cv and model != "constant-velocity":
                 ratio = d["metrics"]["deterministic"]["ade"]["mean"] / cv["metrics"]["deterministic"]["ade"]["mean"]
-                rel = f"{ratio - 1:+.0%}"
+                rel = f"{ratio - 1:+.1%}"
             where = "-" if model in UNTRAINED else label
             lines.append(f"| {MODEL_LABELS[model]} | {where} | {seeds} | {cells[0]} | {cells[1]} | {rel} |")
     return lines

@@ -49,6 +49,14 @@ jobs() {  # one line per training run: DIR ARGS... (most needed first)
   for s in 0.02 0.05 0.01; do
     echo "$R/specialist/pcg-$s-s0 --model pcg --seed 0 --epochs $EPOCHS --data hbs --noise-min $s --noise-max $s --noise-zero-fraction 0 --noise-distribution uniform"
   done
+  # fine-tuning the bundled pv-cg-rotated on DUT (docs/predictor_study.md, "Fine-tuning on the new recording"):
+  # seed 0 at each learning rate, then seeds 1 and 2 at the one chosen on DUT validation (3e-4)
+  for lr in 1e-4 3e-4; do
+    echo "$R/dut-finetune-lr$lr/pcg-s0 --model pcg --seed 0 --epochs $EPOCHS --data dut $AUG --rotate --init pv-cg-rotated --lr $lr"
+  done
+  for s in 1 2; do
+    echo "$R/dut-finetune-lr3e-4/pcg-s$s --model pcg --seed $s --epochs $EPOCHS --data dut $AUG --rotate --init pv-cg-rotated --lr 3e-4"
+  done
   for m in p-cg v-cg social-lstm-ttc social-lstm; do
     echo "$R/hbs-noise/$m-s0 --model $m --seed 0 --epochs $EPOCHS --data hbs $AUG"
     echo "$R/hbs/$m-s0 --model $m --seed 0 --epochs $EPOCHS --data hbs"
