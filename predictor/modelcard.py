@@ -55,7 +55,7 @@ def render(results_dir: Path, code_commit: "str | dict[str, str]" = "") -> str:
         "falls to constant velocity's error) and `pv-cg-env-holdout` is trained the same way; `pv-cg-rotated`",
         "was also trained on randomly rotated windows and has not. **Use `pv-cg-rotated` for recordings",
         "other than HBS**, and with training tracks of your own fine-tune it on them (`python -m predictor",
-        "train --model pcg --init pv-cg-rotated --lr 3e-4 --rotate` plus the noise flags below; on DUT that",
+        "train --model pcg --init pv-cg-rotated --rotate --lr 3e-4` plus the noise flags below; on DUT that",
         "beats training from scratch: `docs/predictor_study.md`, \"Fine-tuning on the new recording\").",
         "",
         "All three are trained with tracking-noise augmentation (see `docs/predictor_study.md`): a model",
