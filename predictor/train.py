@@ -553,15 +553,14 @@ def initial_model(init: str, model_name: str, train_ws) -> tuple[TrajectoryLSTM,
     model ``model_name``, trained on windows of ``train_ws``'s lengths and rate. Its architecture and
     weights are kept; its fitted variance and sample scales are reset (the run refits them on its own
     validation split). Raises :class:`UsageError` naming the checkpoint and what does not match."""
-    import dataclasses
     import hashlib
 
     from .evaluate import resolve_checkpoint_path  # lazy: evaluate imports this module
+    from .inference import BUNDLED
 
     path = Path(resolve_checkpoint_path(init))
     if not path.is_file():
-        raise UsageError(f"--init {init}: no such checkpoint file (or bundled name: pv-cg, pv-cg-env-holdout, "
-                         "pv-cg-rotated)")
+        raise UsageError(f"--init {init}: no such checkpoint file (or bundled name: {', '.join(BUNDLED)})")
     ck = load_checkpoint(path)
     got = ck["config"].get("model") if ck["kind"] == "learned" else ck["kind"]
     if got != model_name:
@@ -573,12 +572,11 @@ def initial_model(init: str, model_name: str, train_ws) -> tuple[TrajectoryLSTM,
         if have is not None and not math.isclose(float(have), float(want), rel_tol=1e-6):
             raise UsageError(f"--init {init}: trained with {key}={have}, the data has {key}={want}"
                              + ("; resample the data to the checkpoint's rate (--resample HZ)" if key == "dt" else ""))
-    model = build_model(ck)
-    fresh = dataclasses.replace(model.config, variance_scale=[1.0] * train_ws.pred_len, sample_scale=1.0)
-    start = TrajectoryLSTM(fresh)
-    start.load_state_dict(model.state_dict())
+    model = build_model({**ck, "config": {**ck["config"], "variance_scale": [1.0] * train_ws.pred_len,
+                                          "sample_scale": 1.0}})
+    model.train()  # build_model returns it in eval mode
     sha = hashlib.sha256(path.read_bytes()).hexdigest()
-    return start, {"init": f"{init} (sha256 {sha[:16]})", "init_data": str(meta.get("data", ""))}
+    return model, {"init": f"{init} (sha256 {sha[:16]})", "init_data": str(meta.get("data", ""))}
 
 
 def train_learned(

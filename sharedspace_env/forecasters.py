@@ -148,8 +148,12 @@ def load_predictor(name: str, path: str | None):
 
 
 def load_checkpoint_option(checkpoint: str | os.PathLike):
-    """The predictor of a ``checkpoint`` option: a bundled name (:data:`predictor.inference.BUNDLED`) or a path."""
+    """The predictor of a ``checkpoint`` option: a bundled name (:data:`predictor.inference.BUNDLED`) or a path;
+    ``"auto"`` left unresolved (a forecaster built without an env config) is HBS's default."""
     from predictor.inference import BUNDLED
+
+    if checkpoint == AUTO_CHECKPOINT:
+        checkpoint = default_checkpoint(None)
 
     if isinstance(checkpoint, str) and checkpoint in BUNDLED:
         return load_predictor(checkpoint, None)
@@ -217,10 +221,7 @@ class PCGForecaster(Forecaster):
     def __init__(self, options: dict | None = None) -> None:
         super().__init__(options)
         options = self.options
-        checkpoint = options["checkpoint"]
-        if options["predictor"] is None and checkpoint == AUTO_CHECKPOINT:  # built without an env config: HBS's
-            checkpoint = default_checkpoint(None)
-        self.predictor = options["predictor"] or load_checkpoint_option(checkpoint)
+        self.predictor = options["predictor"] or load_checkpoint_option(options["checkpoint"])
         for attr, want in (("obs_len", OBS_LEN), ("pred_len", FORECAST_HORIZON)):
             got = getattr(self.predictor, attr, None)
             if got != want:

@@ -103,6 +103,7 @@ fi
 if want finetune; then
   # fine-tuning pv-cg-rotated on DUT (docs/predictor_study.md, "Fine-tuning on the new recording"): the rule on the
   # DUT validation clips (mean deterministic ADE over the selection noise levels); the test clips choose nothing
+  # (FINETUNE_TEST=0: validation only, to choose the learning rate before any test clip is scored)
   runs=(constant-velocity=$R/dut/cv/best.pt pcg@zero-shot=pv-cg-rotated pcg@hbs+dut-noise=$(seeds both-noise/pcg))
   for lr in 1e-4 3e-4; do add pcg@finetune-lr$lr dut-finetune-lr$lr/pcg; done
   $PY -m predictor evaluate --data dut --split val --runs "${runs[@]}" --noise 0,0.01,0.02,0.05 --noise-seed 12345 \
