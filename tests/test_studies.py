@@ -178,6 +178,9 @@ def test_readme_tables_relabel_generated_rows(tmp_path):
         "| human replay | 1.00 [0.94, 1.00] | 0.00 [0.00, 0.06] | 0.00 [0.00, 0.06] | 16.10 ± 5.57 | 45.83 ± 6.59 "
         "| 2.54 ± 3.93 |",
     ]
+    planned = rt.larger_table(tmp_path, [("PCG ({planned})", "rec: trained with pcg_cached, tested with pcg")])
+    assert planned[2].startswith("| PCG (3 seeds) |")  # a complete group says so
+    assert rt._labelled("x ({planned})", "2") == "x (2 of the 3 planned seeds)"
     larger = rt.larger_table(tmp_path, [("PCG ({seeds} seeds)", "rec: trained with pcg_cached, tested with pcg")])
     assert larger == [
         rt.LARGER_HEADER,
@@ -379,3 +382,95 @@ def test_predictor_protocol_table_reads_each_variant_that_was_run(tmp_path):
     assert rows[1] == ("| a: chained from the true first future position | n/a | n/a | 0.236±0.001 / 0.472±0.002 "
                        "| 0.236±0.001 / 0.472±0.002 |")
     assert rows[2] == "| leak-free, independent sampling (the paper's), seed 0 | | | 0.249 / 0.589 | 0.255 / 0.579 |"
+
+
+# --- learning curves -------------------------------------------------------------------------------
+
+
+def test_trailing_mean_averages_the_last_window_values():
+    from studies.driving.learning_curves import trailing_mean
+
+    assert trailing_mean([1.0, 0.0, 1.0, 1.0], 2) == [1.0, 0.5, 0.5, 1.0]
+    assert trailing_mean([0.5, 1.0], 10) == [0.5, 0.75]
+    with pytest.raises(UserError, match="--window"):
+        trailing_mean([1.0], 0)
+
+
+def test_learning_curves_read_records_and_run_directories_and_refuse_test_evaluations(tmp_path):
+    from studies.driving.learning_curves import main, read_history
+
+    history = [{"num_timesteps": 100_000 * (i + 1), "success_rate": s, "split": "validation"}
+               for i, s in enumerate([0.5, 0.9, 1.0])]
+    record = tmp_path / "ppo_x_s0.json"
+    record.write_text(json.dumps({"run": "ppo_x_s0", "selection": {"history": history}}))
+    run_dir = tmp_path / "ppo_x_s1"
+    run_dir.mkdir()
+    (run_dir / "selection.json").write_text(json.dumps({"history": history[:2]}))
+    assert read_history(record) == ("ppo_x_s0", [(100_000, 0.5), (200_000, 0.9), (300_000, 1.0)])
+    assert read_history(run_dir) == ("ppo_x_s1", [(100_000, 0.5), (200_000, 0.9)])
+    out = tmp_path / "curves.png"
+    main([str(record), str(run_dir), "--out", str(out), "--window", "2"])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    bad = tmp_path / "test_split.json"
+    bad.write_text(json.dumps({"run": "r", "selection": {"history": [dict(history[0], split="test")]}}))
+    with pytest.raises(UserError, match="learning curves use validation"):
+        read_history(bad)
+    with pytest.raises(UserError, match="neither a training record"):
+        read_history(tmp_path / "missing.json")
+
+
+# --- longer training: the runs' table and the budget rule ---------------------------------------------
+
+
+def _write_run(records, results, name, successes, steps=10_000_000, wall=2000.0, tested=None, counts=(50, 5, 3)):
+    history = [{"num_timesteps": 100_000 * (i + 1), "success_rate": s, "split": "validation"}
+               for i, s in enumerate(successes)]
+    record = {"run": name, "selection": {"history": history, "best": max(history, key=lambda h: h["success_rate"])},
+              "training_time": {"num_timesteps": steps, "total_wall_time_s": wall}}
+    (records / f"{name}.json").write_text(json.dumps(record))
+    if tested:
+        for suffix, n in (("", 58), ("_offsets", 174)):
+            outcomes = zip(("success", "collision", "timeout"), counts, strict=True)
+            table = {"episodes": n, **{k: {"count": c} for k, c in outcomes}}
+            (results / f"{name}_eval-{tested}_test{suffix}.json").write_text(
+                json.dumps({"policy": name, "protocol": {}, "table": table}))
+
+
+def test_longer_training_table_and_budget_rule(tmp_path):
+    from studies.driving import longer_training as lt
+
+    records, results = tmp_path / "records", tmp_path / "results"
+    records.mkdir(), results.mkdir()
+    for seed, tail in enumerate([0.98, 0.99, 1.0]):
+        _write_run(records, results, f"ppo10m_pcg_cached_s{seed}", [0.2] + [tail] * 10, tested="pcg")
+    _write_run(records, results, "ppo40m_pcg_cached_s0", [0.1] * 5 + [1.0] * 10, steps=40_000_000, wall=8000.0,
+               tested="pcg")
+    _write_run(records, results, "ppo10m_none_s0", [0.5] * 3)  # not evaluated yet
+    (records / "ppo2rs_pcg_cached_s0.json").write_text("{}")  # another study's record: not read
+    runs = lt.load_runs(records, results)
+    assert [r.name for r in runs] == ["ppo10m_none_s0", "ppo10m_pcg_cached_s0", "ppo10m_pcg_cached_s1",
+                                      "ppo10m_pcg_cached_s2", "ppo40m_pcg_cached_s0"]
+    assert runs[1].last_success == pytest.approx(0.98)  # the first evaluation is outside the last 10
+    lines = lt.table_lines(runs)
+    assert lines[2].startswith(
+        "| ppo10m_pcg_cached_s0 | 10,000,000 | 0.56 | 5,000 | 0.2 M | 0.980 | 50 / 5 / 3 of 58 |")
+    assert "| **ppo10m_pcg_cached** (3 of 3 planned seeds) |" in lines[5]
+    assert "150 / 15 / 9 of 174 | 150 / 15 / 9 of 522 |" in lines[5]
+    assert lines[-1].endswith("| 0.500 ± 0.000 | not evaluated | not evaluated |")  # none comes last
+    # 10 M: 0.990; 40 M seed 0 at 1.000 with two seeds missing: between 0.333 and 1.000, not decided yet
+    verdict = lt.budget_verdict(runs)
+    assert "10 M steps: 0.990 over 3 of 3 seeds" in verdict and "between 0.333 and 1.000" in verdict
+    assert "**10 M steps**, so far" in verdict
+    # both missing seeds in at 1.000: 40 M wins (1.000 >= 0.990 + 0.010); one at 0.98: 10 M, final
+    for seed in (1, 2):
+        _write_run(records, results, f"ppo40m_pcg_cached_s{seed}", [1.0] * 10, steps=40_000_000)
+    assert "**40 M steps**: no result" in lt.budget_verdict(lt.load_runs(records, results))
+    _write_run(records, results, "ppo40m_pcg_cached_s2", [0.98] * 10, steps=40_000_000)
+    assert "**10 M steps**: no result" in lt.budget_verdict(lt.load_runs(records, results))
+
+    (records / "ppo10m_none_s1.json").write_text("{}")
+    with pytest.raises(UserError, match="ppo10m_none_s1.json: not a training record"):
+        lt.load_runs(records, results)
+    with pytest.raises(SystemExit, match="empty: no training record"):
+        lt.main(["--records", str(tmp_path / "empty"), "--results", str(results)])

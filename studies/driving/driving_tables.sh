@@ -6,6 +6,7 @@
 # results/agents/recipe_differences_test{,_offsets}.md (recipe differences with bootstrap intervals) and
 # recipe_differences_forecasters_test{,_offsets}.md (the off-path recipe's forecasters against its PCG + filter); and
 # results/agents/readme_tables_test.md (the README's two tables); and
+# results/agents/longer_training.md (the 10 M / 40 M-step runs and the budget rule); and
 # results/agents/recipe_validation.md (recipes and forecasters on validation, alone and behind the filter); and
 # results/agents/ppo_sweep_validation.md (the PPO settings sweep, validation only).
 # Reads the result files that studies/driving/driving_study.sh writes; trains nothing.
@@ -107,6 +108,10 @@ done
 # the README's headline and larger-protocol tables, from the tables above and the single-policy results
 # (python -m studies.driving.tables README.md docs/driving_study.md copies them in)
 $PY -m studies.driving.readme_tables --results $r
+
+# the longer-training runs (10 M and 40 M steps) in one table, and the budget rule applied to them
+$PY -m studies.driving.longer_training --out $r/longer_training.md > /dev/null
+echo "wrote $r/longer_training.md"
 
 # the validation table of the committed training records, and how validation ranks the recipes
 # against test (the older validation_summary.md holds the runs whose directories are gone)

@@ -18,13 +18,15 @@ from pathlib import Path
 
 from agents.analysis.tables import first_table
 from agents.errors import ArgumentParser, UserError, command
+from studies.driving.longer_training import PLANNED_SEEDS
 from studies.driving.recipes import HEADLINE_LABEL
 
 CURRENT = HEADLINE_LABEL  # the headline recipe's row label
 PCG = "trained with pcg_cached, tested with pcg"
 PATH = "off-path penalty (0.5 per m beyond 2 m of the recorded path) in training"
-#: the off-path recipe's runs with the other forecasters: (forecaster, headline label, larger-protocol label)
-PATH_FORECASTERS = (
+#: the forecasters other than PCG: (forecaster, headline label, larger-protocol label), for the off-path recipe's
+#: runs and the 10 M-step ones
+OTHER_FORECASTERS = (
     ("ground_truth", "ground-truth forecasts", "ground truth"),
     ("constant_velocity", "constant-velocity forecasts", "constant velocity"),
     ("none", "no forecasts", "none"),
@@ -92,7 +94,7 @@ HEADLINE = [
     ),
     *[
         row
-        for fc, label, _ in PATH_FORECASTERS
+        for fc, label, _ in OTHER_FORECASTERS
         for row in (
             (f"ours: PPO + {label}, the off-path recipe ({{seeds}} seeds)", "seeds", _path_key(fc)),
             (
@@ -193,11 +195,17 @@ README = [
         "seeds",
         f"{CURRENT}, 10 M steps on the batched env: {PCG}",
     ),
-    (  # one seed so far: its rates with their intervals (the seed mean once the 3 planned seeds are in)
-        "ours: `headline-40m` recipe, 40 M env steps on the batched env, PCG forecasts (seed 0 of the 3 planned)",
-        "result",
-        "ppo40m_pcg_cached_s0_eval-pcg_test.json",
+    (
+        "ours: `headline-40m` recipe, 40 M env steps on the batched env, PCG forecasts "
+        "({planned})",
+        "seeds",
+        f"{CURRENT}, 40 M steps on the batched env: {PCG}",
     ),
+    *[
+        (f"ours: `headline` recipe, 10 M env steps, {label} ({{planned}})", "seeds",
+         f"{CURRENT}, 10 M steps on the batched env: trained with {fc}, tested with {fc}")
+        for fc, label, _ in OTHER_FORECASTERS
+    ],
     ("ours: `ppo_paper_pcg` (bundled, the demo's; causal velocities, noise-robust PCG forecaster)", "result",
      "ppo_paper_pcg_test.json"),
     ("ours: constant speed toward the goal", "result", "constant-speed_test.json"),
@@ -215,7 +223,7 @@ LARGER = [
     ("PCG, off-path penalty behind the forecast safety filter", f"{CURRENT}, {PATH}: {PCG} behind the safety filter"),
     *[
         row
-        for fc, _, label in PATH_FORECASTERS
+        for fc, _, label in OTHER_FORECASTERS
         for row in (
             (f"{label}, off-path penalty ({{seeds}} seeds)", _path_key(fc)),
             (f"{label}, off-path penalty behind the forecast safety filter", _path_key(fc, filtered=True)),
@@ -249,9 +257,14 @@ README_LARGER = [
         f"{CURRENT}, 10 M steps on the batched env: {PCG}",
     ),
     (
-        "`headline-40m`, 40 M steps, PCG (tested with online `pcg`; {seeds} of the 3 planned seeds)",
+        "`headline-40m`, 40 M steps, PCG (tested with online `pcg`; {planned})",
         f"{CURRENT}, 40 M steps on the batched env: {PCG}",
     ),
+    *[
+        (f"`headline`, 10 M steps, {label} ({{planned}})",
+         f"{CURRENT}, 10 M steps on the batched env: trained with {fc}, tested with {fc}")
+        for fc, _, label in OTHER_FORECASTERS
+    ],
     ("`headline-1.5m`, PCG (tested with online `pcg`; {seeds} seeds)", f"{CURRENT}: {PCG}"),
     (
         "`headline-1.5m`, PCG, behind the forecast safety filter ({seeds} seeds)",
@@ -276,6 +289,13 @@ HEADLINE_HEADER = "| policy | success | collision | timeout | nav time s | path 
 LARGER_HEADER = "| headline recipe, trained and tested with | success | collision | timeout |"
 README_HEADER = "| driver (58 HBS test scenarios) | success | collision | timeout | nav time s | path m | intrusion % |"
 README_LARGER_HEADER = "| larger protocol (174 episodes per seed, pooled) | success | collision | timeout |"
+
+
+def _labelled(label: str, seeds: str) -> str:
+    """``label`` with ``{seeds}`` (the seed count) and ``{planned}`` ("3 seeds", or "1 of the 3 planned seeds"
+    while a seed group of a study planned at 3 seeds is incomplete) filled in."""
+    planned = f"{seeds} seeds" if seeds == str(PLANNED_SEEDS) else f"{seeds} of the {PLANNED_SEEDS} planned seeds"
+    return label.format(seeds=seeds, planned=planned)
 
 
 def read_rows(path: Path, header_start: str) -> dict[str, list[str]]:
@@ -310,7 +330,7 @@ def headline_table(results: Path, spec=HEADLINE, header: str = HEADLINE_HEADER) 
             cells = published_cells(key)
         elif source == "seeds":
             row = _row(seeds, key, seeds_path)  # policy, seeds, episodes / seed, success ... intrusion %
-            label = label.format(seeds=row[1])
+            label = _labelled(label, row[1])
             cells = [_drop_range(c) for c in row[3:9]]
         elif source == "result":
             cells = headline_cells(load_result(results / key)["table"])
@@ -328,7 +348,7 @@ def larger_table(results: Path, spec=LARGER, header: str = LARGER_HEADER) -> lis
     lines = [header, "|---|---|---|---|"]
     for label, key in spec:
         row = _row(pooled, key, path)  # policy, episodes, "k (rate [lo, hi])" x 3, ...
-        label = label.format(seeds=_row(per_seed, key, path)[1])
+        label = _labelled(label, _row(per_seed, key, path)[1])
         cells = [c.split("(", 1)[1].rstrip(")") for c in row[2:5]]
         lines.append("| " + " | ".join([label, *cells]) + " |")
     return lines

@@ -40,6 +40,7 @@ SOURCES: dict[str, Source] = {
     "| headline recipe, trained and tested with |": "results/agents/readme_tables_test.md",
     "| driver (58 HBS test scenarios) |": "results/agents/readme_tables_test.md",
     "| larger protocol (174 episodes per seed, pooled) |": "results/agents/readme_tables_test.md",
+    "| run | env steps | wall time h |": "results/agents/longer_training.md",
     "| rank | setting | change |": "results/agents/ppo_sweep_validation.md",
     "| recipe | what it is | differs from |": recipe_table_lines,
     "| driver, HBS test (58 episodes) | replay |": "results/agents/pedestrians/pedestrian_tables_test.md",
