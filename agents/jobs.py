@@ -3,6 +3,7 @@
     sharedspace jobs run JOBS.json                        # a local Ray instance with this machine's cores
     sharedspace jobs run JOBS.json --address ray://head:10001   # an existing cluster (ray.init(address=...))
     sharedspace jobs run JOBS.json --dry-run              # what would run, skip or resume, without Ray
+    sharedspace jobs run JOBS.json --skip-recorded        # leave out the jobs whose training record exists
 
 Needs the optional ``cluster`` extra (``pip install "sharedspace[cluster]"``, which installs Ray). A job file is
 JSON::
@@ -65,6 +66,10 @@ class Job:
         if (run / "final").is_dir():
             return "finished"
         return "stopped" if (run / "checkpoints" / "latest.json").is_file() else "new"
+
+    def record_path(self) -> Path:
+        """Where the job writes its training record: ``records/<name>.json``."""
+        return Path(self.records) / f"{self.name}.json"
 
     def train_argv(self) -> list[str]:
         """The ``agents.train`` command line of this job in its current state."""
@@ -241,8 +246,15 @@ def run_jobs(jobs: Sequence[Job], address: str | None = None, cpus_per_job: floa
             ray.shutdown()
 
 
-def _dry_run(jobs: Sequence[Job]) -> None:
+def _recorded_entry(job: Job) -> dict[str, Any]:
+    return {"name": job.name, "status": "recorded", "num_timesteps": None, "seconds": 0.0}
+
+
+def _dry_run(jobs: Sequence[Job], skip_recorded: bool = False) -> None:
     for job in jobs:
+        if skip_recorded and job.record_path().is_file():
+            print(f"{job.name}: skip (recorded in {job.record_path()})")
+            continue
         state = job.state()
         action = {"finished": "skip training (finished)", "stopped": "resume", "new": "train"}[state]
         print(f"{job.name}: {action}: python -m agents.train {' '.join(job.train_argv())}")
@@ -261,14 +273,23 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local instance (default: this machine's)")
     p.add_argument("--cpus-per-job", type=float, default=1.0, help="CPUs Ray reserves per job (default 1)")
     p.add_argument("--dry-run", action="store_true", help="print what each job would do, start nothing")
+    p.add_argument("--skip-recorded", action="store_true",
+                   help="skip every job whose training record (records/<name>.json) exists, run directory or "
+                        "not: for a fresh checkout of committed records whose runs/ are elsewhere")
     args = parser.parse_args(argv)
     jobs = load_jobs(args.jobs)
     if args.dry_run:
-        _dry_run(jobs)
+        _dry_run(jobs, args.skip_recorded)
         return []
     if args.cpus_per_job <= 0:
         raise UserError(f"--cpus-per-job {args.cpus_per_job}: expected a positive number")
-    results = run_jobs(jobs, address=args.address, cpus_per_job=args.cpus_per_job, num_cpus=args.num_cpus)
+    recorded = {j.name for j in jobs if args.skip_recorded and j.record_path().is_file()}
+    for name in sorted(recorded):
+        print(f"{name}: recorded, skipped", flush=True)
+    todo = [j for j in jobs if j.name not in recorded]
+    ran = iter(run_jobs(todo, address=args.address, cpus_per_job=args.cpus_per_job, num_cpus=args.num_cpus)
+               if todo else [])
+    results = [_recorded_entry(j) if j.name in recorded else next(ran) for j in jobs]
     failed = [r for r in results if r["status"] == "failed"]
     if failed:
         raise UserError(f"{len(failed)} of {len(results)} jobs failed: " + "; ".join(

@@ -71,6 +71,18 @@ def test_jobs_run_on_a_local_ray_instance_skip_finished_and_resume_stopped(tmp_p
     assert [r["status"] for r in again] == ["skipped", "skipped"]
     jobs_main(["run", path, "--dry-run"])
     assert "a: skip training (finished)" in capsys.readouterr().out
+    # a fresh checkout: the records are there, the run directories are not; --skip-recorded leaves such jobs out
+    import shutil
+
+    shutil.rmtree(tmp_path / "runs")
+    (tmp_path / "records" / "b.json").unlink()
+    jobs_main(["run", path, "--dry-run", "--skip-recorded"])
+    out = capsys.readouterr().out
+    assert f"a: skip (recorded in {tmp_path / 'records' / 'a.json'})" in out
+    assert "b: train: python -m agents.train" in out
+    (tmp_path / "records" / "b.json").write_text("{}")
+    assert [r["status"] for r in jobs_main(["run", path, "--skip-recorded"])] == ["recorded", "recorded"]
+    assert not (tmp_path / "runs").exists()  # nothing was trained
 
 
 def test_a_failing_job_is_reported_and_the_others_finish(tmp_path, monkeypatch):
