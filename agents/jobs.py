@@ -184,8 +184,8 @@ def run_job(job: Job | dict) -> dict[str, Any]:
     if state != "finished":
         _call("agents.train", train, job.train_argv())
     record = training_record(Path(job.run_dir))
-    Path(job.records).mkdir(parents=True, exist_ok=True)
-    atomic_write_text(Path(job.records) / f"{job.name}.json", json.dumps(record, indent=1) + "\n")
+    job.record_path().parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(job.record_path(), json.dumps(record, indent=1) + "\n")
     if job.evaluate is not None:
         offsets = ",".join(str(o) for o in job.evaluate["start_offsets"])
         for fc in evaluation_forecasters(job):

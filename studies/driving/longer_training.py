@@ -83,6 +83,8 @@ def _counts(path: Path) -> tuple[int, int, int, int] | None:
 
 def load_runs(records: Path, results: Path) -> list[Run]:
     """Every ``ppo<N>m_<forecaster>_s<seed>.json`` record under ``records``, with its test results."""
+    from sharedspace_env.forecasters import evaluation_forecaster
+
     runs = []
     for path in sorted(records.glob("ppo*m_*_s*.json")):
         match = RUN.match(path.stem)
@@ -96,7 +98,7 @@ def load_runs(records: Path, results: Path) -> list[Run]:
             steps, wall = int(time["num_timesteps"]), float(time["total_wall_time_s"])
         except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
             raise UserError(f"{path}: not a training record of agents.analysis.training_record ({error})") from None
-        tested = "pcg" if match["forecaster"] == "pcg_cached" else match["forecaster"]
+        tested = evaluation_forecaster(match["forecaster"])
         stem = results / f"{path.stem}_eval-{tested}_test"
         runs.append(Run(path.stem, match["group"], match["forecaster"], int(match["budget"]), int(match["seed"]),
                         steps, wall, kept_at, last_success(history),
