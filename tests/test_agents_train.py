@@ -434,3 +434,19 @@ def test_the_device_is_recorded_in_the_runs_config_and_training_record(tmp_path)
     timing = json.loads((run / "training_time.json").read_text())
     assert timing["sessions"][0]["device"] == ("cuda" if torch.cuda.is_available() else "cpu")
     assert TrainConfig().device == "cpu"
+
+
+def test_the_same_seed_gives_the_same_run_on_one_machine(tmp_path):
+    # bit-identical on one machine and build; other CPUs may differ in the last bits and diverge
+    def run(name: str, seed: str) -> tuple[list, dict]:
+        train_main(TINY + ["--run-dir", str(tmp_path / name), "--total-timesteps", "512", "--seed", seed])
+        history = json.loads((tmp_path / name / "selection.json").read_text())["history"]
+        model = load_trained_policy(str(tmp_path / name / "final")).model
+        params = getattr(model, "policy", model).state_dict()
+        return [{k: v for k, v in h.items() if "time" not in k} for h in history], params
+
+    (history_a, params_a), (history_b, params_b) = run("a", "1"), run("b", "1")
+    assert history_a and history_a == history_b
+    assert params_a.keys() == params_b.keys() and all(torch.equal(params_a[k], params_b[k]) for k in params_a)
+    _, params_c = run("c", "2")
+    assert not all(torch.equal(params_a[k], params_c[k]) for k in params_a)

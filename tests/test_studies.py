@@ -468,6 +468,16 @@ def test_longer_training_table_and_budget_rule(tmp_path):
     assert "**40 M steps**: no result" in lt.budget_verdict(lt.load_runs(records, results))
     _write_run(records, results, "ppo40m_pcg_cached_s2", [0.98] * 10, steps=40_000_000)
     assert "**10 M steps**: no result" in lt.budget_verdict(lt.load_runs(records, results))
+    # a rerun of a seed is listed after its group's pooled row, not pooled and not in the rule
+    _write_run(records, results, "ppo40m_pcg_cached_s2_rerun", [1.0] * 10, steps=40_000_000, wall=4000.0,
+               tested="pcg", counts=(58, 0, 0))
+    runs = lt.load_runs(records, results)
+    assert "**10 M steps**: no result" in lt.budget_verdict(runs)
+    lines = lt.table_lines(runs)
+    pooled = next(i for i, line in enumerate(lines) if line.startswith("| **ppo40m_pcg_cached** (3 of 3"))
+    assert lines[pooled + 1].startswith(
+        "| ppo40m_pcg_cached_s2_rerun (seed 2 run again, not pooled) | 40,000,000 | 1.11 | 10,000 |")
+    assert lines[pooled].endswith("| 0.993 ± 0.009 | not evaluated | not evaluated |")  # seeds 1, 2 untested
 
     (records / "ppo10m_none_s1.json").write_text("{}")
     with pytest.raises(UserError, match="ppo10m_none_s1.json: not a training record"):

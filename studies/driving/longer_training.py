@@ -8,7 +8,9 @@ and is not listed): env steps, wall time over all its sessions, env steps per wa
 checkpoint it kept (best validation success), the mean validation success of its last 10 evaluations,
 and its test outcomes on both protocols (counts of success / collision / timeout, from the result files
 its job wrote: ``<run>_eval-<forecaster>_test.json`` and ``..._test_offsets.json``; PCG runs are tested
-with the online ``pcg``). One row per group follows its seeds: the pooled counts.
+with the online ``pcg``). One row per group follows its seeds: the pooled counts. A record
+``<run>_rerun.json`` is the same job run again (another machine, a timing check): it is listed after
+its group, neither pooled nor counted by the rule.
 
 **The budget rule** (``docs/driving_study.md``, fixed before any 40 M-step result was read): the
 statistic is a run's mean validation success over its last 10 evaluations, averaged over the group's
@@ -29,7 +31,7 @@ import numpy as np
 
 from agents.errors import ArgumentParser, UserError, command
 
-RUN = re.compile(r"^(?P<group>ppo(?P<budget>\d+)m_(?P<forecaster>.+))_s(?P<seed>\d+)$")
+RUN = re.compile(r"^(?P<group>ppo(?P<budget>\d+)m_(?P<forecaster>.+))_s(?P<seed>\d+)(?P<rerun>_rerun)?$")
 LAST = 10  #: evaluations at the end of a run that the rule averages
 MARGIN = 0.010  #: how much higher the 40 M-step statistic must be (one to two of 144 validation episodes)
 PLANNED_SEEDS = 3
@@ -54,6 +56,7 @@ class Run:
     last_success: float
     paper: tuple[int, int, int, int] | None  # success, collision, timeout, episodes
     larger: tuple[int, int, int, int] | None
+    rerun: bool = False  # the same job run again (``<run>_rerun``): listed, neither pooled nor in the rule
 
     @property
     def forecaster_order(self) -> int:
@@ -102,7 +105,8 @@ def load_runs(records: Path, results: Path) -> list[Run]:
         stem = results / f"{path.stem}_eval-{tested}_test"
         runs.append(Run(path.stem, match["group"], match["forecaster"], int(match["budget"]), int(match["seed"]),
                         steps, wall, kept_at, last_success(history),
-                        _counts(Path(f"{stem}.json")), _counts(Path(f"{stem}_offsets.json"))))
+                        _counts(Path(f"{stem}.json")), _counts(Path(f"{stem}_offsets.json")),
+                        rerun=bool(match["rerun"])))
     return runs
 
 
@@ -114,21 +118,26 @@ def _cell(counts: list[tuple[int, int, int, int] | None]) -> str:
 
 
 def table_lines(runs: list[Run]) -> list[str]:
-    """The markdown table: each group's runs by seed, then the group's pooled row."""
+    """The markdown table: each group's runs by seed, the group's pooled row, then its reruns (not pooled)."""
     lines = [HEADER, "|---|---|---|---|---|---|---|---|"]
     groups: dict[str, list[Run]] = {}
     for run in sorted(runs, key=lambda r: (r.forecaster_order, r.budget_m, r.seed)):
         groups.setdefault(run.group, []).append(run)
-    for group, members in groups.items():
-        for r in members:
-            lines.append(f"| {r.name} | {r.steps:,} | {r.wall_time_s / 3600:.2f} | {r.steps / r.wall_time_s:,.0f} "
-                         f"| {r.kept_at / 1e6:.1f} M | {r.last_success:.3f} "
-                         f"| {_cell([r.paper])} | {_cell([r.larger])} |")
-        stats = [r.last_success for r in members]
-        steps, wall = sum(r.steps for r in members), sum(r.wall_time_s for r in members)
-        lines.append(f"| **{group}** ({len(members)} of {PLANNED_SEEDS} planned seeds) | | {wall / 3600:.2f} "
-                     f"| {steps / wall:,.0f} | | {np.mean(stats):.3f} ± {np.std(stats):.3f} "
-                     f"| {_cell([r.paper for r in members])} | {_cell([r.larger for r in members])} |")
+
+    def row(r: Run, label: str) -> str:
+        return (f"| {label} | {r.steps:,} | {r.wall_time_s / 3600:.2f} | {r.steps / r.wall_time_s:,.0f} "
+                f"| {r.kept_at / 1e6:.1f} M | {r.last_success:.3f} | {_cell([r.paper])} | {_cell([r.larger])} |")
+
+    for group, everyone in groups.items():
+        members = [r for r in everyone if not r.rerun]
+        lines.extend(row(r, r.name) for r in members)
+        if members:
+            stats = [r.last_success for r in members]
+            steps, wall = sum(r.steps for r in members), sum(r.wall_time_s for r in members)
+            lines.append(f"| **{group}** ({len(members)} of {PLANNED_SEEDS} planned seeds) | | {wall / 3600:.2f} "
+                         f"| {steps / wall:,.0f} | | {np.mean(stats):.3f} ± {np.std(stats):.3f} "
+                         f"| {_cell([r.paper for r in members])} | {_cell([r.larger for r in members])} |")
+        lines.extend(row(r, f"{r.name} (seed {r.seed} run again, not pooled)") for r in everyone if r.rerun)
     return lines
 
 
@@ -140,7 +149,8 @@ def _bounds(stats: list[float], planned: int = PLANNED_SEEDS) -> tuple[float, fl
 
 def budget_verdict(runs: list[Run], forecaster: str = "pcg_cached", margin: float = MARGIN) -> str:
     """The rule's statistic for 10 M and 40 M steps with ``forecaster`` and which budget it picks."""
-    stats = {budget: [r.last_success for r in runs if r.budget_m == budget and r.forecaster == forecaster]
+    stats = {budget: [r.last_success for r in runs
+                      if r.budget_m == budget and r.forecaster == forecaster and not r.rerun]
              for budget in (10, 40)}
     if not stats[10]:
         return "The budget rule needs at least one finished 10 M-step run."

@@ -11,7 +11,9 @@ seed_groups() {
   local prefix=$1 suffix=$2 label=$3 pair fc eval_fc files
   for pair in $FORECASTER_PAIRS; do
     fc=${pair%%:*}; eval_fc=${pair##*:}
-    files=$(ls results/agents/${prefix}${fc}_s[0-9]*_eval-${eval_fc}${suffix}.json 2>/dev/null | paste -sd, - || true)
+    # seeds only: not <run>_rerun (a job run again, listed by studies.driving.longer_training, never pooled)
+    files=$(ls results/agents/${prefix}${fc}_s[0-9]*_eval-${eval_fc}${suffix}.json 2>/dev/null \
+              | grep -E "/${prefix}${fc}_s[0-9]+_eval-" | paste -sd, - || true)
     if [ -n "$files" ]; then groups+=("${label}trained with ${fc}, tested with ${eval_fc/-filtered/ behind the safety filter}=$files"); fi
   done
 }
