@@ -250,9 +250,9 @@ def _recorded_entry(job: Job) -> dict[str, Any]:
     return {"name": job.name, "status": "recorded", "num_timesteps": None, "seconds": 0.0}
 
 
-def _dry_run(jobs: Sequence[Job], skip_recorded: bool = False) -> None:
+def _dry_run(jobs: Sequence[Job], recorded: frozenset[str] = frozenset()) -> None:
     for job in jobs:
-        if skip_recorded and job.record_path().is_file():
+        if job.name in recorded:
             print(f"{job.name}: skip (recorded in {job.record_path()})")
             continue
         state = job.state()
@@ -278,12 +278,12 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
                         "not: for a fresh checkout of committed records whose runs/ are elsewhere")
     args = parser.parse_args(argv)
     jobs = load_jobs(args.jobs)
+    recorded = frozenset(j.name for j in jobs if args.skip_recorded and j.record_path().is_file())
     if args.dry_run:
-        _dry_run(jobs, args.skip_recorded)
+        _dry_run(jobs, recorded)
         return []
     if args.cpus_per_job <= 0:
         raise UserError(f"--cpus-per-job {args.cpus_per_job}: expected a positive number")
-    recorded = {j.name for j in jobs if args.skip_recorded and j.record_path().is_file()}
     for name in sorted(recorded):
         print(f"{name}: recorded, skipped", flush=True)
     todo = [j for j in jobs if j.name not in recorded]
